@@ -81,3 +81,14 @@ profiles:
         val: {seed: 22000, num_sequences: 1}
         test: {seed: 23000, num_sequences: 2}
     training: {seeds: [0, 1, 2], max_epochs: 15, batch_size: 16, lr_patience: 3}
+  # The protocol's 90x160 input with a CPU-sized data set and schedule, and 8 test sequences for the
+  # success rate (see docs/RESULTS.md).
+  medium:
+    benchmark:
+      image_size: [90, 160]
+      sequence_length: 61
+      splits:
+        train: {seed: 21000, num_sequences: 12}
+        val: {seed: 22000, num_sequences: 1}
+        test: {seed: 23000, num_sequences: 8}
+    training: {seeds: [0, 1, 2], max_epochs: 10, batch_size: 16, lr_patience: 3}

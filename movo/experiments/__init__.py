@@ -5,6 +5,7 @@ See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what 
 
 from movo.experiments.aggregate import collect_results, format_cell, format_table, summarize, write_table
 from movo.experiments.data import PackedDataset, prepare_benchmark, realistic_valid
+from movo.experiments.real import evaluate_real, prepare_real
 from movo.experiments.runner import (
     ExperimentDataModule,
     build_task,
@@ -24,11 +25,13 @@ __all__ = [
     "TableSpec",
     "build_task",
     "collect_results",
+    "evaluate_real",
     "format_cell",
     "format_table",
     "load_table",
     "path_length",
     "prepare_benchmark",
+    "prepare_real",
     "realistic_valid",
     "run_single",
     "run_status",

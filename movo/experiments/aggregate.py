@@ -50,8 +50,13 @@ def _metric_names(table: TableSpec) -> list[str]:
     return names
 
 
-def summarize(table: TableSpec, results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """Per configuration: label, seeds, and ``{metric: (mean, std, n)}`` over the finite run values."""
+def summarize(
+    table: TableSpec, results: dict[str, list[dict[str, Any]]], metrics: list[str] | None = None
+) -> list[dict[str, Any]]:
+    """Per configuration: label, seeds, and ``{metric: (mean, std, n)}`` over the finite run values.
+
+    ``metrics`` defaults to the table's protocol metrics (plus the success rate when it has one).
+    """
     rows = []
     for configuration in table.configurations:
         runs = results.get(configuration.name, [])
@@ -62,7 +67,7 @@ def summarize(table: TableSpec, results: dict[str, list[dict[str, Any]]]) -> lis
             "wall_time_s": float(sum(r.get("training", {}).get("wall_time_s") or 0.0 for r in runs)),
             "metrics": {},
         }
-        for metric in _metric_names(table):
+        for metric in metrics or _metric_names(table):
             values = [r["test"]["mean"].get(metric) for r in runs]
             finite = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
             mean = float(finite.mean()) if finite.size else math.nan
@@ -86,15 +91,18 @@ def format_cell(mean: float, std: float, n: int) -> str:
     return f"{mean:.4g} ± {std:.2g}"
 
 
-def format_table(table: TableSpec, results: dict[str, list[dict[str, Any]]]) -> str:
-    """The Markdown table of a table's finished runs (see the module docstring)."""
-    metrics = _metric_names(table)
+def format_table(
+    table: TableSpec, results: dict[str, list[dict[str, Any]]], metrics: list[str] | None = None
+) -> str:
+    """The Markdown table of a table's finished runs (see the module docstring); ``metrics`` as in
+    :func:`summarize`."""
+    metrics = list(metrics or _metric_names(table))
     header = ["Method", *[METRIC_LABELS[m] for m in metrics], "seeds", "wall time (min)"]
     lines = [
         "| " + " | ".join(header) + " |",
         "| --- | " + " | ".join("---:" for _ in header[1:]) + " |",
     ]
-    for row in summarize(table, results):
+    for row in summarize(table, results, metrics):
         cells = [row["label"]]
         cells += [format_cell(*row["metrics"][m]) for m in metrics]
         cells.append(str(len(row["seeds"])) if row["seeds"] else "—")

@@ -9,6 +9,7 @@ Examples::
     movo experiment table examples/experiments/indoor.yaml                # Markdown mean ± std
     movo experiment list examples/experiments/indoor.yaml                 # runs and their status
     movo experiment validate examples/experiments/*.yaml                  # build every configuration
+    movo experiment real examples/experiments/outdoor.yaml --dataset kitti --root PATH   # real frames
 """
 
 from __future__ import annotations
@@ -58,6 +59,15 @@ def _parser() -> argparse.ArgumentParser:
     listing = sub.add_parser("list", help="list a table's runs and their status")
     _add_table_arguments(listing)
     listing.add_argument("--out", help="output folder of the runs")
+    real = sub.add_parser(
+        "real", help="evaluate a table's finished runs on real KITTI / TUM frames (movo.experiments.real)"
+    )
+    _add_table_arguments(real)
+    real.add_argument("--dataset", required=True, choices=["kitti", "tum"], help="the reader to use")
+    real.add_argument("--root", required=True, help="the dataset folder (a KITTI or TUM sequence folder)")
+    real.add_argument("--out", help="output folder of the runs")
+    real.add_argument("--only", nargs="+", metavar="PATTERN", help="configuration names or run ids (globs)")
+    real.add_argument("--threads", type=int, help="torch CPU threads")
     validate = sub.add_parser("validate", help="check tables and build every configuration's model")
     _add_table_arguments(validate, many=True)
     return parser
@@ -109,6 +119,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         run_table(table, out, only=args.only, progress=args.progress, max_runs=args.max_runs)
         if not args.no_table:
             print(write_table(table, out))
+        return 0
+    if args.command == "real":
+        from movo.experiments.real import evaluate_real
+
+        if args.threads is not None:
+            import torch
+
+            torch.set_num_threads(args.threads)
+        print(evaluate_real(table, out, args.dataset, args.root, only=args.only))
         return 0
     markdown = write_table(table, out, plots=not args.no_plots)
     print(markdown)
