@@ -10,10 +10,11 @@ trajectories, datasets or files.
 Speed: each box is tested only on the 8x8 pixel tiles its exact screen rectangle touches (the rectangle
 bounds its corners in front of the near plane and its edges' crossings of that plane), all (box, tile)
 pairs of all views in one batch of tensor ops, so the cost scales with the image area the boxes cover, not
-with image area times box count. Shading evaluates per-face affine maps of the ray (texture coordinates,
-normal, mip level), gathered by surface. Textures are mip-mapped and sampled trilinearly from one atlas
-with a single ``grid_sample``: the level follows the pixel footprint on the surface, which keeps far
-surfaces free of aliasing (aliased texture would make frame t and frame t+1 disagree).
+with image area times box count. The caster also records the face each ray enters through (the slab it
+enters last), so shading evaluates per-face affine maps of the ray (texture coordinates, normal, mip
+level) gathered by surface and face in one lookup. Textures are mip-mapped and sampled trilinearly from
+one atlas with a single ``grid_sample``: the level follows the pixel footprint on the surface, which keeps
+far surfaces free of aliasing (aliased texture would make frame t and frame t+1 disagree).
 """
 
 from __future__ import annotations
@@ -75,26 +76,23 @@ class TextureBank:
         pyramid = [textures]
         for _ in range(1, self.levels):
             pyramid.append(F.avg_pool2d(pyramid[-1], 2))
-        # one atlas image holding every level of every texture, level l in its own band of rows; each tile
-        # carries a copy of its first row and column after its last, so that bilinear sampling of a wrapped
-        # coordinate in [0, side) never needs the other side of the tile: one grid_sample does the lookup
-        widths = [(size >> level) + 1 for level in range(self.levels)]
-        atlas = torch.zeros(3, sum(widths), num_textures * widths[0])
-        origin = torch.zeros(
-            num_textures * self.levels, 2
-        )  # atlas (x, y) of texel (0, 0), by texture * L + l
+        # one atlas image holding every level of every texture: level l in its own band of rows, texture i
+        # in its own band of columns at every level (so its column origin does not depend on the level);
+        # each tile carries a copy of its last row and column before its first and of its first after its
+        # last, so that bilinear sampling of a coordinate wrapped into [-0.5, side - 0.5) never needs the
+        # other side of the tile: one grid_sample does the lookup of both levels of every point
+        heights = [(size >> level) + 2 for level in range(self.levels)]
+        atlas = torch.zeros(3, sum(heights), num_textures * (size + 2))
         top = 0
         for level, images in enumerate(pyramid):
             side = size >> level
-            wrapped = torch.cat([images, images[:, :, :1]], dim=2)
-            wrapped = torch.cat([wrapped, wrapped[:, :, :, :1]], dim=3)  # T x 3 x (side + 1) x (side + 1)
-            for i in range(num_textures):
-                left = i * (side + 1)
-                atlas[:, top : top + side + 1, left : left + side + 1] = wrapped[i]
-                origin[i * self.levels + level] = torch.tensor([left, top], dtype=torch.float32)
-            top += side + 1
+            wrapped = torch.cat([images[:, :, -1:], images, images[:, :, :1]], dim=2)
+            wrapped = torch.cat([wrapped[:, :, :, -1:], wrapped, wrapped[:, :, :, :1]], dim=3)
+            for i in range(num_textures):  # T x 3 x (side + 2) x (side + 2) tiles
+                left = i * (size + 2)
+                atlas[:, top : top + side + 2, left : left + side + 2] = wrapped[i]
+            top += side + 2
         self.atlas = atlas[None].contiguous(memory_format=torch.channels_last)  # 1 x 3 x Ha x Wa
-        self.tops = origin[: self.levels, 1].clone()  # first atlas row of each level (same for all textures)
         self._next_level = torch.tensor([[0.0], [1.0]])
 
     def _make_texture(self, index: int, gen: torch.Generator) -> torch.Tensor:
@@ -141,24 +139,27 @@ class TextureBank:
         Returns:
             (3, P) RGB in [0, 1].
         """
+        size = self.size
+        _, _, atlas_height, atlas_width = self.atlas.shape
+        to_x, to_y = 2.0 / (atlas_width - 1), 2.0 / (atlas_height - 1)  # atlas pixel -> grid_sample's [-1, 1]
         level = level.clamp(0.0, self.levels - 1.0)
         base = level.floor()
         frac = level - base
         levels = (base + self._next_level).clamp_(max=self.levels - 1)  # 2 x P: both levels at once
         scale = torch.exp2(-levels)
-        side = scale * self.size  # texels per side of each level
-        # first atlas row of level l: sum over j < l of (size / 2**j + 1) = 2 size (1 - 2**-l) + l (exact)
-        top = (1.0 - scale).mul_(2.0 * self.size).add_(levels)
-        _, _, atlas_height, atlas_width = self.atlas.shape
-        # texel centres at integer + 0.5 level-l texels, wrapped into [0, side), then normalized atlas
-        # coordinates: tile i of level l has its texel (0, 0) at column i (side + 1), row top[l]
+        # level-0 coordinates wrapped into [0, size) once; at level l the texel centres sit at integer + 0.5
+        # level-l texels, so the level-l coordinate u 2**-l - 0.5 lies in [-0.5, side - 0.5), inside the
+        # tile and its copies. Atlas column of level-l texel 0 of texture i: i (size + 2) + 1; atlas row:
+        # top[l] + 1 with top[l] = sum over j < l of (size / 2**j + 2) = 2 size (1 - 2**-l) + 2 l (exact)
+        u = u - torch.floor(u * (1.0 / size)).mul_(size)  # (remainder is slower)
+        v = v - torch.floor(v * (1.0 / size)).mul_(size)
+        column = torch.mul(texture, (size + 2) * to_x).add_(0.5 * to_x - 1.0)  # i (size + 2) + 0.5
+        row = levels.mul(2.0 * to_y).add_(
+            (2.0 * size + 0.5) * to_y - 1.0
+        )  # 2 x P: top[l] + 0.5 + 2 size 2**-l
         grid = torch.empty(2, levels.shape[-1], 2)
-        x = u * scale - 0.5
-        y = v * scale - 0.5
-        x = x.sub_(torch.floor(x / side).mul_(side)).add_(texture * (side + 1))  # (remainder is slower)
-        y = y.sub_(torch.floor(y / side).mul_(side)).add_(top)
-        torch.mul(x, 2.0 / (atlas_width - 1), out=grid[..., 0]).sub_(1.0)
-        torch.mul(y, 2.0 / (atlas_height - 1), out=grid[..., 1]).sub_(1.0)
+        torch.addcmul(column, u.mul_(to_x), scale, out=grid[..., 0])
+        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale, out=grid[..., 1])
         colour = F.grid_sample(self.atlas, grid.view(1, 1, -1, 2), mode="bilinear", align_corners=True)
         colour = colour.view(3, 2, -1)
         return torch.lerp(colour[:, 0], colour[:, 1], frac)
@@ -321,7 +322,10 @@ def render_views(
     signs = np.array([[(a >> b & 1) * 2 - 1 for b in range(3)] for a in range(8)], dtype=np.float64)  # 8 x 3
 
     best = torch.full((views, height, width), _FAR)
-    surface = torch.zeros((views, height, width), dtype=torch.int64)
+    # what each pixel sees, as a float (exact integers): 6 surface + face code, the face code being
+    # 2 k + (local coordinate k > 0) for the face normal to local axis k (the ground is the top of its
+    # y axis, code 3); the face comes from the ray caster, which knows through which slab a ray enters
+    label = torch.zeros((views, height, width))
     geometry = []
     pairs = []
     for view in range(views):
@@ -362,25 +366,34 @@ def render_views(
             t_hit = -float(t_wc[1]) / (x * float(n_c[0]) + y * float(n_c[1]) + float(n_c[2]))
             hit = (t_hit > _NEAR) & (t_hit < scene.max_depth)
             best[view] = torch.where(hit, t_hit, _FAR)  # hit is false where t_hit is NaN
-            surface[view] = hit.long()
+            label[view] = hit * (6.0 * 1 + 3)
         for i in np.flatnonzero(scene.inside).tolist():
             # a room seen from inside covers the whole image: every ray leaves it through its far side
-            t_far = None
+            # (the exit face: the slab with the nearest exit, the lower axis on ties; a ray leaves slab k
+            # through its positive side where it runs along +a_k)
+            t_far = code = None
             for k in range(3):
                 a_k = axes_c[i, :, k]
                 along = float(a_k @ centers_c[i])
                 inverse = (x * float(a_k[0])).add_(y, alpha=float(a_k[1])).add_(float(a_k[2])).reciprocal_()
                 high = torch.maximum(inverse * (along - halves[i, k]), inverse * (along + halves[i, k]))
-                t_far = high if t_far is None else torch.minimum(t_far, high, out=t_far)
+                code_k = (inverse > 0).float().add_(2 * k)
+                if t_far is None:
+                    t_far, code = high, code_k
+                else:
+                    code = torch.where(high < t_far, code_k, code)
+                    torch.minimum(t_far, high, out=t_far)
             t_far = t_far.nan_to_num_(_FAR, _FAR, -_FAR)
             nearer = (t_far < best[view]) & (t_far > _NEAR) & (t_far < scene.max_depth)
             best[view] = torch.where(nearer, t_far, best[view])
-            surface[view].masked_fill_(nearer, i + 2)
+            label[view] = torch.where(nearer, code.add_(6.0 * (i + 2)), label[view])
     if any(len(p[0]) for p in pairs):
-        best, surface = _cast_boxes(rays, best, surface, pairs, scene)
+        best, label = _cast_boxes(rays, best, label, pairs, scene)
+    surface = torch.div(label, 6.0, rounding_mode="floor")  # exact: label is an integer below 2**24
     found = surface > 0
     depth = best * found
-    images = _shade(scene, rays, depth, surface, found, geometry, camera_matrix)
+    surface = surface.long()
+    images = _shade(scene, rays, depth, label, found, geometry, camera_matrix)
     return [
         RenderedFrame(image=images[v], depth=depth[v].unsqueeze(0), surface=surface[v]) for v in range(views)
     ]
@@ -393,7 +406,7 @@ _RAY_TILES: dict[int, tuple[weakref.ref, int, torch.Tensor]] = {}  # the last ra
 def _cast_boxes(
     rays: torch.Tensor,
     best: torch.Tensor,
-    surface: torch.Tensor,
+    label: torch.Tensor,
     pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     scene: Scene,
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -402,7 +415,9 @@ def _cast_boxes(
     The image is cut into 8x8 tiles; every box is tested on the tiles its rectangle touches, all pairs
     of all views in one batch of tensor ops (a Python loop over boxes costs more in per-op overhead than in
     arithmetic at these sizes). The nearest hit per pixel is an ``amin`` reduction over the pairs of each
-    tile; ``best`` (V, H, W) and ``surface`` (V, H, W) come in holding the ground's and the room's hits.
+    tile; ``best`` (V, H, W) and ``label`` (V, H, W, 6 surface + face code, as floats) come in holding the
+    ground's and the room's hits. The face a ray enters a box through is the slab it enters last (the lower
+    axis on ties), on its negative side where the ray runs along +a_k.
     """
     views, height, width = best.shape
     rows_t, cols_t = -(-height // _TILE), -(-width // _TILE)
@@ -439,7 +454,7 @@ def _cast_boxes(
             axis=1,
         )
         params.append(box_params[box])
-        ids.append(drawn[box] + 2)
+        ids.append((drawn[box] + 2) * 6)
     tile_index = torch.from_numpy(np.concatenate(tiles))
     p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32)).unsqueeze(
         -1
@@ -458,15 +473,18 @@ def _cast_boxes(
     view_tile = tile_index % tiles_per_view
     xs = torch.index_select(ray_tiles[0], 0, view_tile)  # Q x 256
     ys = torch.index_select(ray_tiles[1], 0, view_tile)
-    t_near = t_far = None
+    t_near = t_far = code = None
     for k in range(3):
         inverse = torch.addcmul(p[3 * k + 2], xs, p[3 * k]).addcmul_(ys, p[3 * k + 1]).reciprocal_()
         t1 = inverse * p[9 + k]
         t2 = inverse.mul_(p[12 + k])
         low, high = torch.minimum(t1, t2), torch.maximum(t1, t2)
+        code_k = (t1 > t2).float()  # entering through the positive side (the ray runs along -a_k)
         if t_near is None:
-            t_near, t_far = low, high
+            t_near, t_far, code = low, high, code_k
         else:
+            enters = (low > t_near).float()
+            code.addcmul_(enters, code_k.add_(2 * k).sub_(code))  # arithmetic select (see _select)
             torch.maximum(t_near, low, out=t_near)
             torch.minimum(t_far, high, out=t_far)
     t_near = t_near.nan_to_num_(_FAR, _FAR, -_FAR)  # NaN: a ray in a slab's plane; infinite: parallel
@@ -476,17 +494,18 @@ def _cast_boxes(
     best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
     # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
     winner = t_hit == torch.index_select(best_tiles, 0, tile_index)
-    # ids as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than int64
+    # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
+    # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
     ids_float = torch.from_numpy(np.concatenate(ids).astype(np.float32)).unsqueeze(-1)
-    candidates = winner.float() * ids_float
-    surface_tiles = to_tiles(surface.float(), 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
-    surface_tiles = surface_tiles * (best_tiles < _FAR)
+    candidates = winner.float().mul_(code.add_(ids_float))
+    label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
+    label_tiles = label_tiles * (best_tiles < _FAR)
 
     def from_tiles(tiles_: torch.Tensor) -> torch.Tensor:
         image = tiles_.view(views, rows_t, cols_t, _TILE, _TILE).transpose(2, 3)
         return image.reshape(views, rows_t * _TILE, cols_t * _TILE)[:, :height, :width].contiguous()
 
-    return from_tiles(best_tiles), from_tiles(surface_tiles).long()
+    return from_tiles(best_tiles), from_tiles(label_tiles)
 
 
 _S_AXIS = (2, 0, 0)  # texture coordinates on the face normal to local axis k: (s, t) = (S[k], T[k])
@@ -497,15 +516,14 @@ def _surface_tables(
     scene: Scene,
     geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     focal: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> torch.Tensor:
     """Per-view affine maps of the ray (x, y, 1) that the shading evaluates per pixel.
 
-    For a hit at ``X = z (x, y, 1)`` and box axis k (unit ``a_k``, centre ``c``, half size ``h_k``) the
-    local coordinate is ``a_k . (X - c) = z (a_k . r) - a_k . c``: affine in (x, y) times z. The first
-    table (12 rows by view and surface) holds ``a_k / h_k`` and ``-a_k . c / h_k``, whose value is +-1 on
-    the face the hit lies on; the second (14 rows by view, surface and face code ``2 k + (side > 0)``)
-    holds the texture coordinates' maps (in texels, offset included), the face normal, the mip level
-    offset ``-log2(f * texel)``, the texture index and the shade.
+    For a hit at ``X = z (x, y, 1)`` and box axis k (unit ``a_k``, centre ``c``) the local coordinate is
+    ``a_k . (X - c) = z (a_k . r) - a_k . c``: affine in (x, y) times z. The table (14 rows by view,
+    surface and face code ``2 k + (side > 0)``, i.e. by view and label) holds the texture coordinates'
+    maps (in texels, offset included), the face normal, the mip level offset ``-log2(f * texel)``, the
+    texture index and the shade.
     """
     n = geometry[0][2].shape[0]
     texel = scene.texel_size_table.double().numpy()
@@ -514,22 +532,14 @@ def _surface_tables(
     shade = scene.face_shade_table.double().numpy()
     s_axes, t_axes = np.array(_S_AXIS), np.array(_T_AXIS)
     level_offset = -np.log2(focal * texel)
-    faces, facets = [], []
-    for R_wc, t_wc, axes_c, centers_c, halves in geometry:
+    facets = []
+    for R_wc, t_wc, axes_c, centers_c, _ in geometry:
         axes = np.zeros((n + 2, 3, 3))  # component i, axis k
         along = np.zeros((n + 2, 3))  # a_k . c
-        half = np.ones((n + 2, 3))
         axes[1] = R_wc.T  # ground: local coordinates are world coordinates (world = R_wc X + t_wc)
         along[1] = -t_wc
-        axes[2:], half[2:] = axes_c, halves
+        axes[2:] = axes_c
         along[2:] = np.einsum("nik,ni->nk", axes_c, centers_c)
-        scaled = axes / half[:, None, :]  # rows 4k..4k+3: a_k / h_k, then -a_k . c / h_k
-        face = np.concatenate([scaled.transpose(0, 2, 1), (-along / half)[:, :, None]], axis=2).reshape(
-            n + 2, 12
-        )
-        face[1] = 0.0
-        face[1, 7] = 2.0  # the ground's face is always its top (y, positive code)
-        faces.append(face)
         per_axis = np.empty((n + 2, 3, 14))  # by face axis k, the same for both sides
         per_axis[:, :, 0:3] = axes[:, :, s_axes].transpose(0, 2, 1) / texel[:, None, None]
         per_axis[:, :, 3] = offset[:, 0, None] - along[:, s_axes] / texel[:, None]
@@ -541,31 +551,28 @@ def _surface_tables(
         facet[:, :, 12] = texture
         facet[:, :, 13] = shade
         facets.append(facet.reshape((n + 2) * 6, 14))
-    face_table = torch.from_numpy(
-        np.ascontiguousarray(np.concatenate(faces).T, dtype=np.float32)
-    )  # 12 x V (N + 2)
-    facet_table = torch.from_numpy(
+    return torch.from_numpy(
         np.ascontiguousarray(np.concatenate(facets).T, dtype=np.float32)
     )  # 14 x V (N + 2) 6
-    return face_table, facet_table
 
 
 def _shade(
     scene: Scene,
     rays: torch.Tensor,
     depth: torch.Tensor,
-    surface: torch.Tensor,
+    label: torch.Tensor,
     found: torch.Tensor,
     geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     camera_matrix: torch.Tensor,
 ) -> torch.Tensor:
-    """Texture and shading of the hits of every view: (V, 3, H, W)."""
+    """Texture and shading of the hits of every view, given their labels (6 surface + face): (V, 3, H, W)."""
     views, height, width = depth.shape
     n = geometry[0][2].shape[0]
     focal = float(camera_matrix[0, 0] + camera_matrix[1, 1]) / 2
-    face_table, facet_table = _surface_tables(scene, geometry, focal)
-    index = (surface.view(views, -1) + torch.arange(views).unsqueeze(-1) * (n + 2)).view(-1)
+    facet_table = _surface_tables(scene, geometry, focal)
     pixels = height * width
+    rows_per_view = torch.arange(0.0, views * (n + 2) * 6, (n + 2) * 6).unsqueeze(-1)  # V x 1
+    index = label.view(views, pixels).add(rows_per_view).view(-1).long()
     x, y, inverse_norm = rays.view(3, 1, pixels).unbind(0)  # 1 x P each, broadcast over the views
     z = depth.view(views, pixels)
 
@@ -576,17 +583,7 @@ def _shade(
             rows[k + 3], z, torch.addcmul(torch.addcmul(rows[k + 2], rows[k], x), rows[k + 1], y)
         )
 
-    rows = torch.index_select(face_table, 1, index).view(12, views, pixels)
-    # the face is the axis along which the point sits on the box boundary (normalized coordinate +-1)
-    q = [affine(rows, 4 * k) for k in range(3)]
-    c0, c1, c2 = q[0].abs(), q[1].abs(), q[2].abs()
-    is_x = (c0 >= c1) & (c0 >= c2)
-    is_y = ~is_x & (c1 >= c2)
-    fx, fy = is_x.float(), is_y.float()
-    fz = 1.0 - fx - fy
-    side = (q[0] * fx + q[1] * fy + q[2] * fz) > 0
-    code = (2.0 * fy + 4.0 * fz).long() + side
-    facets = torch.index_select(facet_table, 1, index * 6 + code.view(-1)).view(14, views, pixels)
+    facets = torch.index_select(facet_table, 1, index).view(14, views, pixels)
     u = affine(facets, 0)
     v = affine(facets, 4)
     # pixel footprint on the surface, in texels: depth / (f texel sqrt|cos|), between the isotropic

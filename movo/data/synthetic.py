@@ -592,7 +592,8 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 def _png_bytes(image: torch.Tensor) -> bytes:
     from PIL import Image
 
-    rgb = (image.permute(1, 2, 0).numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
+    # one rounding to the nearest level (adding 0.5 then truncating rounds twice in float32)
+    rgb = torch.round(image.permute(1, 2, 0) * 255.0).clamp(0, 255).to(torch.uint8).numpy()
     buffer = io.BytesIO()
     Image.fromarray(rgb, mode="RGB").save(buffer, format="PNG")
     return buffer.getvalue()
