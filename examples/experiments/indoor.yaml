@@ -49,6 +49,10 @@ configurations:
      input: motion_maps, input_kwargs: {eps: 0.1}}
   - {name: gated_motion_maps_scaled, label: "Gated, motion maps (7 ch), eps 0.1, unit RMS", network: gated,
      input: motion_maps, input_kwargs: {eps: 0.1, scale: [5, 35, 1.7, 8.6, 130, 22, 12]}}
+  # Control for the unit-RMS fix: the same constant per-channel scaling for flow (1 / RMS over the
+  # 90x160 'medium' training split of the indoor table, rounded).
+  - {name: gated_flow_scaled, label: "Gated, flow (2 ch), unit RMS", network: gated, input: flow,
+     input_kwargs: {scale: [0.18, 1.1]}}
   # Ablation: the same network with plain convolutions.
   - {name: plain_flow, label: "Plain, flow (2 ch)", network: plain, input: flow}
   - {name: plain_flow_disparity, label: "Plain, flow + disparity (3 ch)", network: plain, input: flow_disparity}

@@ -40,6 +40,13 @@ configurations:
   - {name: gated_flow_disparity, label: "Gated, flow + disparity (3 ch)", network: gated, input: flow_disparity}
   - {name: gated_motion_maps, label: "Gated, motion maps (7 ch)", network: gated, input: motion_maps}
   - {name: gated_motion_maps_4, label: "Gated, motion maps (4 ch)", network: gated, input: motion_maps_4}
+  # Fixes for the motion maps' input scale (docs/RESULTS.md): singular pixels (|x'|, |y'| < 0.1) set to
+  # 0, every channel brought to unit RMS by constant factors (1 / RMS over the 'preliminary' outdoor
+  # training split, rounded; examples/experiments/input_scales.py); and the same scaling for flow.
+  - {name: gated_motion_maps_scaled, label: "Gated, motion maps (7 ch), eps 0.1, unit RMS", network: gated,
+     input: motion_maps, input_kwargs: {eps: 0.1, scale: [2.1, 7.7, 0.9, 1.5, 93, 35, 48]}}
+  - {name: gated_flow_scaled, label: "Gated, flow (2 ch), unit RMS", network: gated, input: flow,
+     input_kwargs: {scale: [0.26, 0.97]}}
   # Ablation: the same network with plain convolutions.
   - {name: plain_flow, label: "Plain, flow (2 ch)", network: plain, input: flow}
   - {name: plain_flow_disparity, label: "Plain, flow + disparity (3 ch)", network: plain, input: flow_disparity}
