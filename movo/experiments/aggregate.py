@@ -111,10 +111,18 @@ def format_table(
     return "\n".join(lines)
 
 
-def plot_representative(table: TableSpec, out: str | os.PathLike, max_methods: int = 6) -> list[Path]:
+def plot_representative(
+    table: TableSpec,
+    out: str | os.PathLike,
+    max_methods: int = 6,
+    subfolder: str | None = None,
+    title: str | None = None,
+) -> list[Path]:
     """Top-view plots (x-z) of each test sequence: ground truth and the lowest-seed run of each method.
 
     Files: ``<out>/plots/<sequence>.png``, written atomically. Methods without trajectories are left out.
+    With ``subfolder`` (e.g. ``"real_kitti"``) the trajectories are read from ``<run>/<subfolder>/`` and
+    the plots go to ``<out>/<subfolder>/plots/``; ``title`` replaces the table's title.
     """
     import matplotlib
 
@@ -126,8 +134,13 @@ def plot_representative(table: TableSpec, out: str | os.PathLike, max_methods: i
     out = Path(out)
     chosen = {}
     for run in table.runs():
-        folder = run.folder(out) / "trajectories"
-        if run.configuration.name not in chosen and (run.folder(out) / "done.json").is_file():
+        base = run.folder(out) if subfolder is None else run.folder(out) / subfolder
+        folder = base / "trajectories"
+        if (
+            run.configuration.name not in chosen
+            and (run.folder(out) / "done.json").is_file()
+            and folder.is_dir()
+        ):
             chosen[run.configuration.name] = (run.configuration.label, folder)
     if not chosen:
         return []
@@ -148,9 +161,9 @@ def plot_representative(table: TableSpec, out: str | os.PathLike, max_methods: i
         axis.set_aspect("equal", adjustable="datalim")
         axis.grid(True, alpha=0.3)
         axis.legend(loc="best", fontsize=7)
-        axis.set_title(f"{table.title}: test sequence {sequence}")
+        axis.set_title(f"{title or table.title}: test sequence {sequence}", fontsize=9)
         figure.tight_layout()
-        target = out / "plots" / f"{sequence}.png"
+        target = (out if subfolder is None else out / subfolder) / "plots" / f"{sequence}.png"
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = target.with_name(f".{target.name}.tmp.png")
         figure.savefig(tmp, format="png")

@@ -292,8 +292,12 @@ def evaluate_run_real(
     return result
 
 
-def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str) -> str:
-    """``<out>/real_<dataset>/table.md``: mean ± std over seeds of the runs' real-data numbers."""
+def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plots: bool = True) -> str:
+    """``<out>/real_<dataset>/table.md``: mean ± std over seeds of the runs' real-data numbers.
+
+    With ``plots``, top views of the sequences (ground truth and seed 0 of the first six methods) go to
+    ``<out>/real_<dataset>/plots/``.
+    """
     from movo.experiments.aggregate import format_table
 
     out = Path(out)
@@ -334,6 +338,12 @@ def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str) -> 
         metrics.append("success_rate")
     markdown = "\n".join([heading, "", line, "", format_table(table, results, metrics), ""])
     write_text_atomic(out / f"real_{dataset}" / "table.md", markdown)
+    if plots:
+        from movo.experiments.aggregate import plot_representative
+
+        plot_representative(
+            table, out, subfolder=f"real_{dataset}", title=f"{table.title} models, real {dataset}"
+        )
     return markdown
 
 

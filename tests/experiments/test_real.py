@@ -87,6 +87,7 @@ def test_real_kitti_pairs_trajectories_and_table(kitti_out, data_root, capsys):
     markdown = (out / "real_kitti" / "table.md").read_text()
     assert "RPE_r (deg)" in markdown and "t_rel (%)" not in markdown  # 52 m: no 100 m segment
     assert markdown.count("| 1 |") == 2  # the two evaluated rows, one seed each
+    assert [p.name for p in (out / "real_kitti" / "plots").glob("*.png")] == [f"{sequence}.png"]
     capsys.readouterr()
     assert movo_main(args) == 0  # evaluated runs are skipped
     assert capsys.readouterr().out.count("evaluated already, skipped") == 2
