@@ -38,10 +38,16 @@ _FAR = 1e30  # "no hit" distance: finite, so that masks can be applied by arithm
 
 
 def _select(mask: torch.Tensor, value: torch.Tensor, other: float) -> torch.Tensor:
-    """``torch.where(mask, value, other)`` for a finite ``value``, by arithmetic: on CPU ``where`` and
-    ``masked_fill`` with a bool mask run several times slower than a multiply by the mask as floats."""
-    weight = mask.float()
-    return value * weight + other * (1.0 - weight)
+    """``torch.where(mask, value, other)`` for a finite ``value`` and a float 0 / 1 ``mask``, by
+    arithmetic: on CPU ``where`` and ``masked_fill`` with a bool mask run several times slower than a
+    multiply by the mask as floats."""
+    return value * mask + other * (1.0 - mask)
+
+
+def _mask(compare, tensor: torch.Tensor, other: torch.Tensor | float) -> torch.Tensor:
+    """``compare(tensor, other)`` (e.g. ``torch.gt``) as float 0 / 1: on CPU, making or reading a bool
+    tensor (a comparison, ``.float()``, ``torch.where``) costs several float passes over the data."""
+    return compare(tensor, other, out=torch.empty_like(tensor))
 
 
 class TextureBank:
@@ -364,9 +370,10 @@ def render_views(
             # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
             n_c = R_wc[1, :]
             t_hit = -float(t_wc[1]) / (x * float(n_c[0]) + y * float(n_c[1]) + float(n_c[2]))
-            hit = (t_hit > _NEAR) & (t_hit < scene.max_depth)
-            best[view] = torch.where(hit, t_hit, _FAR)  # hit is false where t_hit is NaN
-            label[view] = hit * (6.0 * 1 + 3)
+            t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
+            hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, scene.max_depth))
+            best[view] = _select(hit, t_hit, _FAR)
+            label[view] = hit.mul_(6.0 * 1 + 3)
         for i in np.flatnonzero(scene.inside).tolist():
             # a room seen from inside covers the whole image: every ray leaves it through its far side
             # (the exit face: the slab with the nearest exit, the lower axis on ties; a ray leaves slab k
@@ -390,7 +397,7 @@ def render_views(
     if any(len(p[0]) for p in pairs):
         best, label = _cast_boxes(rays, best, label, pairs, scene)
     surface = torch.div(label, 6.0, rounding_mode="floor")  # exact: label is an integer below 2**24
-    found = surface > 0
+    found = _mask(torch.gt, surface, 0.0)
     depth = best * found
     surface = surface.long()
     images = _shade(scene, rays, depth, label, found, geometry, camera_matrix)
@@ -473,33 +480,36 @@ def _cast_boxes(
     view_tile = tile_index % tiles_per_view
     xs = torch.index_select(ray_tiles[0], 0, view_tile)  # Q x 256
     ys = torch.index_select(ray_tiles[1], 0, view_tile)
+    # masks are float 0 / 1 from in-place comparisons (see _mask): NaN compares false, as in a bool test
     t_near = t_far = code = None
     for k in range(3):
         inverse = torch.addcmul(p[3 * k + 2], xs, p[3 * k]).addcmul_(ys, p[3 * k + 1]).reciprocal_()
         t1 = inverse * p[9 + k]
         t2 = inverse.mul_(p[12 + k])
         low, high = torch.minimum(t1, t2), torch.maximum(t1, t2)
-        code_k = (t1 > t2).float()  # entering through the positive side (the ray runs along -a_k)
+        code_k = t1.gt_(t2)  # 1: entering through the positive side (the ray runs along -a_k)
         if t_near is None:
             t_near, t_far, code = low, high, code_k
         else:
-            enters = (low > t_near).float()
+            entry = torch.maximum(t_near, low)
+            enters = low.gt_(t_near)  # slab k is entered last (the lower axis wins ties)
             code.addcmul_(enters, code_k.add_(2 * k).sub_(code))  # arithmetic select (see _select)
-            torch.maximum(t_near, low, out=t_near)
+            t_near = entry
             torch.minimum(t_far, high, out=t_far)
     t_near = t_near.nan_to_num_(_FAR, _FAR, -_FAR)  # NaN: a ray in a slab's plane; infinite: parallel
-    t_far = t_far.nan_to_num_(-_FAR, _FAR, -_FAR)
-    t_hit = _select((t_near < t_far) & (t_near > _NEAR) & (t_near < scene.max_depth), t_near, _FAR)
+    # a hit: NEAR < t_near < min(t_far, max_depth); a NaN t_far (a ray in a slab's plane) is no hit
+    hit = t_far.clamp_(max=scene.max_depth).gt_(t_near).mul_(_mask(torch.gt, t_near, _NEAR))
+    t_hit = t_near.mul_(hit).add_(hit.neg_().add_(1.0), alpha=_FAR)  # _select without its bool mask
     scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
     best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
     # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
-    winner = t_hit == torch.index_select(best_tiles, 0, tile_index)
+    winner = torch.index_select(best_tiles, 0, tile_index).eq_(t_hit)
     # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
     # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
     ids_float = torch.from_numpy(np.concatenate(ids).astype(np.float32)).unsqueeze(-1)
-    candidates = winner.float().mul_(code.add_(ids_float))
+    candidates = winner.mul_(code.add_(ids_float))
     label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
-    label_tiles = label_tiles * (best_tiles < _FAR)
+    label_tiles = label_tiles.mul_(_mask(torch.lt, best_tiles, _FAR))
 
     def from_tiles(tiles_: torch.Tensor) -> torch.Tensor:
         image = tiles_.view(views, rows_t, cols_t, _TILE, _TILE).transpose(2, 3)
@@ -565,7 +575,8 @@ def _shade(
     geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     camera_matrix: torch.Tensor,
 ) -> torch.Tensor:
-    """Texture and shading of the hits of every view, given their labels (6 surface + face): (V, 3, H, W)."""
+    """Texture and shading of the hits of every view, given their labels (6 surface + face) and where
+    there is a hit (``found``, float 0 / 1): (V, 3, H, W)."""
     views, height, width = depth.shape
     n = geometry[0][2].shape[0]
     focal = float(camera_matrix[0, 0] + camera_matrix[1, 1]) / 2
@@ -606,5 +617,6 @@ def _shade(
         blend = up.clamp(0.0, 1.0).unsqueeze(1)  # V x 1 x H x W
         horizon = torch.tensor([0.78, 0.84, 0.9]).view(1, 3, 1, 1)
         zenith = torch.tensor([0.35, 0.5, 0.75]).view(1, 3, 1, 1)
-        images = torch.where(found.unsqueeze(1), images, torch.lerp(horizon, zenith, blend))
+        weight = found.unsqueeze(1)  # float 0 / 1: an arithmetic select (see _select)
+        images = torch.addcmul(images * weight, torch.lerp(horizon, zenith, blend), 1.0 - weight)
     return images.clamp(0.0, 1.0).contiguous()

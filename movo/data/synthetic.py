@@ -493,6 +493,7 @@ def pair_flow(
         rays = ray_grid(height, width, K)
     if float(camera_matrix[0, 1]) != 0.0 or rays.shape[-2:] != (height, width):
         flows, valids = rigid_flow(depth.float().expand(m, 1, height, width), T, K.expand(m, 3, 3))
+        valids = valids.float()
         # depth of every point in camera t+1: the z row of R^T (P - t)
         R, t = T_rel[:, :3, :3].double(), T_rel[:, :3, 3].double()
         r = R[:, :, 2]  # third row of R^T
@@ -509,14 +510,19 @@ def pair_flow(
             flow = torch.where(on_box, flows[k], flow)
             valid = torch.where(on_box, valids[k], valid)
             z_target = torch.where(on_box, z_next[k], z_target)
+    # masks as float 0 / 1 until the end (see _mask); NaN compares false, as in a bool test
     u = torch.arange(width, dtype=torch.float32) + flow[0]
     v = torch.arange(height, dtype=torch.float32)[:, None] + flow[1]
-    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-    inverse_next = (depth_next > 0) / depth_next.clamp(min=1e-12)
-    grid = torch.stack([u / (width - 1) * 2 - 1, v / (height - 1) * 2 - 1], dim=-1)  # H x W x 2
+    inside = u.clamp(0, width - 1).eq_(u).mul_(v.clamp(0, height - 1).eq_(v))
+    inverse_next = _mask(torch.gt, depth_next, 0.0).div_(depth_next.clamp(min=1e-12))
+    grid = torch.empty(height, width, 2)
+    torch.div(u, width - 1, out=grid[..., 0]).mul_(2).sub_(1)
+    torch.div(v, height - 1, out=grid[..., 1]).mul_(2).sub_(1)
     sampled = F.grid_sample(inverse_next[None], grid[None], mode="bilinear", align_corners=True)[0]
-    visible = (sampled > 0) & ((z_target * sampled - 1).abs() < occlusion_tolerance)
-    valid = valid & inside.unsqueeze(0) & visible
+    visible = _mask(torch.gt, sampled, 0.0).mul_(
+        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), occlusion_tolerance)
+    )
+    valid = (valid * inside).mul_(visible) > 0
     return flow.float(), valid
 
 
@@ -527,8 +533,8 @@ def _rigid_flow_on_rays(
     skew-free K, by per-pixel arithmetic (the batched 3x3 product and bool ``where`` of the general
     function cost more than the arithmetic on CPU); also the depth of every point in camera t+1.
 
-    Returns flows (M, 2, H, W), valids (M, 1, H, W) and z_next (M, 1, H, W); equal to ``rigid_flow`` up to
-    float rounding.
+    Returns flows (M, 2, H, W), valids (M, 1, H, W, as float 0 / 1) and z_next (M, 1, H, W); equal to
+    ``rigid_flow`` up to float rounding.
     """
     m = T_rel.shape[0]
     R, t = T_rel[:, :3, :3].double(), T_rel[:, :3, 3].double()
@@ -536,8 +542,8 @@ def _rigid_flow_on_rays(
     coef = R.transpose(1, 2).float()  # M x 3 (i) x 3 (j): (R^T)_ij
     offset = (R.transpose(1, 2) @ t[..., None])[..., 0].float()  # M x 3
     x, y = rays[0], rays[1]
-    valid_t = (depth > 0) & (depth < math.inf)  # 1 x H x W
-    d = torch.where(valid_t, depth, 0.0)
+    valid_t = _mask(torch.gt, depth, 0.0).mul_(_mask(torch.lt, depth, math.inf))  # 1 x H x W
+    d = depth.nan_to_num(0.0, 0.0, 0.0).mul_(valid_t)
     moved = [
         torch.addcmul(coef[:, i, 2, None, None], coef[:, i, 0, None, None], x)
         .addcmul_(coef[:, i, 1, None, None], y)
@@ -548,8 +554,7 @@ def _rigid_flow_on_rays(
     z = moved[2]
     # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
     finite = torch.isfinite(coef).flatten(1).all(1) & torch.isfinite(offset).all(1)  # M
-    valid = valid_t & (z > 1e-6) & finite.view(m, 1, 1)  # M x H x W
-    weight = valid.float()
+    weight = _mask(torch.gt, z, 1e-6).mul_(valid_t).mul_(finite.float().view(m, 1, 1))  # M x H x W: valid
     inverse = (z * weight + (1.0 - weight)).reciprocal_()
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     u = torch.arange(rays.shape[-1], dtype=torch.float32)
@@ -557,7 +562,13 @@ def _rigid_flow_on_rays(
     flow_u = (moved[0] * inverse).mul_(fx).add_(cx).sub_(u).mul_(weight)
     flow_v = (moved[1] * inverse).mul_(fy).add_(cy).sub_(v).mul_(weight)
     flows = torch.stack([flow_u, flow_v], dim=1)
-    return flows, valid.unsqueeze(1), z.view(m, 1, *z.shape[-2:])
+    return flows, weight.unsqueeze(1), z.view(m, 1, *z.shape[-2:])
+
+
+def _mask(compare, tensor: torch.Tensor, other: float) -> torch.Tensor:
+    """``compare(tensor, other)`` (e.g. ``torch.gt``) as float 0 / 1: on CPU, making or reading a bool
+    tensor (a comparison, ``.float()``, ``torch.where``) costs several float passes over the data."""
+    return compare(tensor, other, out=torch.empty_like(tensor))
 
 
 @contextmanager
