@@ -53,6 +53,10 @@ class _Sequence:
     scene: Scene
     T_scene_c: np.ndarray  # (N, 4, 4) poses in the scene's world frame (used for rendering)
     T_w_c: np.ndarray  # (N, 4, 4) the same poses with the first one at the identity (what users see)
+    T_rel: (
+        np.ndarray
+    )  # (N - stride, 4, 4) pose of camera t + stride in camera t, for the pairs of the dataset
+    pose: torch.Tensor  # (N - stride, 6) float32 pose_to_vector of T_rel (one batched call per sequence)
 
 
 class SyntheticDataset(Dataset):
@@ -244,7 +248,9 @@ class SyntheticDataset(Dataset):
             T_scene_c = outdoor_trajectory(rng, centerline, n, self.fps, max_speed=self.max_speed)
         T_w_c = np.linalg.inv(T_scene_c[0]) @ T_scene_c
         T_w_c[:, 3] = (0.0, 0.0, 0.0, 1.0)
-        built = _Sequence(scene=scene, T_scene_c=T_scene_c, T_w_c=T_w_c)
+        T_rel = np.stack([np.linalg.inv(T_w_c[t]) @ T_w_c[t + self.stride] for t in range(n - self.stride)])
+        pose = pose_to_vector(torch.from_numpy(T_rel)).float()
+        built = _Sequence(scene=scene, T_scene_c=T_scene_c, T_w_c=T_w_c, T_rel=T_rel, pose=pose)
         self._built[sequence] = built
         return built
 
@@ -356,7 +362,12 @@ class SyntheticDataset(Dataset):
     def _exact_sample(self, sequence: str, frame: int, frame_next: int) -> dict[str, Any]:
         built = self._sequence(sequence)
         first, second = self._render(sequence, [frame, frame_next])
-        T_rel64 = torch.from_numpy(np.linalg.inv(built.T_w_c[frame]) @ built.T_w_c[frame_next])
+        if frame_next - frame == self.stride:  # a pair of the dataset's stride: its pose is precomputed
+            T_rel64 = torch.from_numpy(built.T_rel[frame])
+            pose = built.pose[frame].clone()
+        else:
+            T_rel64 = torch.from_numpy(np.linalg.inv(built.T_w_c[frame]) @ built.T_w_c[frame_next])
+            pose = pose_to_vector(T_rel64).float()
         K = self._camera_matrix
         transfers = [T_rel64]
         moving_ids: list[int] = []
@@ -399,7 +410,7 @@ class SyntheticDataset(Dataset):
             "valid": valid,
             "camera_matrix": K.clone(),
             "T_rel": T_rel64.float(),
-            "pose": pose_to_vector(T_rel64).float(),
+            "pose": pose,
             "sequence": sequence,
             "frame": int(frame),
         }

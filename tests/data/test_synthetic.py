@@ -131,6 +131,10 @@ def test_convention_pose_is_relative_pose_of_trajectory(dataset):
     T_rel = np.linalg.inv(poses[7]) @ poses[8]
     np.testing.assert_allclose(sample["T_rel"].double().numpy(), T_rel, atol=1e-6)
     torch.testing.assert_close(sample["pose"], pose_to_vector(torch.from_numpy(T_rel)).float())
+    other = dataset.make_sample(sequence, 7, 10)  # not a pair of the dataset's stride
+    T_rel = np.linalg.inv(poses[7]) @ poses[10]
+    np.testing.assert_allclose(other["T_rel"].double().numpy(), T_rel, atol=1e-6)
+    torch.testing.assert_close(other["pose"], pose_to_vector(torch.from_numpy(T_rel)).float())
 
 
 # -- the renderer against values worked out by hand -------------------------------------------------------
