@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -53,3 +54,33 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
     return atomic_write(path, lambda handle: handle.write(text), mode="w")
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """A temporary file name next to ``path``, renamed to ``path`` when the ``with`` block succeeds.
+
+    For writers that take a file name rather than a file object (``torch.save``, ``savefig``,
+    ``torch.onnx.export``). The name keeps ``path``'s suffix (or ``suffix``), so writers that pick a
+    format from it still do; the temporary file is removed when the block raises.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> p = pathlib.Path(tempfile.mkdtemp()) / "b.txt"
+        >>> with atomic_path(p) as tmp:
+        ...     _ = tmp.write_text("ok")
+        >>> p.read_text(), sorted(x.name for x in p.parent.iterdir())
+        ('ok', ['b.txt'])
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent
+    )
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

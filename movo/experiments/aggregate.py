@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from movo._atomic import write_text_atomic
+from movo._atomic import atomic_path, write_text_atomic
 from movo.experiments.data import write_json_atomic
 from movo.experiments.spec import METRIC_LABELS, TableSpec
 
@@ -164,10 +164,8 @@ def plot_representative(
         axis.set_title(f"{title or table.title}: test sequence {sequence}", fontsize=9)
         figure.tight_layout()
         target = (out if subfolder is None else out / subfolder) / "plots" / f"{sequence}.png"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.name}.tmp.png")
-        figure.savefig(tmp, format="png")
-        os.replace(tmp, target)
+        with atomic_path(target, suffix=".png") as tmp:
+            figure.savefig(tmp, format="png")
         plt.close(figure)
         paths.append(target)
     return paths

@@ -132,8 +132,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     markdown = write_table(table, out, plots=not args.no_plots)
     print(markdown)
     if args.output:
-        target = Path(args.output)
-        tmp = target.with_name(f".{target.name}.tmp")
-        tmp.write_text(markdown)
-        tmp.replace(target)
+        from movo._atomic import write_text_atomic
+
+        write_text_atomic(args.output, markdown)
     return 0

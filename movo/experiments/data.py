@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import Dataset
+
+from movo._atomic import atomic_path, write_text_atomic
 
 __all__ = ["PACK_FORMAT", "PackedDataset", "prepare_benchmark", "realistic_valid"]
 
@@ -91,21 +92,13 @@ def _settings(benchmark: Mapping[str, Any], estimator: Any) -> dict[str, Any]:
 
 
 def _write_atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".tmp") as tmp:
         write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_json_atomic(path: str | os.PathLike, value: Any) -> None:
     """Write ``value`` as indented JSON under a temporary name in the same folder, then rename it."""
-    text = json.dumps(value, indent=2, sort_keys=True, allow_nan=True)
-    _write_atomic(Path(path), lambda tmp: Path(tmp).write_text(text + "\n"))
+    write_text_atomic(path, json.dumps(value, indent=2, sort_keys=True, allow_nan=True) + "\n")
 
 
 def prepare_benchmark(

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from movo._atomic import write_text_atomic
+from movo._atomic import atomic_path, write_text_atomic
 from movo.experiments.data import realistic_valid, write_json_atomic
 from movo.experiments.spec import RunSpec, TableSpec
 
@@ -167,11 +167,8 @@ def prepare_real(
             "trajectory": torch.from_numpy(np.asarray(reader.trajectory(sequence), dtype=np.float64)),
             "epe": epe,
         }
-        path = folder / "test" / f"{sequence}.pt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        torch.save(packed, tmp)
-        os.replace(tmp, path)
+        with atomic_path(folder / "test" / f"{sequence}.pt", suffix=".tmp") as tmp:
+            torch.save(packed, tmp)
         summary[sequence] = {
             "pairs": len(samples),
             "native_size": list(native),

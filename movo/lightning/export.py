@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -19,6 +17,8 @@ from typing import Any
 
 import torch
 from torch import nn
+
+from movo._atomic import atomic_path, write_text_atomic
 
 __all__ = ["ExportedPoseModel", "example_inputs", "export_onnx", "export_torchscript", "main"]
 
@@ -100,13 +100,6 @@ def _traceable(names: Sequence[str], inputs: tuple[torch.Tensor, ...]) -> tuple[
     )
 
 
-def _atomic_target(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
 def export_onnx(
     model: ExportedPoseModel,
     path: str | Path,
@@ -125,9 +118,8 @@ def export_onnx(
         The path written.
     """
     path = Path(path)
-    tmp = _atomic_target(path)
     axes = {name: {0: "batch"} for name in (*model.input_names, "pose")}
-    try:
+    with atomic_path(path, suffix=".tmp") as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             torch.onnx.export(
@@ -140,24 +132,16 @@ def export_onnx(
                 opset_version=opset,
                 dynamo=False,
             )
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
 def export_torchscript(model: ExportedPoseModel, path: str | Path, inputs: tuple[torch.Tensor, ...]) -> Path:
     """Trace ``model`` to TorchScript and save it (written atomically)."""
     path = Path(path)
-    tmp = _atomic_target(path)
-    try:
-        with warnings.catch_warnings(), torch.no_grad():
-            warnings.simplefilter("ignore")
-            traced = torch.jit.trace(model.eval(), _traceable(model.input_names, inputs), check_trace=False)
-            torch.jit.save(traced, str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path, suffix=".tmp") as tmp, warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(model.eval(), _traceable(model.input_names, inputs), check_trace=False)
+        torch.jit.save(traced, str(tmp))
     return path
 
 
@@ -245,9 +229,7 @@ def export_task(
                 actual = torch.jit.load(str(path))(*fresh)
             report["max_abs_error"]["torchscript"] = float((actual - expected).abs().max())
     meta = output_dir / "model.json"
-    tmp = _atomic_target(meta)
-    tmp.write_text(json.dumps(report, indent=2))
-    os.replace(tmp, meta)
+    write_text_atomic(meta, json.dumps(report, indent=2))
     failed = {k: v for k, v in report["max_abs_error"].items() if not v <= tolerance}
     if failed:
         raise ValueError(f"parity check failed (tolerance {tolerance:g}): max abs error {failed}")
