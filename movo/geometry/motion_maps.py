@@ -403,7 +403,11 @@ class MotionMapLayer(nn.Module):
     def _cached_grid(
         self, flow: torch.Tensor, depth: torch.Tensor, camera_matrix: torch.Tensor
     ) -> torch.Tensor | None:
-        if torch.compiler.is_compiling() or getattr(camera_matrix, "requires_grad", False):
+        if (
+            torch.compiler.is_compiling()
+            or torch.jit.is_tracing()  # ONNX / TorchScript: a cached grid would become a constant
+            or getattr(camera_matrix, "requires_grad", False)
+        ):
             return None
         for x, ndim in ((flow, 4), (depth, 4), (camera_matrix, 3)):
             if not (isinstance(x, torch.Tensor) and x.is_floating_point() and x.ndim == ndim):

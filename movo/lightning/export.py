@@ -87,19 +87,6 @@ def example_inputs(
     return tuple(made[name]() for name in names)
 
 
-def _traceable(names: Sequence[str], inputs: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
-    """The inputs with ``camera_matrix`` requiring grad.
-
-    ``motion_maps`` runs a custom ``autograd.Function`` (a memory-saving backward) unless the intrinsics
-    require grad; tracers (ONNX, TorchScript) cannot record such a function, but they do record the plain
-    expressions it computes, which this selects.
-    """
-    return tuple(
-        t.detach().clone().requires_grad_(True) if name == "camera_matrix" else t
-        for name, t in zip(names, inputs, strict=True)
-    )
-
-
 def export_onnx(
     model: ExportedPoseModel,
     path: str | Path,
@@ -124,7 +111,7 @@ def export_onnx(
             warnings.simplefilter("ignore")
             torch.onnx.export(
                 model.eval(),
-                _traceable(model.input_names, inputs),
+                tuple(inputs),
                 str(tmp),
                 input_names=list(model.input_names),
                 output_names=["pose"],
@@ -140,7 +127,7 @@ def export_torchscript(model: ExportedPoseModel, path: str | Path, inputs: tuple
     path = Path(path)
     with atomic_path(path, suffix=".tmp") as tmp, warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
-        traced = torch.jit.trace(model.eval(), _traceable(model.input_names, inputs), check_trace=False)
+        traced = torch.jit.trace(model.eval(), tuple(inputs), check_trace=False)
         torch.jit.save(traced, str(tmp))
     return path
 
