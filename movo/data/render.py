@@ -527,13 +527,14 @@ def _surface_tables(
     geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
     focal: float,
 ) -> torch.Tensor:
-    """Per-view affine maps of the ray (x, y, 1) that the shading evaluates per pixel.
+    """Per-view affine maps of the ray (x, y, 1) and per-face constants that the shading evaluates per pixel.
 
     For a hit at ``X = z (x, y, 1)`` and box axis k (unit ``a_k``, centre ``c``) the local coordinate is
-    ``a_k . (X - c) = z (a_k . r) - a_k . c``: affine in (x, y) times z. The table (14 rows by view,
+    ``a_k . (X - c) = z (a_k . r) - a_k . c``: affine in (x, y) times z. The table (12 rows by view,
     surface and face code ``2 k + (side > 0)``, i.e. by view and label) holds the texture coordinates'
-    maps (in texels, offset included), the face normal, the mip level offset ``-log2(f * texel)``, the
-    texture index and the shade.
+    maps (in texels, offset included), ``log2 |a_k . X|`` of the face's plane (the same for every point
+    of the face: ``a_k . c +- h_k``), the mip level offset ``-log2(f * texel)``, the texture index and the
+    shade.
     """
     n = geometry[0][2].shape[0]
     texel = scene.texel_size_table.double().numpy()
@@ -543,27 +544,29 @@ def _surface_tables(
     s_axes, t_axes = np.array(_S_AXIS), np.array(_T_AXIS)
     level_offset = -np.log2(focal * texel)
     facets = []
-    for R_wc, t_wc, axes_c, centers_c, _ in geometry:
+    for R_wc, t_wc, axes_c, centers_c, halves in geometry:
         axes = np.zeros((n + 2, 3, 3))  # component i, axis k
         along = np.zeros((n + 2, 3))  # a_k . c
+        half = np.zeros((n + 2, 3))  # the ground's plane is its local y = 0
         axes[1] = R_wc.T  # ground: local coordinates are world coordinates (world = R_wc X + t_wc)
         along[1] = -t_wc
-        axes[2:] = axes_c
+        axes[2:], half[2:] = axes_c, halves
         along[2:] = np.einsum("nik,ni->nk", axes_c, centers_c)
-        per_axis = np.empty((n + 2, 3, 14))  # by face axis k, the same for both sides
+        per_axis = np.empty((n + 2, 3, 12))  # by face axis k, the same for both sides
         per_axis[:, :, 0:3] = axes[:, :, s_axes].transpose(0, 2, 1) / texel[:, None, None]
         per_axis[:, :, 3] = offset[:, 0, None] - along[:, s_axes] / texel[:, None]
         per_axis[:, :, 4:7] = axes[:, :, t_axes].transpose(0, 2, 1) / texel[:, None, None]
         per_axis[:, :, 7] = offset[:, 1, None] - along[:, t_axes] / texel[:, None]
-        per_axis[:, :, 8:11] = axes.transpose(0, 2, 1)
-        per_axis[:, :, 11] = level_offset[:, None]
+        per_axis[:, :, 9] = level_offset[:, None]
         facet = np.repeat(per_axis, 2, axis=1)  # face code 2 k + side
-        facet[:, :, 12] = texture
-        facet[:, :, 13] = shade
-        facets.append(facet.reshape((n + 2) * 6, 14))
+        plane = np.stack([along - half, along + half], axis=-1).reshape(n + 2, 6)  # a_k . X on the face
+        facet[:, :, 8] = np.log2(np.maximum(np.abs(plane), 1e-30))
+        facet[:, :, 10] = texture
+        facet[:, :, 11] = shade
+        facets.append(facet.reshape((n + 2) * 6, 12))
     return torch.from_numpy(
         np.ascontiguousarray(np.concatenate(facets).T, dtype=np.float32)
-    )  # 14 x V (N + 2) 6
+    )  # 12 x V (N + 2) 6
 
 
 def _shade(
@@ -594,29 +597,35 @@ def _shade(
             rows[k + 3], z, torch.addcmul(torch.addcmul(rows[k + 2], rows[k], x), rows[k + 1], y)
         )
 
-    facets = torch.index_select(facet_table, 1, index).view(14, views, pixels)
+    facets = torch.index_select(facet_table, 1, index).view(12, views, pixels)
     u = affine(facets, 0)
     v = affine(facets, 4)
     # pixel footprint on the surface, in texels: depth / (f texel sqrt|cos|), between the isotropic
-    # footprint (which blurs grazing surfaces) and the long axis of the anisotropic one
-    cos = torch.addcmul(torch.addcmul(facets[10], facets[8], x), facets[9], y).abs_().mul_(inverse_norm)
-    level = torch.log2(z.clamp(min=1e-6)).add_(facets[11]).sub_(torch.log2(cos.clamp_(min=0.05)), alpha=0.5)
-    colour = scene.textures.sample(facets[12].reshape(-1), u.reshape(-1), v.reshape(-1), level.reshape(-1))
-    images = (colour.view(3, views, pixels) * facets[13]).view(3, views, height, width).transpose(0, 1)
-    if not bool(found.all()):
-        # sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
-        up_axis = torch.tensor(np.stack([g[0][1, :] for g in geometry]), dtype=torch.float32)  # V x 3
-        up = (
-            -(
-                rays[0] * up_axis[:, 0, None, None]
-                + rays[1] * up_axis[:, 1, None, None]
-                + up_axis[:, 2, None, None]
-            )
-            * rays[2]
+    # footprint (which blurs grazing surfaces) and the long axis of the anisotropic one; on a face's plane
+    # a_k . X is a constant, so |cos| = |a_k . r| / |r| = |a_k . X| / (z |r|), evaluated as logarithms
+    log_z = torch.log2(z.clamp(min=1e-6))
+    log_cos = torch.add(facets[8], torch.log2(inverse_norm)).sub_(log_z).clamp_(min=math.log2(0.05))
+    level = log_z.add_(facets[9]).sub_(log_cos, alpha=0.5)
+    colour = scene.textures.sample(facets[10].reshape(-1), u.reshape(-1), v.reshape(-1), level.reshape(-1))
+    images = torch.empty(views, 3, height, width)
+    if bool(found.all()):
+        colour = colour.view(3, views, pixels).mul_(facets[11])
+        return torch.clamp(colour.view(3, views, height, width).transpose(0, 1), 0.0, 1.0, out=images)
+    # the sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
+    weight = found.view(views, pixels)  # float 0 / 1: an arithmetic select (see _select)
+    colour = colour.view(3, views, pixels).mul_(facets[11] * weight)
+    up_axis = torch.tensor(np.stack([g[0][1, :] for g in geometry]), dtype=torch.float32)  # V x 3
+    up = (
+        -(
+            rays[0] * up_axis[:, 0, None, None]
+            + rays[1] * up_axis[:, 1, None, None]
+            + up_axis[:, 2, None, None]
         )
-        blend = up.clamp(0.0, 1.0).unsqueeze(1)  # V x 1 x H x W
-        horizon = torch.tensor([0.78, 0.84, 0.9]).view(1, 3, 1, 1)
-        zenith = torch.tensor([0.35, 0.5, 0.75]).view(1, 3, 1, 1)
-        weight = found.unsqueeze(1)  # float 0 / 1: an arithmetic select (see _select)
-        images = torch.addcmul(images * weight, torch.lerp(horizon, zenith, blend), 1.0 - weight)
-    return images.clamp(0.0, 1.0).contiguous()
+        * rays[2]
+    )
+    blend = up.clamp(0.0, 1.0).unsqueeze(1)  # V x 1 x H x W
+    horizon = torch.tensor([0.78, 0.84, 0.9]).view(1, 3, 1, 1)
+    zenith = torch.tensor([0.35, 0.5, 0.75]).view(1, 3, 1, 1)
+    colour = colour.view(3, views, height, width).transpose(0, 1)
+    torch.addcmul(colour, torch.lerp(horizon, zenith, blend), 1.0 - found.unsqueeze(1), out=images)
+    return images.clamp_(0.0, 1.0)
