@@ -8,6 +8,7 @@ module is imported only when it is used, so ``movo eval`` starts without importi
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -70,5 +71,12 @@ def console_main() -> int:
     notebooks); a console script must return an exit status instead, or ``sys.exit`` prints the object
     and exits with 1.
     """
-    result = main()
+    try:
+        result = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # ``movo ... | head``: the reader left; exit quietly like other command-line tools do.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     return result if isinstance(result, int) and not isinstance(result, bool) else 0

@@ -48,3 +48,14 @@ def test_console_script_exit_status_is_an_integer(monkeypatch):
     monkeypatch.setitem(cli.SUBCOMMANDS, "demo", ("builtins", "len", "returns an int"))
     monkeypatch.setattr(cli.sys, "argv", ["movo", "demo", "x"])
     assert cli.console_main() == 1  # len(["x"]): an int result is the exit status
+
+
+def test_closed_output_pipe_exits_quietly():
+    """``movo ... | head``: the reader leaves early; no traceback, a non-zero status."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "movo", "--version"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    process.stdout.close()  # before the child writes
+    stderr = process.stderr.read().decode()
+    assert process.wait(timeout=60) == 1
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr
