@@ -327,61 +327,62 @@ def render_views(
     x, y = rays[0], rays[1]
     signs = np.array([[(a >> b & 1) * 2 - 1 for b in range(3)] for a in range(8)], dtype=np.float64)  # 8 x 3
 
+    # the boxes of all views at once: V x N arrays (a Python loop over views costs more in per-call overhead)
+    R_wc, t_wc = T_w_c[:, :3, :3], T_w_c[:, :3, 3]
+    states = [scene.box_states(time) for time in times]  # world frame
+    centers = np.stack([state[0] for state in states])  # V x N x 3
+    yaws = np.stack([state[1] for state in states])  # V x N
+    halves = states[0][2]  # N x 3, the same at every time
+    n = halves.shape[0]
+    cos, sin = np.cos(yaws), np.sin(yaws)
+    # box axes (columns of Ry(yaw)) in the world frame, then in the camera frame
+    axes_w = np.zeros((views, n, 3, 3))  # V x N x 3 (component) x 3 (axis)
+    axes_w[..., 0, 0], axes_w[..., 2, 0] = cos, -sin
+    axes_w[..., 1, 1] = 1.0
+    axes_w[..., 0, 2], axes_w[..., 2, 2] = sin, cos
+    axes_c = R_wc.transpose(0, 2, 1)[:, None] @ axes_w  # V x N x 3 x 3: the box axes in the camera frame
+    centers_c = (centers - t_wc[:, None]) @ R_wc  # V x N x 3, R_wc^T (c - t)
+    # only boxes whose bounding sphere reaches within max_depth can be drawn
+    near_view, near_box = np.nonzero(
+        (np.linalg.norm(centers_c, axis=-1) - np.linalg.norm(halves, axis=-1) < scene.max_depth)
+        & ~scene.inside
+    )
+    corners_c = (
+        centers_c[near_view, near_box, None, :]
+        + (axes_c[near_view, near_box, None] @ (signs * halves[near_box, None])[..., None])[..., 0]
+    )  # boxes near some view x 8 x 3
+    rects = np.zeros((views, n, 4), dtype=np.int64)
+    rects[near_view, near_box] = _screen_rectangles(corners_c, K, height, width)
+    culled = np.zeros((views, n), dtype=bool)
+    culled[near_view, near_box] = corners_c[..., 2].min(axis=1) > scene.max_depth
+    shown = (rects[..., 1] > rects[..., 0]) & (rects[..., 3] > rects[..., 2]) & ~culled
+    geometry = [(R_wc[v], t_wc[v], axes_c[v], centers_c[v], halves) for v in range(views)]
+    pairs = [(np.flatnonzero(shown[v]), rects[v], axes_c[v], centers_c[v], halves) for v in range(views)]
+    # best: the nearest hit's distance along the ray (z-depth, the ray's z being 1); label: what each
+    # pixel sees, as a float (exact integers): 6 surface + face code, the face code being 2 k + (local
+    # coordinate k > 0) for the face normal to local axis k (the ground is the top of its y axis, code 3);
+    # the face comes from the ray caster, which knows through which slab a ray enters
     best = torch.full((views, height, width), _FAR)
-    # what each pixel sees, as a float (exact integers): 6 surface + face code, the face code being
-    # 2 k + (local coordinate k > 0) for the face normal to local axis k (the ground is the top of its
-    # y axis, code 3); the face comes from the ray caster, which knows through which slab a ray enters
     label = torch.zeros((views, height, width))
-    geometry = []
-    pairs = []
+    if scene.ground:
+        # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
+        n_c = torch.from_numpy(R_wc[:, 1, :].astype(np.float32)).view(views, 3, 1, 1)
+        t_hit = (x * n_c[:, 0] + y * n_c[:, 1] + n_c[:, 2]).reciprocal_()
+        t_hit = t_hit.mul_(torch.from_numpy(-t_wc[:, 1].astype(np.float32)).view(views, 1, 1))
+        t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
+        hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, scene.max_depth))
+        best = _select(hit, t_hit, _FAR)
+        label = hit.mul_(6.0 * 1 + 3)
     for view in range(views):
-        R_wc, t_wc = T_w_c[view, :3, :3], T_w_c[view, :3, 3]
-        centers, yaws, halves = scene.box_states(times[view])  # world frame
-        n = centers.shape[0]
-        cos, sin = np.cos(yaws), np.sin(yaws)
-        zeros, ones = np.zeros(n), np.ones(n)
-        # box axes (columns of Ry(yaw)) in the world frame, then in the camera frame
-        axes_w = np.stack(
-            [
-                np.stack([cos, zeros, -sin], -1),
-                np.stack([zeros, ones, zeros], -1),
-                np.stack([sin, zeros, cos], -1),
-            ],
-            axis=-1,
-        )  # N x 3 (component) x 3 (axis)
-        axes_c = R_wc.T @ axes_w  # N x 3 x 3: the box axes in the camera frame
-        centers_c = (centers - t_wc) @ R_wc  # N x 3, R_wc^T (c - t)
-        # only boxes whose bounding sphere reaches within max_depth can be drawn
-        near = np.flatnonzero(
-            (np.linalg.norm(centers_c, axis=1) - np.linalg.norm(halves, axis=1) < scene.max_depth)
-            & ~scene.inside
-        )
-        corners_c = (
-            centers_c[near, None, :] + (axes_c[near, None] @ (signs * halves[near, None])[..., None])[..., 0]
-        )
-        rects = np.zeros((n, 4), dtype=np.int64)
-        rects[near] = _screen_rectangles(corners_c, K, height, width)
-        culled = np.zeros(n, dtype=bool)
-        culled[near] = corners_c[..., 2].min(axis=1) > scene.max_depth
-        drawn = np.flatnonzero((rects[:, 1] > rects[:, 0]) & (rects[:, 3] > rects[:, 2]) & ~culled)
-        geometry.append((R_wc, t_wc, axes_c, centers_c, halves))
-        pairs.append((drawn, rects, axes_c, centers_c, halves))
-        if scene.ground:
-            # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
-            n_c = R_wc[1, :]
-            t_hit = -float(t_wc[1]) / (x * float(n_c[0]) + y * float(n_c[1]) + float(n_c[2]))
-            t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
-            hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, scene.max_depth))
-            best[view] = _select(hit, t_hit, _FAR)
-            label[view] = hit.mul_(6.0 * 1 + 3)
+        axes_c_v, centers_c_v = axes_c[view], centers_c[view]
         for i in np.flatnonzero(scene.inside).tolist():
             # a room seen from inside covers the whole image: every ray leaves it through its far side
             # (the exit face: the slab with the nearest exit, the lower axis on ties; a ray leaves slab k
             # through its positive side where it runs along +a_k)
             t_far = code = None
             for k in range(3):
-                a_k = axes_c[i, :, k]
-                along = float(a_k @ centers_c[i])
+                a_k = axes_c_v[i, :, k]
+                along = float(a_k @ centers_c_v[i])
                 inverse = (x * float(a_k[0])).add_(y, alpha=float(a_k[1])).add_(float(a_k[2])).reciprocal_()
                 high = torch.maximum(inverse * (along - halves[i, k]), inverse * (along + halves[i, k]))
                 code_k = (inverse > 0).float().add_(2 * k)
