@@ -397,7 +397,9 @@ def render_views(
             label[view] = torch.where(nearer, code.add_(6.0 * (i + 2)), label[view])
     if any(len(p[0]) for p in pairs):
         best, label = _cast_boxes(rays, best, label, pairs, scene)
-    surface = torch.div(label, 6.0, rounding_mode="floor")  # exact: label is an integer below 2**24
+    # floor(label / 6) for the integer label = 6 s + c, c < 6: (label + 0.5) / 6 sits at least 1/12 away from
+    # an integer, far more than the rounding of the product (floor division with a rounding mode is slow)
+    surface = label.mul(1.0 / 6.0).add_(1.0 / 12.0).floor_()
     found = _mask(torch.gt, surface, 0.0)
     depth = best * found
     surface = surface.long()
@@ -625,8 +627,12 @@ def _shade(
         * rays[2]
     )
     blend = up.clamp(0.0, 1.0).unsqueeze(1)  # V x 1 x H x W
-    horizon = torch.tensor([0.78, 0.84, 0.9]).view(1, 3, 1, 1)
-    zenith = torch.tensor([0.35, 0.5, 0.75]).view(1, 3, 1, 1)
-    colour = colour.view(3, views, height, width).transpose(0, 1)
-    torch.addcmul(colour, torch.lerp(horizon, zenith, blend), 1.0 - found.unsqueeze(1), out=images)
+    # sky = horizon + blend (zenith - horizon) where nothing is hit: one batched product adds it to the
+    # colour, (3 x 2 colours) @ (2 x P weights: no hit, blend where no hit)
+    horizon = torch.tensor([0.78, 0.84, 0.9])
+    zenith = torch.tensor([0.35, 0.5, 0.75])
+    colours = torch.stack([horizon, zenith - horizon], dim=1).expand(views, 3, 2)
+    sky = (1.0 - weight).unsqueeze(1)  # V x 1 x P
+    weights = torch.cat([sky, sky * blend.view(views, 1, pixels)], dim=1)  # V x 2 x P
+    torch.baddbmm(colour.transpose(0, 1), colours, weights, out=images.view(views, 3, pixels))
     return images.clamp_(0.0, 1.0)
