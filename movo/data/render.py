@@ -35,6 +35,9 @@ __all__ = ["TextureBank", "RenderedFrame", "render_frame", "render_views", "ray_
 
 _NEAR = 0.05  # metres; hits closer than this are ignored (the camera is never that close to a surface)
 _FAR = 1e30  # "no hit" distance: finite, so that masks can be applied by arithmetic
+# the views of render_views: R_wc (V, 3, 3), t_wc (V, 3), the box axes (V, N, 3, 3) and centres (V, N, 3)
+# in each camera frame, the box half sizes (N, 3)
+_Geometry = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _select(mask: torch.Tensor, value: torch.Tensor, other: float) -> torch.Tensor:
@@ -356,7 +359,7 @@ def render_views(
     culled = np.zeros((views, n), dtype=bool)
     culled[near_view, near_box] = corners_c[..., 2].min(axis=1) > scene.max_depth
     shown = (rects[..., 1] > rects[..., 0]) & (rects[..., 3] > rects[..., 2]) & ~culled
-    geometry = [(R_wc[v], t_wc[v], axes_c[v], centers_c[v], halves) for v in range(views)]
+    geometry = (R_wc, t_wc, axes_c, centers_c, halves)
     pairs = [(np.flatnonzero(shown[v]), rects[v], axes_c[v], centers_c[v], halves) for v in range(views)]
     # best: the nearest hit's distance along the ray (z-depth, the ray's z being 1); label: what each
     # pixel sees, as a float (exact integers): 6 surface + face code, the face code being 2 k + (local
@@ -525,11 +528,7 @@ _S_AXIS = (2, 0, 0)  # texture coordinates on the face normal to local axis k: (
 _T_AXIS = (1, 2, 1)
 
 
-def _surface_tables(
-    scene: Scene,
-    geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
-    focal: float,
-) -> torch.Tensor:
+def _surface_tables(scene: Scene, geometry: _Geometry, focal: float) -> torch.Tensor:
     """Per-view affine maps of the ray (x, y, 1) and per-face constants that the shading evaluates per pixel.
 
     For a hit at ``X = z (x, y, 1)`` and box axis k (unit ``a_k``, centre ``c``) the local coordinate is
@@ -539,37 +538,36 @@ def _surface_tables(
     of the face: ``a_k . c +- h_k``), the mip level offset ``-log2(f * texel)``, the texture index and the
     shade.
     """
-    n = geometry[0][2].shape[0]
+    R_wc, t_wc, axes_c, centers_c, halves = geometry
+    views, n = axes_c.shape[:2]
     texel = scene.texel_size_table.double().numpy()
     offset = scene.texture_offset_table.double().numpy()
     texture = scene.face_texture_table.double().numpy()
     shade = scene.face_shade_table.double().numpy()
     s_axes, t_axes = np.array(_S_AXIS), np.array(_T_AXIS)
     level_offset = -np.log2(focal * texel)
-    facets = []
-    for R_wc, t_wc, axes_c, centers_c, halves in geometry:
-        axes = np.zeros((n + 2, 3, 3))  # component i, axis k
-        along = np.zeros((n + 2, 3))  # a_k . c
-        half = np.zeros((n + 2, 3))  # the ground's plane is its local y = 0
-        axes[1] = R_wc.T  # ground: local coordinates are world coordinates (world = R_wc X + t_wc)
-        along[1] = -t_wc
-        axes[2:], half[2:] = axes_c, halves
-        along[2:] = np.einsum("nik,ni->nk", axes_c, centers_c)
-        per_axis = np.empty((n + 2, 3, 12))  # by face axis k, the same for both sides
-        per_axis[:, :, 0:3] = axes[:, :, s_axes].transpose(0, 2, 1) / texel[:, None, None]
-        per_axis[:, :, 3] = offset[:, 0, None] - along[:, s_axes] / texel[:, None]
-        per_axis[:, :, 4:7] = axes[:, :, t_axes].transpose(0, 2, 1) / texel[:, None, None]
-        per_axis[:, :, 7] = offset[:, 1, None] - along[:, t_axes] / texel[:, None]
-        per_axis[:, :, 9] = level_offset[:, None]
-        facet = np.repeat(per_axis, 2, axis=1)  # face code 2 k + side
-        plane = np.stack([along - half, along + half], axis=-1).reshape(n + 2, 6)  # a_k . X on the face
-        facet[:, :, 8] = np.log2(np.maximum(np.abs(plane), 1e-30))
-        facet[:, :, 10] = texture
-        facet[:, :, 11] = shade
-        facets.append(facet.reshape((n + 2) * 6, 12))
-    return torch.from_numpy(
-        np.ascontiguousarray(np.concatenate(facets).T, dtype=np.float32)
-    )  # 12 x V (N + 2) 6
+    axes = np.zeros((views, n + 2, 3, 3))  # component i, axis k
+    along = np.zeros((views, n + 2, 3))  # a_k . c
+    half = np.zeros((views, n + 2, 3))  # the ground's plane is its local y = 0
+    axes[:, 1] = R_wc.transpose(
+        0, 2, 1
+    )  # ground: local coordinates are world coordinates (X_w = R_wc X + t_wc)
+    along[:, 1] = -t_wc
+    axes[:, 2:], half[:, 2:] = axes_c, halves
+    along[:, 2:] = np.einsum("vnik,vni->vnk", axes_c, centers_c)
+    per_axis = np.empty((views, n + 2, 3, 12))  # by face axis k, the same for both sides
+    per_axis[..., 0:3] = axes[..., s_axes].transpose(0, 1, 3, 2) / texel[:, None, None]
+    per_axis[..., 3] = offset[:, 0, None] - along[..., s_axes] / texel[:, None]
+    per_axis[..., 4:7] = axes[..., t_axes].transpose(0, 1, 3, 2) / texel[:, None, None]
+    per_axis[..., 7] = offset[:, 1, None] - along[..., t_axes] / texel[:, None]
+    per_axis[..., 9] = level_offset[:, None]
+    facet = np.repeat(per_axis, 2, axis=2)  # face code 2 k + side
+    plane = np.stack([along - half, along + half], axis=-1).reshape(views, n + 2, 6)  # a_k . X on the face
+    facet[..., 8] = np.log2(np.maximum(np.abs(plane), 1e-30))
+    facet[..., 10] = texture
+    facet[..., 11] = shade
+    facets = facet.reshape(views * (n + 2) * 6, 12).T
+    return torch.from_numpy(np.ascontiguousarray(facets, dtype=np.float32))  # 12 x V (N + 2) 6
 
 
 def _shade(
@@ -578,13 +576,13 @@ def _shade(
     depth: torch.Tensor,
     label: torch.Tensor,
     found: torch.Tensor,
-    geometry: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    geometry: _Geometry,
     camera_matrix: torch.Tensor,
 ) -> torch.Tensor:
     """Texture and shading of the hits of every view, given their labels (6 surface + face) and where
     there is a hit (``found``, float 0 / 1): (V, 3, H, W)."""
     views, height, width = depth.shape
-    n = geometry[0][2].shape[0]
+    n = geometry[2].shape[1]
     focal = float(camera_matrix[0, 0] + camera_matrix[1, 1]) / 2
     facet_table = _surface_tables(scene, geometry, focal)
     pixels = height * width
@@ -617,7 +615,7 @@ def _shade(
     # the sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
     weight = found.view(views, pixels)  # float 0 / 1: an arithmetic select (see _select)
     colour = colour.view(3, views, pixels).mul_(facets[11] * weight)
-    up_axis = torch.tensor(np.stack([g[0][1, :] for g in geometry]), dtype=torch.float32)  # V x 3
+    up_axis = torch.tensor(geometry[0][:, 1, :], dtype=torch.float32)  # V x 3
     up = (
         -(
             rays[0] * up_axis[:, 0, None, None]
