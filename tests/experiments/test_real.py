@@ -152,3 +152,22 @@ def test_real_errors_name_the_problem(tmp_path, data_root, capsys):
             ]
         )
     assert str(missing) in capsys.readouterr().err
+
+
+def test_per_sequence_script_prints_the_runs_values(kitti_out, capsys):
+    import importlib.util
+
+    out, _ = kitti_out
+    script = TABLES / "per_sequence.py"
+    spec = importlib.util.spec_from_file_location("per_sequence", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    capsys.readouterr()
+    argv = [str(TABLES / "outdoor.yaml"), "--profile", "smoke", "--out", str(out), "--metric", "rpe_r"]
+    module.main([*argv, "--real", "kitti"])
+    printed = capsys.readouterr().out
+    ls = json.loads((out / "least_squares" / "seed0" / "real_kitti" / "metrics.json").read_text())
+    (value,) = [v["rpe_r"] for v in ls["test"]["sequences"].values()]
+    row = next(line for line in printed.splitlines() if line.startswith("| Least squares"))
+    assert f"{value:.3g}" in row
+    assert "| path length (m) | 51.8 |" in printed
