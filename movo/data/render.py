@@ -20,7 +20,6 @@ far surfaces free of aliasing (aliased texture would make frame t and frame t+1 
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -413,7 +412,6 @@ def render_views(
 
 
 _TILE = 8  # pixels per tile side of the batched box test
-_RAY_TILES: dict[int, tuple[weakref.ref, int, torch.Tensor]] = {}  # the last rays' tiles
 
 
 def _cast_boxes(
@@ -442,7 +440,7 @@ def _cast_boxes(
         padded = padded.view(-1, rows_t, _TILE, cols_t, _TILE).transpose(2, 3)
         return padded.reshape(-1, _TILE * _TILE)
 
-    tiles, params, ids = [], [], []
+    tiles, tile_rows, tile_cols, params, ids = [], [], [], [], []
     for view, (drawn, rects, axes_c, centers_c, halves) in enumerate(pairs):
         if not len(drawn):
             continue
@@ -454,12 +452,11 @@ def _cast_boxes(
         counts = (tr1 - tr0) * n_cols
         box = np.repeat(np.arange(len(drawn)), counts)
         within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        tiles.append(
-            view * tiles_per_view
-            + (tr0[box] + within // n_cols[box]) * cols_t
-            + tc0[box]
-            + within % n_cols[box]
-        )
+        tile_row = tr0[box] + within // n_cols[box]
+        tile_col = tc0[box] + within % n_cols[box]
+        tile_rows.append(tile_row)
+        tile_cols.append(tile_col)
+        tiles.append(view * tiles_per_view + tile_row * cols_t + tile_col)
         along = np.einsum("nik,ni->nk", axes_c[drawn], centers_c[drawn])
         # per box: the components of axis k at 3k..3k+2, its slab bounds at 9 + k and 12 + k
         box_params = np.concatenate(
@@ -469,27 +466,20 @@ def _cast_boxes(
         params.append(box_params[box])
         ids.append((drawn[box] + 2) * 6)
     tile_index = torch.from_numpy(np.concatenate(tiles))
-    p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32)).unsqueeze(
-        -1
-    )  # 15 x Q x 1
-    # Inference tensors (made under torch.inference_mode, e.g. in a Lightning validation loop) have no
-    # version counter, so their tiles cannot be checked for staleness: they are rebuilt on every call.
-    cacheable = not rays.is_inference()
-    cached = _RAY_TILES.get(id(rays)) if cacheable else None
-    if cached is not None and cached[0]() is rays and cached[1] == rays._version:
-        ray_tiles = cached[2]
-    else:  # the rays of a dataset are the same for every call: their tiles are built once
-        ray_tiles = to_tiles(rays[:2], 0.0).view(2, tiles_per_view, -1)
-        if cacheable:
-            _RAY_TILES.clear()
-            _RAY_TILES[id(rays)] = (weakref.ref(rays), rays._version, ray_tiles)
-    view_tile = tile_index % tiles_per_view
-    xs = torch.index_select(ray_tiles[0], 0, view_tile)  # Q x 256
-    ys = torch.index_select(ray_tiles[1], 0, view_tile)
+    p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32))  # 15 x Q
+    # The slab test runs with the pixels of a tile outer and the (box, tile) pairs inner: every per-pixel
+    # operand is then contiguous along the pairs (a box's parameters vary along them too), so that each op
+    # runs vectorized. A ray grid's x depends on the column only and y on the row only: per pair, the 8 x
+    # values of its tile's columns and the 8 y values of its rows (no gather of 64 of each).
+    x_cols = F.pad(rays[0, 0], (0, pad[1])).view(cols_t, _TILE).T
+    y_rows = F.pad(rays[1, :, 0], (0, pad[3])).view(rows_t, _TILE).T
+    xs = torch.index_select(x_cols, 1, torch.from_numpy(np.concatenate(tile_cols)))  # 8 (column) x Q
+    ys = torch.index_select(y_rows, 1, torch.from_numpy(np.concatenate(tile_rows))).unsqueeze(1)  # 8 x 1 x Q
     # masks are float 0 / 1 from in-place comparisons (see _mask): NaN compares false, as in a bool test
     t_near = t_far = code = None
     for k in range(3):
-        inverse = torch.addcmul(p[3 * k + 2], xs, p[3 * k]).addcmul_(ys, p[3 * k + 1]).reciprocal_()
+        across = torch.addcmul(p[3 * k + 2], xs, p[3 * k])  # 8 x Q
+        inverse = torch.addcmul(across, ys, p[3 * k + 1]).reciprocal_().view(_TILE * _TILE, -1)  # 64 x Q
         t1 = inverse * p[9 + k]
         t2 = inverse.mul_(p[12 + k])
         low, high = torch.minimum(t1, t2), torch.maximum(t1, t2)
@@ -506,6 +496,8 @@ def _cast_boxes(
     # a hit: NEAR < t_near < min(t_far, max_depth); a NaN t_far (a ray in a slab's plane) is no hit
     hit = t_far.clamp_(max=scene.max_depth).gt_(t_near).mul_(_mask(torch.gt, t_near, _NEAR))
     t_hit = t_near.mul_(hit).add_(hit.neg_().add_(1.0), alpha=_FAR)  # _select without its bool mask
+    # back to pairs outer for the reductions into tiles (a scatter along the inner dimension is slow)
+    t_hit, code = t_hit.T.contiguous(), code.T.contiguous()  # Q x 64
     scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
     best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
     # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
