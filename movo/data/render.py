@@ -101,7 +101,7 @@ class TextureBank:
                 atlas[:, top : top + side + 2, left : left + side + 2] = wrapped[i]
             top += side + 2
         self.atlas = atlas[None].contiguous(memory_format=torch.channels_last)  # 1 x 3 x Ha x Wa
-        self._next_level = torch.tensor([[0.0], [1.0]])
+        self._next_level = torch.tensor([[0.0], [1.0]])  # 2 x 1
 
     def _make_texture(self, index: int, gen: torch.Generator) -> torch.Tensor:
         size = self.size
@@ -139,22 +139,29 @@ class TextureBank:
         """Trilinear, wrapping lookup.
 
         Args:
-            texture: (P,) texture index (integer values, any dtype).
-            u: (P,) float texture coordinate along the columns, in level-0 texels.
-            v: (P,) float texture coordinate along the rows, in level-0 texels.
-            level: (P,) float mip level (0 = full resolution); clamped to the available levels.
+            texture: (P,) or (B, P) texture index (integer values, any dtype).
+            u: (P,) or (B, P) float texture coordinate along the columns, in level-0 texels.
+            v: (P,) or (B, P) float texture coordinate along the rows, in level-0 texels.
+            level: (P,) or (B, P) float mip level (0 = full resolution); clamped to the available levels.
 
         Returns:
-            (3, P) RGB in [0, 1].
+            (3, P) or (B, 3, P) RGB in [0, 1]: a batch comes out channels second, as images do.
         """
+        if u.dim() == 1:
+            return self.sample(texture[None], u[None], v[None], level[None])[0]
         size = self.size
+        batch = u.shape[0]
         _, _, atlas_height, atlas_width = self.atlas.shape
         to_x, to_y = 2.0 / (atlas_width - 1), 2.0 / (atlas_height - 1)  # atlas pixel -> grid_sample's [-1, 1]
         level = level.clamp(0.0, self.levels - 1.0)
         base = level.floor()
         frac = level - base
-        levels = (base + self._next_level).clamp_(max=self.levels - 1)  # 2 x P: both levels at once
-        scale = torch.exp2(-levels)
+        # B x 2 x P: both levels at once. The second one may be one past the last level, where frac is 0:
+        # its lookup falls outside the atlas (zero padding) and gets no weight, lerp(a, b, 0) being a exactly
+        levels = base.unsqueeze(1) + self._next_level
+        scale = torch.empty_like(levels)
+        torch.exp2(base.neg(), out=scale[:, 0])
+        torch.mul(scale[:, 0], 0.5, out=scale[:, 1])  # exact: a power of two
         # level-0 coordinates wrapped into [0, size) once; at level l the texel centres sit at integer + 0.5
         # level-l texels, so the level-l coordinate u 2**-l - 0.5 lies in [-0.5, side - 0.5), inside the
         # tile and its copies. Atlas column of level-l texel 0 of texture i: i (size + 2) + 1; atlas row:
@@ -164,13 +171,15 @@ class TextureBank:
         column = torch.mul(texture, (size + 2) * to_x).add_(0.5 * to_x - 1.0)  # i (size + 2) + 0.5
         row = levels.mul(2.0 * to_y).add_(
             (2.0 * size + 0.5) * to_y - 1.0
-        )  # 2 x P: top[l] + 0.5 + 2 size 2**-l
-        grid = torch.empty(2, levels.shape[-1], 2)
-        torch.addcmul(column, u.mul_(to_x), scale, out=grid[..., 0])
-        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale, out=grid[..., 1])
-        colour = F.grid_sample(self.atlas, grid.view(1, 1, -1, 2), mode="bilinear", align_corners=True)
-        colour = colour.view(3, 2, -1)
-        return torch.lerp(colour[:, 0], colour[:, 1], frac)
+        )  # B x 2 x P: top[l] + 0.5 + 2 size 2**-l
+        grid = torch.empty(*levels.shape, 2)
+        torch.addcmul(column.unsqueeze(1), u.mul_(to_x).unsqueeze(1), scale, out=grid[..., 0])
+        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y).unsqueeze(1), scale, out=grid[..., 1])
+        # one batch entry per row of points, all reading the one atlas (expanded, not copied)
+        atlas = self.atlas.expand(batch, -1, -1, -1)
+        colour = F.grid_sample(atlas, grid.view(batch, 1, -1, 2), mode="bilinear", align_corners=True)
+        colour = colour.view(batch, 3, 2, -1)
+        return torch.lerp(colour[:, :, 0], colour[:, :, 1], frac.unsqueeze(1))
 
 
 @dataclass
@@ -436,7 +445,7 @@ def _cast_boxes(
     pad = (0, cols_t * _TILE - width, 0, rows_t * _TILE - height)
 
     def to_tiles(image: torch.Tensor, value: float) -> torch.Tensor:  # (V, H, W) -> (V * tiles, 64)
-        padded = F.pad(image, pad, value=value)
+        padded = F.pad(image, pad, value=value) if any(pad) else image  # (a pad by 0 copies)
         padded = padded.view(-1, rows_t, _TILE, cols_t, _TILE).transpose(2, 3)
         return padded.reshape(-1, _TILE * _TILE)
 
@@ -599,14 +608,13 @@ def _shade(
     log_z = torch.log2(z.clamp(min=1e-6))
     log_cos = torch.add(facets[8], torch.log2(inverse_norm)).sub_(log_z).clamp_(min=math.log2(0.05))
     level = log_z.add_(facets[9]).sub_(log_cos, alpha=0.5)
-    colour = scene.textures.sample(facets[10].reshape(-1), u.reshape(-1), v.reshape(-1), level.reshape(-1))
-    images = torch.empty(views, 3, height, width)
-    if bool(found.all()):
-        colour = colour.view(3, views, pixels).mul_(facets[11])
-        return torch.clamp(colour.view(3, views, height, width).transpose(0, 1), 0.0, 1.0, out=images)
+    colour = scene.textures.sample(facets[10], u, v, level)  # V x 3 x P
+    if float(found.amin()) > 0.0:  # (found is float 0 / 1; all() on floats is several times slower)
+        colour = colour.mul_(facets[11].unsqueeze(1))
+        return colour.clamp_(0.0, 1.0).view(views, 3, height, width)
     # the sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
     weight = found.view(views, pixels)  # float 0 / 1: an arithmetic select (see _select)
-    colour = colour.view(3, views, pixels).mul_(facets[11] * weight)
+    colour = colour.mul_((facets[11] * weight).unsqueeze(1))
     up_axis = torch.tensor(geometry[0][:, 1, :], dtype=torch.float32)  # V x 3
     up = (
         -(
@@ -624,5 +632,4 @@ def _shade(
     colours = torch.stack([horizon, zenith - horizon], dim=1).expand(views, 3, 2)
     sky = (1.0 - weight).unsqueeze(1)  # V x 1 x P
     weights = torch.cat([sky, sky * blend.view(views, 1, pixels)], dim=1)  # V x 2 x P
-    torch.baddbmm(colour.transpose(0, 1), colours, weights, out=images.view(views, 3, pixels))
-    return images.clamp_(0.0, 1.0)
+    return colour.baddbmm_(colours, weights).clamp_(0.0, 1.0).view(views, 3, height, width)
