@@ -1,17 +1,21 @@
 """How much pose information survives the benchmark's inputs: the least-squares solver on four input sets.
 
-Renders the first test sequence of the indoor table (seed 13000, 41 frames, pairs (t, t+2)) at two image
-sizes and solves every pair's pose with :class:`movo.nn.LeastSquaresPose` from exact or DIS flow and exact
-or noisy depth, printing the mean translation and rotation errors against the ground truth. Exact inputs
-must give zero error (a check of the pipeline); the gap between exact and DIS flow is what the flow
-estimator costs at that resolution.
+Renders the first test sequence of the indoor table (seed 13000, 41 frames, pairs (t, t+2)) or, with
+``--scene outdoor``, of the outdoor table (seed 33000, 41 frames, consecutive pairs) at two image sizes,
+with the table's depth noise and holes, and solves every pair's pose with
+:class:`movo.nn.LeastSquaresPose` from exact or DIS flow and exact or noisy depth, printing the mean
+translation and rotation errors against the ground truth. Exact inputs must give zero error (a check of
+the pipeline); the gap between exact and DIS flow is what the flow estimator costs at that resolution.
 
 Usage::
 
     python examples/experiments/diagnose_inputs.py
+    python examples/experiments/diagnose_inputs.py --scene outdoor
 """
 
 from __future__ import annotations
+
+import argparse
 
 import torch
 
@@ -24,14 +28,33 @@ def _stack(samples, key):
     return torch.stack([s[key] for s in samples])
 
 
-def main() -> None:
+#: per scene: the table's first test sequence, its depth noise and holes, and the two sizes compared.
+SCENES = {
+    "indoor": (
+        dict(seed=13000, stride=2, step=2),
+        dict(depth_noise=0.0025, depth_holes=0.02),
+        [(45, 80), (90, 160)],
+    ),
+    "outdoor": (
+        dict(seed=33000, stride=1, step=1),
+        dict(depth_noise=0.005, depth_holes=0.05),
+        [(48, 160), (96, 320)],
+    ),
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", choices=sorted(SCENES), default="indoor")
+    scene = parser.parse_args(argv).scene
     torch.set_num_threads(1)
     solver = LeastSquaresPose()
     dis = build_flow_estimator("dis")
-    options = dict(num_sequences=1, sequence_length=41, seed=13000, stride=2, step=2)
-    for size in [(45, 80), (90, 160)]:
-        noisy = SyntheticDataset("indoor", image_size=size, depth_noise=0.0025, depth_holes=0.02, **options)
-        exact = SyntheticDataset("indoor", image_size=size, **options)
+    sequence, noise, sizes = SCENES[scene]
+    options = dict(num_sequences=1, sequence_length=41, **sequence)
+    for size in sizes:
+        noisy = SyntheticDataset(scene, image_size=size, **noise, **options)
+        exact = SyntheticDataset(scene, image_size=size, **options)
         s = [noisy[i] for i in range(len(noisy))]
         e = [exact[i] for i in range(len(exact))]
         gt = _stack(s, "pose")
