@@ -249,13 +249,15 @@ def _screen_rectangles(
     u = camera_matrix[0, 0] * points[..., 0] / z + camera_matrix[0, 2]
     v = camera_matrix[1, 1] * points[..., 1] / z + camera_matrix[1, 2]
     rect = np.zeros((n, 4), dtype=np.int64)
-    any_point = np.isfinite(u).any(axis=1)
+    # bounds over the finite points (NaN marks the missing ones), as min / max of +-inf fills, which is
+    # several times faster than nanmin / nanmax; a box without any point gets an empty rectangle below
+    finite = np.isfinite(u)
+    any_point = finite.any(axis=1)
     if any_point.any():
-        with np.errstate(invalid="ignore"):
-            umin = np.nanmin(np.where(any_point[:, None], u, 0.0), axis=1)
-            umax = np.nanmax(np.where(any_point[:, None], u, 0.0), axis=1)
-            vmin = np.nanmin(np.where(any_point[:, None], v, 0.0), axis=1)
-            vmax = np.nanmax(np.where(any_point[:, None], v, 0.0), axis=1)
+        umin = np.where(finite, u, np.inf).min(axis=1)
+        umax = np.where(finite, u, -np.inf).max(axis=1)
+        vmin = np.where(finite, v, np.inf).min(axis=1)
+        vmax = np.where(finite, v, -np.inf).max(axis=1)
         rect[:, 0] = np.clip(np.floor(vmin) - 1, 0, height)
         rect[:, 1] = np.clip(np.ceil(vmax) + 2, 0, height)
         rect[:, 2] = np.clip(np.floor(umin) - 1, 0, width)
@@ -525,8 +527,32 @@ def _cast_boxes(
     return from_tiles(best_tiles), from_tiles(label_tiles)
 
 
-_S_AXIS = (2, 0, 0)  # texture coordinates on the face normal to local axis k: (s, t) = (S[k], T[k])
-_T_AXIS = (1, 2, 1)
+_HORIZON = torch.tensor([0.78, 0.84, 0.9])
+_SKY_COLOURS = torch.stack([_HORIZON, torch.tensor([0.35, 0.5, 0.75]) - _HORIZON], dim=1)  # 3 x 2
+_S_AXIS = [2, 0, 0]  # texture coordinates on the face normal to local axis k: (s, t) = (S[k], T[k])
+_T_AXIS = [1, 2, 1]
+
+
+def _surface_constants(scene: Scene, focal: float) -> tuple[np.ndarray, ...]:
+    """The view-independent parts of :func:`_surface_tables`, built once per scene and focal length:
+    1 / texel as a divisor (n + 2,), texture offsets (n + 2, 2), half sizes (n + 2, 3) and the rows of the
+    mip level offset, texture index and shade in the table's layout (3, 1, n + 2, 3, 2)."""
+    key = ("surface_constants", focal)
+    cached = scene._tables.get(key)
+    if cached is not None:
+        return cached
+    n = len(scene.yaws)
+    texel = scene.texel_size_table.double().numpy()
+    offset = scene.texture_offset_table.double().numpy()
+    half = np.zeros((n + 2, 3))  # the ground's plane is its local y = 0
+    half[2:] = scene.halves
+    constants = np.empty((3, 1, n + 2, 3, 2))
+    constants[0] = (-np.log2(focal * texel))[:, None, None]
+    constants[1] = scene.face_texture_table.double().numpy().reshape(n + 2, 3, 2)
+    constants[2] = scene.face_shade_table.double().numpy().reshape(n + 2, 3, 2)
+    cached = (texel, offset, half, constants)
+    scene._tables[key] = cached
+    return cached
 
 
 def _surface_tables(scene: Scene, geometry: _Geometry, focal: float) -> torch.Tensor:
@@ -539,36 +565,25 @@ def _surface_tables(scene: Scene, geometry: _Geometry, focal: float) -> torch.Te
     of the face: ``a_k . c +- h_k``), the mip level offset ``-log2(f * texel)``, the texture index and the
     shade.
     """
-    R_wc, t_wc, axes_c, centers_c, halves = geometry
+    R_wc, t_wc, axes_c, centers_c, _ = geometry
     views, n = axes_c.shape[:2]
-    texel = scene.texel_size_table.double().numpy()
-    offset = scene.texture_offset_table.double().numpy()
-    texture = scene.face_texture_table.double().numpy()
-    shade = scene.face_shade_table.double().numpy()
-    s_axes, t_axes = np.array(_S_AXIS), np.array(_T_AXIS)
-    level_offset = -np.log2(focal * texel)
+    texel, offset, half, constants = _surface_constants(scene, focal)
     axes = np.zeros((views, n + 2, 3, 3))  # component i, axis k
     along = np.zeros((views, n + 2, 3))  # a_k . c
-    half = np.zeros((views, n + 2, 3))  # the ground's plane is its local y = 0
-    axes[:, 1] = R_wc.transpose(
-        0, 2, 1
-    )  # ground: local coordinates are world coordinates (X_w = R_wc X + t_wc)
+    axes[:, 1] = R_wc.transpose(0, 2, 1)  # ground: local coordinates are world ones (X_w = R_wc X + t_wc)
     along[:, 1] = -t_wc
-    axes[:, 2:], half[:, 2:] = axes_c, halves
+    axes[:, 2:] = axes_c
     along[:, 2:] = np.einsum("vnik,vni->vnk", axes_c, centers_c)
-    per_axis = np.empty((views, n + 2, 3, 12))  # by face axis k, the same for both sides
-    per_axis[..., 0:3] = axes[..., s_axes].transpose(0, 1, 3, 2) / texel[:, None, None]
-    per_axis[..., 3] = offset[:, 0, None] - along[..., s_axes] / texel[:, None]
-    per_axis[..., 4:7] = axes[..., t_axes].transpose(0, 1, 3, 2) / texel[:, None, None]
-    per_axis[..., 7] = offset[:, 1, None] - along[..., t_axes] / texel[:, None]
-    per_axis[..., 9] = level_offset[:, None]
-    facet = np.repeat(per_axis, 2, axis=2)  # face code 2 k + side
-    plane = np.stack([along - half, along + half], axis=-1).reshape(views, n + 2, 6)  # a_k . X on the face
-    facet[..., 8] = np.log2(np.maximum(np.abs(plane), 1e-30))
-    facet[..., 10] = texture
-    facet[..., 11] = shade
-    facets = facet.reshape(views * (n + 2) * 6, 12).T
-    return torch.from_numpy(np.ascontiguousarray(facets, dtype=np.float32))  # 12 x V (N + 2) 6
+    # rows by (row, view, surface, face axis k, side): the maps are the same for both sides of a face
+    table = np.empty((12, views, n + 2, 3, 2), dtype=np.float32)
+    divisor = texel[:, None, None]
+    for rows, axis, column in ((slice(0, 3), _S_AXIS, 0), (slice(4, 7), _T_AXIS, 1)):
+        table[rows] = (axes[..., axis] / divisor).transpose(2, 0, 1, 3)[..., None]
+        table[rows.stop] = (offset[:, column, None] - along[..., axis] / texel[:, None])[..., None]
+    plane = np.stack([along - half, along + half], axis=-1)  # a_k . X on the face, V x (n + 2) x 3 x 2
+    table[8] = np.log2(np.maximum(np.abs(plane), 1e-30))
+    table[9:] = constants
+    return torch.from_numpy(table.reshape(12, -1))  # 12 x V (N + 2) 6
 
 
 def _shade(
@@ -615,21 +630,15 @@ def _shade(
     # the sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
     weight = found.view(views, pixels)  # float 0 / 1: an arithmetic select (see _select)
     colour = colour.mul_((facets[11] * weight).unsqueeze(1))
-    up_axis = torch.tensor(geometry[0][:, 1, :], dtype=torch.float32)  # V x 3
-    up = (
-        -(
-            rays[0] * up_axis[:, 0, None, None]
-            + rays[1] * up_axis[:, 1, None, None]
-            + up_axis[:, 2, None, None]
-        )
-        * rays[2]
+    # blend = clamp(-(up . r) / |r|, 0, 1) with the world's up axis in the camera frame, negated once
+    down_x, down_y, down_z = (
+        torch.from_numpy(-geometry[0][:, 1, :].astype(np.float32)).view(views, 3, 1, 1).unbind(1)
     )
-    blend = up.clamp(0.0, 1.0).unsqueeze(1)  # V x 1 x H x W
+    blend = (rays[0] * down_x).add_(rays[1] * down_y).add_(down_z).mul_(rays[2]).clamp_(0.0, 1.0)
     # sky = horizon + blend (zenith - horizon) where nothing is hit: one batched product adds it to the
     # colour, (3 x 2 colours) @ (2 x P weights: no hit, blend where no hit)
-    horizon = torch.tensor([0.78, 0.84, 0.9])
-    zenith = torch.tensor([0.35, 0.5, 0.75])
-    colours = torch.stack([horizon, zenith - horizon], dim=1).expand(views, 3, 2)
-    sky = (1.0 - weight).unsqueeze(1)  # V x 1 x P
-    weights = torch.cat([sky, sky * blend.view(views, 1, pixels)], dim=1)  # V x 2 x P
+    weights = torch.empty(views, 2, pixels)
+    torch.neg(weight, out=weights[:, 0]).add_(1.0)  # exact: weight is 0 or 1
+    torch.mul(weights[:, 0], blend.view(views, pixels), out=weights[:, 1])
+    colours = _SKY_COLOURS.expand(views, 3, 2)
     return colour.baddbmm_(colours, weights).clamp_(0.0, 1.0).view(views, 3, height, width)

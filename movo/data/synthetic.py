@@ -502,7 +502,7 @@ def pair_flow(
     T = T_rel.float()
     if rays is None:
         rays = ray_grid(height, width, K)
-    if float(camera_matrix[0, 1]) != 0.0 or rays.shape[-2:] != (height, width):
+    if camera_matrix[0, 1].item() != 0.0 or rays.shape[-2:] != (height, width):
         flows, valids = rigid_flow(depth.float().expand(m, 1, height, width), T, K.expand(m, 3, 3))
         valids = valids.float()
         # depth of every point in camera t+1: the z row of R^T (P - t)
@@ -555,19 +555,18 @@ def _rigid_flow_on_rays(
     x, y = rays[0], rays[1]
     valid_t = _mask(torch.gt, depth, 0.0).mul_(_mask(torch.lt, depth, math.inf))  # 1 x H x W
     d = depth.nan_to_num(0.0, 0.0, 0.0).mul_(valid_t)
+    c = coef.reshape(m, 9, 1, 1).unbind(1)  # (R^T)_ij at 3 i + j, each M x 1 x 1 (one call, not 9 indexings)
+    o = offset.reshape(m, 3, 1, 1).unbind(1)
     moved = [
-        torch.addcmul(coef[:, i, 2, None, None], coef[:, i, 0, None, None], x)
-        .addcmul_(coef[:, i, 1, None, None], y)
-        .mul_(d)
-        .sub_(offset[:, i, None, None])
+        torch.addcmul(c[3 * i + 2], c[3 * i], x).addcmul_(c[3 * i + 1], y).mul_(d).sub_(o[i])
         for i in range(3)
     ]  # 3 of M x H x W
     z = moved[2]
     # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
-    finite = torch.isfinite(coef).flatten(1).all(1) & torch.isfinite(offset).all(1)  # M
+    finite = torch.isfinite(torch.cat([coef.reshape(m, 9), offset], dim=1)).all(1)  # M
     weight = _mask(torch.gt, z, 1e-6).mul_(valid_t).mul_(finite.float().view(m, 1, 1))  # M x H x W: valid
     inverse = (z * weight + (1.0 - weight)).reciprocal_()
-    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    (fx, _, cx), (_, fy, cy), _ = K.tolist()
     u = torch.arange(rays.shape[-1], dtype=torch.float32)
     v = torch.arange(rays.shape[-2], dtype=torch.float32)[:, None]
     flow_u = (moved[0] * inverse).mul_(fx).add_(cx).sub_(u).mul_(weight)
