@@ -488,11 +488,12 @@ def _cast_boxes(
     ys = torch.index_select(y_rows, 1, torch.from_numpy(np.concatenate(tile_rows))).unsqueeze(1)  # 8 x 1 x Q
     # masks are float 0 / 1 from in-place comparisons (see _mask): NaN compares false, as in a bool test
     t_near = t_far = code = None
+    rows = p.unbind(0)  # (one call, not 15 indexings)
     for k in range(3):
-        across = torch.addcmul(p[3 * k + 2], xs, p[3 * k])  # 8 x Q
-        inverse = torch.addcmul(across, ys, p[3 * k + 1]).reciprocal_().view(_TILE * _TILE, -1)  # 64 x Q
-        t1 = inverse * p[9 + k]
-        t2 = inverse.mul_(p[12 + k])
+        across = torch.addcmul(rows[3 * k + 2], xs, rows[3 * k])  # 8 x Q
+        inverse = torch.addcmul(across, ys, rows[3 * k + 1]).reciprocal_().view(_TILE * _TILE, -1)  # 64 x Q
+        t1 = inverse * rows[9 + k]
+        t2 = inverse.mul_(rows[12 + k])
         low, high = torch.minimum(t1, t2), torch.maximum(t1, t2)
         code_k = t1.gt_(t2)  # 1: entering through the positive side (the ray runs along -a_k)
         if t_near is None:
