@@ -88,20 +88,30 @@ class TextureBank:
         # in its own band of columns at every level (so its column origin does not depend on the level);
         # each tile carries a copy of its last row and column before its first and of its first after its
         # last, so that bilinear sampling of a coordinate wrapped into [-0.5, side - 0.5) never needs the
-        # other side of the tile: one grid_sample does the lookup of both levels of every point
+        # other side of the tile. Channels 3-5 of a level-l texel hold level l + 1 at its centre (bilinear,
+        # periodic; the last level holds itself): one bilinear lookup at level l then gives both levels of
+        # a trilinear lookup, level l + 1 interpolated through the level-l grid (which rounds off its
+        # bilinear kinks between texel centres, a small extra blur)
         heights = [(size >> level) + 2 for level in range(self.levels)]
-        atlas = torch.zeros(3, sum(heights), num_textures * (size + 2))
+        atlas = torch.zeros(6, sum(heights), num_textures * (size + 2))
         top = 0
         for level, images in enumerate(pyramid):
             side = size >> level
+            if level + 1 < self.levels:  # level l + 1 at the level-l texel centres i / 2 - 1/4
+                coarse = pyramid[level + 1]
+                coarse = torch.cat([coarse[:, :, -1:], coarse, coarse[:, :, :1]], dim=2)
+                coarse = torch.cat([coarse[:, :, :, -1:], coarse, coarse[:, :, :, :1]], dim=3)
+                upsampled = F.interpolate(coarse, scale_factor=2, mode="bilinear", align_corners=False)
+                images = torch.cat([images, upsampled[:, :, 2 : side + 2, 2 : side + 2]], dim=1)
+            else:
+                images = torch.cat([images, images], dim=1)
             wrapped = torch.cat([images[:, :, -1:], images, images[:, :, :1]], dim=2)
             wrapped = torch.cat([wrapped[:, :, :, -1:], wrapped, wrapped[:, :, :, :1]], dim=3)
-            for i in range(num_textures):  # T x 3 x (side + 2) x (side + 2) tiles
+            for i in range(num_textures):  # T x 6 x (side + 2) x (side + 2) tiles
                 left = i * (size + 2)
                 atlas[:, top : top + side + 2, left : left + side + 2] = wrapped[i]
             top += side + 2
-        self.atlas = atlas[None].contiguous(memory_format=torch.channels_last)  # 1 x 3 x Ha x Wa
-        self._next_level = torch.tensor([[0.0], [1.0]])  # 2 x 1
+        self.atlas = atlas[None].contiguous(memory_format=torch.channels_last)  # 1 x 6 x Ha x Wa
 
     def _make_texture(self, index: int, gen: torch.Generator) -> torch.Tensor:
         size = self.size
@@ -155,31 +165,24 @@ class TextureBank:
         to_x, to_y = 2.0 / (atlas_width - 1), 2.0 / (atlas_height - 1)  # atlas pixel -> grid_sample's [-1, 1]
         level = level.clamp(0.0, self.levels - 1.0)
         base = level.floor()
-        frac = level - base
-        # B x 2 x P: both levels at once. The second one may be one past the last level, where frac is 0:
-        # its lookup falls outside the atlas (zero padding) and gets no weight, lerp(a, b, 0) being a exactly
-        levels = base.unsqueeze(1) + self._next_level
-        scale = torch.empty_like(levels)
-        torch.exp2(base.neg(), out=scale[:, 0])
-        torch.mul(scale[:, 0], 0.5, out=scale[:, 1])  # exact: a power of two
+        frac = level.sub_(base)
         # level-0 coordinates wrapped into [0, size) once; at level l the texel centres sit at integer + 0.5
         # level-l texels, so the level-l coordinate u 2**-l - 0.5 lies in [-0.5, side - 0.5), inside the
         # tile and its copies. Atlas column of level-l texel 0 of texture i: i (size + 2) + 1; atlas row:
         # top[l] + 1 with top[l] = sum over j < l of (size / 2**j + 2) = 2 size (1 - 2**-l) + 2 l (exact)
         u = u - torch.floor(u * (1.0 / size)).mul_(size)  # (remainder is slower)
         v = v - torch.floor(v * (1.0 / size)).mul_(size)
+        scale = torch.exp2(base.neg())
+        grid = torch.empty(batch, u.shape[1], 2)
         column = torch.mul(texture, (size + 2) * to_x).add_(0.5 * to_x - 1.0)  # i (size + 2) + 0.5
-        row = levels.mul(2.0 * to_y).add_(
-            (2.0 * size + 0.5) * to_y - 1.0
-        )  # B x 2 x P: top[l] + 0.5 + 2 size 2**-l
-        grid = torch.empty(*levels.shape, 2)
-        torch.addcmul(column.unsqueeze(1), u.mul_(to_x).unsqueeze(1), scale, out=grid[..., 0])
-        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y).unsqueeze(1), scale, out=grid[..., 1])
+        torch.addcmul(column, u.mul_(to_x), scale, out=grid[..., 0])
+        row = base.mul_(2.0 * to_y).add_((2.0 * size + 0.5) * to_y - 1.0)  # top[l] + 0.5 + 2 size 2**-l
+        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale, out=grid[..., 1])
         # one batch entry per row of points, all reading the one atlas (expanded, not copied)
         atlas = self.atlas.expand(batch, -1, -1, -1)
-        colour = F.grid_sample(atlas, grid.view(batch, 1, -1, 2), mode="bilinear", align_corners=True)
-        colour = colour.view(batch, 3, 2, -1)
-        return torch.lerp(colour[:, :, 0], colour[:, :, 1], frac.unsqueeze(1))
+        colour = F.grid_sample(atlas, grid.unsqueeze(1), mode="bilinear", align_corners=True)
+        colour = colour.view(batch, 6, -1)
+        return torch.lerp(colour[:, :3], colour[:, 3:], frac.unsqueeze(1))
 
 
 @dataclass
