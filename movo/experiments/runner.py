@@ -333,9 +333,9 @@ def run_table(
         log: where status messages go.
     """
     out = Path(out) if out is not None else table.default_out()
+    runs = table.runs(only)  # a bad --only pattern fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
     _write_table(table, out)
-    runs = table.runs(only)
     log(f"movo experiment: table {table.name!r}: {len(runs)} runs in {out}")
     metadata = prepare_benchmark(table.benchmark, out / "data", progress=True)
     for split, info in metadata.get("splits", {}).items():

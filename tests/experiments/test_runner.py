@@ -170,7 +170,8 @@ def test_success_rate_and_path_length_by_hand():
     assert success_rate(per_sequence, lengths, 0.25) == pytest.approx(50.0)
 
 
-def test_cli_errors_are_clear(tmp_path, capsys):
+def test_cli_errors_are_clear(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default --out is relative to the working directory
     with pytest.raises(SystemExit) as info:
         movo_main(["experiment", "run", str(tmp_path / "missing.yaml")])
     assert info.value.code == 2
@@ -178,3 +179,4 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit):
         movo_main(["experiment", "run", str(TABLES / "indoor.yaml"), "--smoke", "--only", "resnet"])
     assert "no run" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # nothing written for a command that failed
