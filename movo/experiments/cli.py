@@ -109,11 +109,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         for run in table.runs():
             print(f"{run.run_id:<32} {run_status(run, out)}")
         return 0
-    if args.command == "run":
-        if args.threads is not None:
-            import torch
+    if getattr(args, "threads", None) is not None:  # run, real
+        import torch
 
-            torch.set_num_threads(args.threads)
+        torch.set_num_threads(args.threads)
+    if args.command == "run":
         if args.max_runs is not None and args.max_runs < 1:
             raise ValueError(f"--max-runs must be >= 1, got {args.max_runs}")
         run_table(table, out, only=args.only, progress=args.progress, max_runs=args.max_runs)
@@ -123,10 +123,6 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "real":
         from movo.experiments.real import evaluate_real
 
-        if args.threads is not None:
-            import torch
-
-            torch.set_num_threads(args.threads)
         print(evaluate_real(table, out, args.dataset, args.root, only=args.only))
         return 0
     markdown = write_table(table, out, plots=not args.no_plots)

@@ -101,6 +101,24 @@ def write_json_atomic(path: str | os.PathLike, value: Any) -> None:
     write_text_atomic(path, json.dumps(value, indent=2, sort_keys=True, allow_nan=True) + "\n")
 
 
+def check_prepared(folder: Path, settings: dict[str, Any], what: str) -> dict[str, Any] | None:
+    """The metadata of a prepared ``folder`` if it was made with ``settings``; ``None`` if it has none.
+
+    Raises:
+        ValueError: ``folder`` holds ``what`` made with other settings.
+    """
+    metadata_path = folder / "metadata.json"
+    if not metadata_path.is_file():
+        return None
+    existing = json.loads(metadata_path.read_text())
+    if existing.get("settings") != settings:
+        raise ValueError(
+            f"{folder} holds {what} made with other settings ({existing.get('settings')!r}, "
+            f"asked {settings!r}); use another --out folder or delete that one"
+        )
+    return existing
+
+
 def prepare_benchmark(
     benchmark: Mapping[str, Any], folder: str | os.PathLike, progress: bool = False
 ) -> dict[str, Any]:
@@ -124,17 +142,11 @@ def prepare_benchmark(
     estimator = build_flow_estimator(benchmark["flow"]["estimator"], **benchmark["flow"]["params"])
     settings = _settings(benchmark, estimator)
     metadata_path = folder / "metadata.json"
-    if metadata_path.is_file():
-        existing = json.loads(metadata_path.read_text())
-        if existing.get("settings") != settings:
-            raise ValueError(
-                f"{folder} holds benchmark data made with other settings ({existing.get('settings')!r}, "
-                f"asked {settings!r}); use another --out folder or delete that one"
-            )
-        if existing.get("complete"):
-            return existing
-    else:
+    existing = check_prepared(folder, settings, "benchmark data")
+    if existing is None:
         write_json_atomic(metadata_path, {"settings": settings, "complete": False})
+    elif existing.get("complete"):
+        return existing
     summary: dict[str, Any] = {}
     for split in _SPLITS:
         options = _dataset_options(benchmark, split)

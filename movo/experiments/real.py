@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from movo._atomic import atomic_path, write_text_atomic
-from movo.experiments.data import realistic_valid, write_json_atomic
+from movo.experiments.data import check_prepared, realistic_valid, write_json_atomic
 from movo.experiments.spec import RunSpec, TableSpec
 
 __all__ = ["REAL_DATASETS", "evaluate_real", "evaluate_run_real", "prepare_real", "write_real_table"]
@@ -114,15 +114,9 @@ def prepare_real(
     estimator = build_flow_estimator(benchmark["flow"]["estimator"], **benchmark["flow"]["params"])
     settings = _settings(dataset, root, benchmark, estimator)
     metadata_path = folder / "metadata.json"
-    if metadata_path.is_file():
-        existing = json.loads(metadata_path.read_text())
-        if existing.get("settings") != settings:
-            raise ValueError(
-                f"{folder} holds real data prepared with other settings ({existing.get('settings')!r}, "
-                f"asked {settings!r}); delete that folder or use another --out"
-            )
-        if existing.get("complete"):
-            return existing
+    existing = check_prepared(folder, settings, "real data")
+    if existing is not None and existing.get("complete"):
+        return existing
     reader = _reader(dataset, root, int(benchmark["stride"]), int(benchmark["step"]))
     size = tuple(int(s) for s in benchmark["image_size"])
     summary: dict[str, Any] = {}
@@ -208,15 +202,8 @@ def evaluate_run_real(
     """
     import lightning.pytorch as pl
 
-    from movo.experiments.runner import (
-        ExperimentDataModule,
-        _json_safe,
-        build_task,
-        path_length,
-        success_rate,
-    )
+    from movo.experiments.runner import ExperimentDataModule, _json_safe, build_task, test_and_predict
     from movo.lightning import PredictionWriter, TrajectoryMetrics
-    from movo.metrics import read_trajectory
 
     out = Path(out)
     folder = run.folder(out)
@@ -255,22 +242,10 @@ def evaluate_run_real(
         data_folder, batch_size=1, eval_batch_size=16, num_workers=0, stride=run.table.benchmark["stride"]
     )
     ckpt_path = None if ckpt is None else str(ckpt)
-    trainer.test(task, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
-    trainer.predict(task, datamodule=datamodule, ckpt_path=ckpt_path, return_predictions=False)
-    test = metrics.results.get("test", {})
-    per_sequence = {k: v for k, v in test.items() if k != "mean"}
-    lengths = {
-        sequence: path_length(
-            read_trajectory(
-                target / "trajectories" / "ground_truth" / f"{sequence}.txt", format="kitti"
-            ).poses
-        )
-        for sequence in per_sequence
-    }
-    mean = dict(test.get("mean", {}))
-    success = run.table.protocol.get("success")
-    if success is not None:
-        mean["success_rate"] = success_rate(per_sequence, lengths, success["max_ate_fraction"])
+    test = test_and_predict(
+        trainer, task, datamodule, ckpt_path, metrics, target / "trajectories", run.table.protocol
+    )
+    mean = test["mean"]
     result = _json_safe(
         {
             "run": run.run_id,
@@ -278,7 +253,7 @@ def evaluate_run_real(
             "configuration": run.configuration.name,
             "label": run.configuration.label,
             "seed": run.seed,
-            "test": {"mean": mean, "sequences": per_sequence, "path_length_m": lengths},
+            "test": test,
             "training": {"wall_time_s": time.perf_counter() - started},
             "source": stamp,
         }

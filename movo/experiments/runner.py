@@ -178,6 +178,43 @@ class _StartStep:
         self.callback = _Callback()
 
 
+def test_and_predict(
+    trainer: Any,
+    task: Any,
+    datamodule: Any,
+    ckpt_path: str | None,
+    metrics: Any,
+    trajectories: Path,
+    protocol: dict[str, Any],
+) -> dict[str, Any]:
+    """Test and predict with ``ckpt_path``; the ``test`` entry of a ``metrics.json``.
+
+    ``metrics`` is the trainer's :class:`~movo.lightning.TrajectoryMetrics`, ``trajectories`` the
+    :class:`~movo.lightning.PredictionWriter`'s folder (its ``ground_truth/`` gives the path lengths).
+
+    Returns:
+        ``{"mean": ..., "sequences": ..., "path_length_m": ...}``, the mean with the protocol's success
+        rate when it has one.
+    """
+    from movo.metrics import read_trajectory
+
+    trainer.test(task, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+    trainer.predict(task, datamodule=datamodule, ckpt_path=ckpt_path, return_predictions=False)
+    test = metrics.results.get("test", {})
+    per_sequence = {k: v for k, v in test.items() if k != "mean"}
+    lengths = {
+        sequence: path_length(
+            read_trajectory(trajectories / "ground_truth" / f"{sequence}.txt", format="kitti").poses
+        )
+        for sequence in per_sequence
+    }
+    mean = dict(test.get("mean", {}))
+    success = protocol.get("success")
+    if success is not None:
+        mean["success_rate"] = success_rate(per_sequence, lengths, success["max_ate_fraction"])
+    return {"mean": mean, "sequences": per_sequence, "path_length_m": lengths}
+
+
 def run_single(
     run: RunSpec,
     out: str | os.PathLike,
@@ -201,7 +238,6 @@ def run_single(
     from lightning.pytorch.loggers import CSVLogger
 
     from movo.lightning import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
-    from movo.metrics import read_trajectory
 
     folder = run.folder(out)
     settings = run.settings()
@@ -269,18 +305,10 @@ def run_single(
         trainer.fit(task, datamodule=datamodule, ckpt_path=resumed_from)
         best = checkpoint.best_model_path
         ckpt_path = best if best and Path(best).is_file() else str(last)
-    trainer.test(task, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
-    test = metrics_callback.results.get("test", {})
-    trainer.predict(task, datamodule=datamodule, ckpt_path=ckpt_path, return_predictions=False)
-    per_sequence = {k: v for k, v in test.items() if k != "mean"}
-    lengths = {}
-    for sequence in per_sequence:
-        gt_file = folder / "trajectories" / "ground_truth" / f"{sequence}.txt"
-        lengths[sequence] = path_length(read_trajectory(gt_file, format="kitti").poses)
-    mean = dict(test.get("mean", {}))
-    success = run.table.protocol.get("success")
-    if success is not None:
-        mean["success_rate"] = success_rate(per_sequence, lengths, success["max_ate_fraction"])
+    test = test_and_predict(
+        trainer, task, datamodule, ckpt_path, metrics_callback, folder / "trajectories", run.table.protocol
+    )
+    mean = test["mean"]
     wall = time.perf_counter() - started
     result = RunResult(
         {
@@ -289,7 +317,7 @@ def run_single(
             "configuration": run.configuration.name,
             "label": run.configuration.label,
             "seed": run.seed,
-            "test": {"mean": mean, "sequences": per_sequence, "path_length_m": lengths},
+            "test": test,
             "training": {
                 "trainable": task.is_trainable,
                 "parameters": sum(p.numel() for p in task.parameters() if p.requires_grad),

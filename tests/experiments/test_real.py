@@ -116,41 +116,18 @@ def test_real_tum_pairs_every_second_frame(tmp_path, data_root):
 
 
 def test_real_errors_name_the_problem(tmp_path, data_root, capsys):
-    table = str(TABLES / "indoor.yaml")
+    def real(root):
+        args = ["experiment", "real", str(TABLES / "indoor.yaml"), "--smoke", "--out", str(tmp_path)]
+        return movo_main([*args, "--dataset", "tum", "--root", str(root)])
+
     with pytest.raises(SystemExit) as error:
-        movo_main(
-            [
-                "experiment",
-                "real",
-                table,
-                "--smoke",
-                "--out",
-                str(tmp_path),
-                "--dataset",
-                "tum",
-                "--root",
-                str(data_root / TUM),
-            ]
-        )
+        real(data_root / TUM)
     assert error.value.code == 2
     assert "no table output folder" in capsys.readouterr().err
     (tmp_path / "table.yaml").write_text("{}\n")
     missing = tmp_path / "nowhere"
     with pytest.raises(SystemExit):
-        movo_main(
-            [
-                "experiment",
-                "real",
-                table,
-                "--smoke",
-                "--out",
-                str(tmp_path),
-                "--dataset",
-                "tum",
-                "--root",
-                str(missing),
-            ]
-        )
+        real(missing)
     assert str(missing) in capsys.readouterr().err
 
 
