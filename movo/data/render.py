@@ -27,6 +27,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from movo._compile import fused
+
 if TYPE_CHECKING:
     from movo.data.scene import Scene
 
@@ -159,30 +161,52 @@ class TextureBank:
         """
         if u.dim() == 1:
             return self.sample(texture[None], u[None], v[None], level[None])[0]
-        size = self.size
-        batch = u.shape[0]
-        _, _, atlas_height, atlas_width = self.atlas.shape
-        to_x, to_y = 2.0 / (atlas_width - 1), 2.0 / (atlas_height - 1)  # atlas pixel -> grid_sample's [-1, 1]
-        level = level.clamp(0.0, self.levels - 1.0)
-        base = level.floor()
-        frac = level.sub_(base)
-        # level-0 coordinates wrapped into [0, size) once; at level l the texel centres sit at integer + 0.5
-        # level-l texels, so the level-l coordinate u 2**-l - 0.5 lies in [-0.5, side - 0.5), inside the
-        # tile and its copies. Atlas column of level-l texel 0 of texture i: i (size + 2) + 1; atlas row:
-        # top[l] + 1 with top[l] = sum over j < l of (size / 2**j + 2) = 2 size (1 - 2**-l) + 2 l (exact)
-        u = u - torch.floor(u * (1.0 / size)).mul_(size)  # (remainder is slower)
-        v = v - torch.floor(v * (1.0 / size)).mul_(size)
-        scale = torch.exp2(base.neg())
-        grid = torch.empty(batch, u.shape[1], 2)
-        column = torch.mul(texture, (size + 2) * to_x).add_(0.5 * to_x - 1.0)  # i (size + 2) + 0.5
-        torch.addcmul(column, u.mul_(to_x), scale, out=grid[..., 0])
-        row = base.mul_(2.0 * to_y).add_((2.0 * size + 0.5) * to_y - 1.0)  # top[l] + 0.5 + 2 size 2**-l
-        torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale, out=grid[..., 1])
-        # one batch entry per row of points, all reading the one atlas (expanded, not copied)
-        atlas = self.atlas.expand(batch, -1, -1, -1)
-        colour = F.grid_sample(atlas, grid.unsqueeze(1), mode="bilinear", align_corners=True)
-        colour = colour.view(batch, 6, -1)
+        grid_x, grid_y, frac = _atlas_grid(texture, u, v, level, *self._grid_constants())
+        colour = self.lookup(torch.stack([grid_x, grid_y], dim=-1))
         return torch.lerp(colour[:, :3], colour[:, 3:], frac.unsqueeze(1))
+
+    def _grid_constants(self) -> tuple[int, int, float, float]:
+        """Texels per side, levels, and the scales from atlas pixels to ``grid_sample``'s [-1, 1]."""
+        _, _, atlas_height, atlas_width = self.atlas.shape
+        return self.size, self.levels, 2.0 / (atlas_width - 1), 2.0 / (atlas_height - 1)
+
+    def lookup(self, grid: torch.Tensor) -> torch.Tensor:
+        """Bilinear lookup of the 6-channel atlas at (B, P, 2) ``grid_sample`` coordinates (from
+        :func:`_atlas_grid`): (B, 6, P), level l in channels 0-2 and level l + 1 in channels 3-5."""
+        # one batch entry per row of points, all reading the one atlas (expanded, not copied)
+        atlas = self.atlas.expand(grid.shape[0], -1, -1, -1)
+        colour = F.grid_sample(atlas, grid.unsqueeze(1), mode="bilinear", align_corners=True)
+        return colour.view(grid.shape[0], 6, -1)
+
+
+def _atlas_grid(
+    texture: torch.Tensor,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    level: torch.Tensor,
+    size: int,
+    levels: int,
+    to_x: float,
+    to_y: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Atlas coordinates of a trilinear lookup (see :meth:`TextureBank.sample`): the (B, P, 2)
+    ``grid_sample`` grid of level floor(l) as its (B, P) x and y, and the (B, P) fraction of level l + 1
+    to blend in."""
+    level = level.clamp(0.0, levels - 1.0)
+    base = level.floor()
+    frac = level - base
+    # level-0 coordinates wrapped into [0, size) once; at level l the texel centres sit at integer + 0.5
+    # level-l texels, so the level-l coordinate u 2**-l - 0.5 lies in [-0.5, side - 0.5), inside the
+    # tile and its copies. Atlas column of level-l texel 0 of texture i: i (size + 2) + 1; atlas row:
+    # top[l] + 1 with top[l] = sum over j < l of (size / 2**j + 2) = 2 size (1 - 2**-l) + 2 l (exact)
+    u = u - torch.floor(u * (1.0 / size)).mul_(size)  # (remainder is slower)
+    v = v - torch.floor(v * (1.0 / size)).mul_(size)
+    scale = torch.exp2(base.neg())
+    column = torch.mul(texture, (size + 2) * to_x).add_(0.5 * to_x - 1.0)  # i (size + 2) + 0.5
+    row = torch.mul(base, 2.0 * to_y).add_((2.0 * size + 0.5) * to_y - 1.0)  # top[l] + 0.5 + 2 size 2**-l
+    grid_x = torch.addcmul(column, u.mul_(to_x), scale)
+    grid_y = torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale)
+    return grid_x, grid_y, frac
 
 
 @dataclass
@@ -382,13 +406,8 @@ def render_views(
     label = torch.zeros((views, height, width))
     if scene.ground:
         # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
-        n_c = torch.from_numpy(R_wc[:, 1, :].astype(np.float32)).view(views, 3, 1, 1)
-        t_hit = (x * n_c[:, 0] + y * n_c[:, 1] + n_c[:, 2]).reciprocal_()
-        t_hit = t_hit.mul_(torch.from_numpy(-t_wc[:, 1].astype(np.float32)).view(views, 1, 1))
-        t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
-        hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, scene.max_depth))
-        best = _select(hit, t_hit, _FAR)
-        label = hit.mul_(6.0 * 1 + 3)
+        plane = np.concatenate([R_wc[:, 1, :], -t_wc[:, 1:2]], axis=1).astype(np.float32)  # V x 4
+        best, label = _ground_hit(rays[:2], torch.from_numpy(plane), torch.tensor(float(scene.max_depth)))
     for view in range(views):
         axes_c_v, centers_c_v = axes_c[view], centers_c[view]
         for i in np.flatnonzero(scene.inside).tolist():
@@ -423,6 +442,20 @@ def render_views(
     return [
         RenderedFrame(image=images[v], depth=depth[v].unsqueeze(0), surface=surface[v]) for v in range(views)
     ]
+
+
+@fused
+def _ground_hit(
+    rays: torch.Tensor, plane: torch.Tensor, max_depth: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hits of the ground plane: (V, H, W) z-depth (``_FAR`` where missed) and label (6 + 3 where hit,
+    else 0), given the (2, H, W) ray x and y and per view the plane ``n . X = d`` as (V, 4) (n, d)."""
+    x, y = rays.unbind(0)
+    n = plane.view(-1, 4, 1, 1)
+    t_hit = (x * n[:, 0]).add_(y * n[:, 1]).add_(n[:, 2]).reciprocal_().mul_(n[:, 3])
+    t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
+    hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, max_depth))
+    return _select(hit, t_hit, _FAR), hit.mul_(6.0 * 1 + 3)
 
 
 _TILE = 8  # pixels per tile side of the batched box test
@@ -481,14 +514,50 @@ def _cast_boxes(
         ids.append((drawn[box] + 2) * 6)
     tile_index = torch.from_numpy(np.concatenate(tiles))
     p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32))  # 15 x Q
-    # The slab test runs with the pixels of a tile outer and the (box, tile) pairs inner: every per-pixel
-    # operand is then contiguous along the pairs (a box's parameters vary along them too), so that each op
-    # runs vectorized. A ray grid's x depends on the column only and y on the row only: per pair, the 8 x
-    # values of its tile's columns and the 8 y values of its rows (no gather of 64 of each).
+    # A ray grid's x depends on the column only and y on the row only: per pair, the 8 x values of its
+    # tile's columns and the 8 y values of its rows (no gather of 64 of each).
     x_cols = F.pad(rays[0, 0], (0, pad[1])).view(cols_t, _TILE).T
     y_rows = F.pad(rays[1, :, 0], (0, pad[3])).view(rows_t, _TILE).T
     xs = torch.index_select(x_cols, 1, torch.from_numpy(np.concatenate(tile_cols)))  # 8 (column) x Q
     ys = torch.index_select(y_rows, 1, torch.from_numpy(np.concatenate(tile_rows))).unsqueeze(1)  # 8 x 1 x Q
+    t_hit, code = _slab_test(xs, ys, p, torch.tensor(float(scene.max_depth)))  # Q x 64 each
+    scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
+    best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
+    # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
+    winner = torch.index_select(best_tiles, 0, tile_index).eq_(t_hit)
+    # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
+    # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
+    ids_float = torch.from_numpy(np.concatenate(ids).astype(np.float32)).unsqueeze(-1)
+    candidates = winner.mul_(code.add_(ids_float))
+    label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
+    label_tiles = label_tiles.mul_(_mask(torch.lt, best_tiles, _FAR))
+
+    def from_tiles(tiles_: torch.Tensor) -> torch.Tensor:
+        image = tiles_.view(views, rows_t, cols_t, _TILE, _TILE).transpose(2, 3)
+        return image.reshape(views, rows_t * _TILE, cols_t * _TILE)[:, :height, :width].contiguous()
+
+    return from_tiles(best_tiles), from_tiles(label_tiles)
+
+
+@fused
+def _slab_test(
+    xs: torch.Tensor, ys: torch.Tensor, p: torch.Tensor, max_depth: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The slab test of :func:`_cast_boxes` for every pixel of every (box, tile) pair.
+
+    Args:
+        xs: (8, Q) ray x of the 8 columns of each pair's tile.
+        ys: (8, 1, Q) ray y of its 8 rows.
+        p: (15, Q) per pair: the components of box axis k at rows 3k..3k+2, its slab bounds (the axis's
+            coordinate of the box centre minus and plus the half size) at rows 9 + k and 12 + k.
+        max_depth: () hits farther than this are no hits.
+
+    Returns:
+        (Q, 64) hit distance along the ray (z-depth; ``_FAR`` where the ray misses) and (Q, 64) face code
+        ``2 k + (entering through the positive side)`` of the slab entered last.
+    """
+    # The pixels of a tile outer and the pairs inner: every per-pixel operand is then contiguous along
+    # the pairs (a box's parameters vary along them too), so that each op runs vectorized when eager;
     # masks are float 0 / 1 from in-place comparisons (see _mask): NaN compares false, as in a bool test
     t_near = t_far = code = None
     rows = p.unbind(0)  # (one call, not 15 indexings)
@@ -509,26 +578,10 @@ def _cast_boxes(
             torch.minimum(t_far, high, out=t_far)
     t_near = t_near.nan_to_num_(_FAR, _FAR, -_FAR)  # NaN: a ray in a slab's plane; infinite: parallel
     # a hit: NEAR < t_near < min(t_far, max_depth); a NaN t_far (a ray in a slab's plane) is no hit
-    hit = t_far.clamp_(max=scene.max_depth).gt_(t_near).mul_(_mask(torch.gt, t_near, _NEAR))
+    hit = t_far.clamp_(max=max_depth).gt_(t_near).mul_(_mask(torch.gt, t_near, _NEAR))
     t_hit = t_near.mul_(hit).add_(hit.neg_().add_(1.0), alpha=_FAR)  # _select without its bool mask
     # back to pairs outer for the reductions into tiles (a scatter along the inner dimension is slow)
-    t_hit, code = t_hit.T.contiguous(), code.T.contiguous()  # Q x 64
-    scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
-    best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
-    # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
-    winner = torch.index_select(best_tiles, 0, tile_index).eq_(t_hit)
-    # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
-    # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
-    ids_float = torch.from_numpy(np.concatenate(ids).astype(np.float32)).unsqueeze(-1)
-    candidates = winner.mul_(code.add_(ids_float))
-    label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
-    label_tiles = label_tiles.mul_(_mask(torch.lt, best_tiles, _FAR))
-
-    def from_tiles(tiles_: torch.Tensor) -> torch.Tensor:
-        image = tiles_.view(views, rows_t, cols_t, _TILE, _TILE).transpose(2, 3)
-        return image.reshape(views, rows_t * _TILE, cols_t * _TILE)[:, :height, :width].contiguous()
-
-    return from_tiles(best_tiles), from_tiles(label_tiles)
+    return t_hit.T.contiguous(), code.T.contiguous()
 
 
 _HORIZON = torch.tensor([0.78, 0.84, 0.9])
@@ -607,42 +660,76 @@ def _shade(
     facet_table = _surface_tables(scene, geometry, focal)
     pixels = height * width
     rows_per_view = torch.arange(0.0, views * (n + 2) * 6, (n + 2) * 6).unsqueeze(-1)  # V x 1
+    # one flat run over the pixels of all views (a kernel over (V, P) with small V vectorizes poorly)
     index = label.view(views, pixels).add(rows_per_view).view(-1).long()
-    x, y, inverse_norm = rays.view(3, 1, pixels).unbind(0)  # 1 x P each, broadcast over the views
-    z = depth.view(views, pixels)
+    # (the gather runs eagerly: compiled, a gather of 12 values per pixel runs several times slower)
+    grid, frac, shade = _surface_points(
+        torch.index_select(facet_table, 1, index),
+        depth.view(-1),
+        rays.view(3, pixels).repeat(1, views),
+        *scene.textures._grid_constants(),
+    )
+    # the world's down axis in the camera frame, per view (the sky's colour follows the ray's elevation)
+    down = torch.from_numpy(-geometry[0][:, 1, :].astype(np.float32))  # V x 3
+    frac, shade = frac.view(views, pixels), shade.view(views, pixels)
+    texels = scene.textures.lookup(grid.view(views, pixels, 2))
+    colour = _colour(texels, frac, shade, found.view(views, pixels), rays.view(3, pixels), down)
+    return colour.view(views, 3, height, width)
 
-    def affine(
-        rows: torch.Tensor, k: int
-    ) -> torch.Tensor:  # z (rows[k] x + rows[k+1] y + rows[k+2]) + rows[k+3]
-        return torch.addcmul(
-            rows[k + 3], z, torch.addcmul(torch.addcmul(rows[k + 2], rows[k], x), rows[k + 1], y)
-        )
 
-    facets = torch.index_select(facet_table, 1, index).view(12, views, pixels)
-    u = affine(facets, 0)
-    v = affine(facets, 4)
+@fused
+def _surface_points(
+    facets: torch.Tensor,
+    z: torch.Tensor,
+    rays: torch.Tensor,
+    size: int,
+    levels: int,
+    to_x: float,
+    to_y: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Texture lookup coordinates and shade of every pixel of every view, flattened.
+
+    Args:
+        facets: (12, V P) the column of :func:`_surface_tables` of every pixel (by its view and label).
+        z: (V P,) depth (0 where nothing is hit).
+        rays: (3, V P) :func:`ray_grid` of every pixel: x, y, 1 / |r|.
+        size, levels, to_x, to_y: the texture bank's constants (``TextureBank._grid_constants``).
+
+    Returns:
+        The (V P, 2) ``grid_sample`` grid and level fraction of :func:`_atlas_grid` and the (V P,) shade.
+    """
+    x, y, inverse_norm = rays.unbind(0)
+
+    def affine(k: int) -> torch.Tensor:  # z (facets[k] x + facets[k+1] y + facets[k+2]) + facets[k+3]
+        inner = torch.addcmul(torch.addcmul(facets[k + 2], facets[k], x), facets[k + 1], y)
+        return torch.addcmul(facets[k + 3], z, inner)
+
+    u, v = affine(0), affine(4)
     # pixel footprint on the surface, in texels: depth / (f texel sqrt|cos|), between the isotropic
     # footprint (which blurs grazing surfaces) and the long axis of the anisotropic one; on a face's plane
     # a_k . X is a constant, so |cos| = |a_k . r| / |r| = |a_k . X| / (z |r|), evaluated as logarithms
     log_z = torch.log2(z.clamp(min=1e-6))
     log_cos = torch.add(facets[8], torch.log2(inverse_norm)).sub_(log_z).clamp_(min=math.log2(0.05))
     level = log_z.add_(facets[9]).sub_(log_cos, alpha=0.5)
-    colour = scene.textures.sample(facets[10], u, v, level)  # V x 3 x P
-    if float(found.amin()) > 0.0:  # (found is float 0 / 1; all() on floats is several times slower)
-        colour = colour.mul_(facets[11].unsqueeze(1))
-        return colour.clamp_(0.0, 1.0).view(views, 3, height, width)
-    # the sky at infinity: its colour depends on the ray direction only, so it is consistent between frames
-    weight = found.view(views, pixels)  # float 0 / 1: an arithmetic select (see _select)
-    colour = colour.mul_((facets[11] * weight).unsqueeze(1))
-    # blend = clamp(-(up . r) / |r|, 0, 1) with the world's up axis in the camera frame, negated once
-    down_x, down_y, down_z = (
-        torch.from_numpy(-geometry[0][:, 1, :].astype(np.float32)).view(views, 3, 1, 1).unbind(1)
-    )
-    blend = (rays[0] * down_x).add_(rays[1] * down_y).add_(down_z).mul_(rays[2]).clamp_(0.0, 1.0)
-    # sky = horizon + blend (zenith - horizon) where nothing is hit: one batched product adds it to the
-    # colour, (3 x 2 colours) @ (2 x P weights: no hit, blend where no hit)
-    weights = torch.empty(views, 2, pixels)
-    torch.neg(weight, out=weights[:, 0]).add_(1.0)  # exact: weight is 0 or 1
-    torch.mul(weights[:, 0], blend.view(views, pixels), out=weights[:, 1])
-    colours = _SKY_COLOURS.expand(views, 3, 2)
-    return colour.baddbmm_(colours, weights).clamp_(0.0, 1.0).view(views, 3, height, width)
+    grid_x, grid_y, frac = _atlas_grid(facets[10], u, v, level, size, levels, to_x, to_y)
+    return torch.stack([grid_x, grid_y], dim=-1), frac, facets[11]
+
+
+@fused
+def _colour(
+    texels: torch.Tensor,
+    frac: torch.Tensor,
+    shade: torch.Tensor,
+    found: torch.Tensor,
+    rays: torch.Tensor,
+    down: torch.Tensor,
+) -> torch.Tensor:
+    """Final colour (V, 3, P): the trilinear blend of the (V, 6, P) ``texels`` of two mip levels times the
+    shade where a surface is hit (``found`` float 0 / 1), the sky elsewhere (horizon to zenith with the
+    ray's elevation: a colour at infinity, consistent between frames), clamped to [0, 1]."""
+    colour = torch.lerp(texels[:, :3], texels[:, 3:], frac.unsqueeze(1)).mul_((shade * found).unsqueeze(1))
+    # blend = clamp(-(up . r) / |r|, 0, 1), the world's down axis in the camera frame given
+    x, y, inverse_norm = rays.unbind(0)
+    blend = (x * down[:, :1]).add_(y * down[:, 1:2]).add_(down[:, 2:]).mul_(inverse_norm).clamp_(0.0, 1.0)
+    sky = torch.addcmul(_SKY_COLOURS[:, 0, None], _SKY_COLOURS[:, 1, None], blend.unsqueeze(1))  # V x 3 x P
+    return colour.addcmul_(sky, found.neg().add_(1.0).unsqueeze(1)).clamp_(0.0, 1.0)

@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from movo._atomic import atomic_write
+from movo._compile import fused
 from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
 from movo.data.scene import Scene, indoor_scene, make_centerline, outdoor_scene
 from movo.data.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
@@ -521,20 +522,42 @@ def pair_flow(
             flow = torch.where(on_box, flows[k], flow)
             valid = torch.where(on_box, valids[k], valid)
             z_target = torch.where(on_box, z_next[k], z_target)
+    grid, inside, inverse_next = _target_grid(flow, depth_next)
+    sampled = F.grid_sample(inverse_next[None], grid[None], mode="bilinear", align_corners=True)[0]
+    valid = _visible(sampled, z_target, valid, inside, torch.tensor(float(occlusion_tolerance))) > 0
+    return flow.float(), valid
+
+
+@fused
+def _target_grid(
+    flow: torch.Tensor, depth_next: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where the (2, H, W) flow lands: the (H, W, 2) ``grid_sample`` grid of the targets, whether each is
+    inside the image (float 0 / 1), and the (1, H, W) inverse of the next depth (0 where there is none)."""
+    height, width = flow.shape[-2:]
     # masks as float 0 / 1 until the end (see _mask); NaN compares false, as in a bool test
     u = torch.arange(width, dtype=torch.float32) + flow[0]
     v = torch.arange(height, dtype=torch.float32)[:, None] + flow[1]
     inside = u.clamp(0, width - 1).eq_(u).mul_(v.clamp(0, height - 1).eq_(v))
     inverse_next = _mask(torch.gt, depth_next, 0.0).div_(depth_next.clamp(min=1e-12))
-    grid = torch.empty(height, width, 2)
-    torch.div(u, width - 1, out=grid[..., 0]).mul_(2).sub_(1)
-    torch.div(v, height - 1, out=grid[..., 1]).mul_(2).sub_(1)
-    sampled = F.grid_sample(inverse_next[None], grid[None], mode="bilinear", align_corners=True)[0]
+    grid = torch.stack([u.div(width - 1).mul_(2).sub_(1), v.div(height - 1).mul_(2).sub_(1)], dim=-1)
+    return grid, inside, inverse_next
+
+
+def _visible(
+    sampled: torch.Tensor,
+    z_target: torch.Tensor,
+    valid: torch.Tensor,
+    inside: torch.Tensor,
+    tolerance: torch.Tensor,
+) -> torch.Tensor:
+    """The final validity (float 0 / 1: a compiled kernel writes bool several times slower): valid,
+    inside, and the next frame's depth at the target (``sampled``, as an inverse) within ``tolerance`` of
+    the point's depth ``z_target`` in camera t+1."""
     visible = _mask(torch.gt, sampled, 0.0).mul_(
-        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), occlusion_tolerance)
+        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), tolerance)
     )
-    valid = (valid * inside).mul_(visible) > 0
-    return flow.float(), valid
+    return (valid * inside).mul_(visible)
 
 
 def _rigid_flow_on_rays(
@@ -552,21 +575,32 @@ def _rigid_flow_on_rays(
     # P_t+1 = R^T (P_t - t) = d R^T (x, y, 1) - R^T t: component i of R^T r is column i of R dotted with r
     coef = R.transpose(1, 2).float()  # M x 3 (i) x 3 (j): (R^T)_ij
     offset = (R.transpose(1, 2) @ t[..., None])[..., 0].float()  # M x 3
-    x, y = rays[0], rays[1]
+    # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
+    finite = torch.isfinite(torch.cat([coef.reshape(m, 9), offset], dim=1)).all(1)  # M
+    transfer = torch.cat([coef.reshape(m, 9), offset, finite.float()[:, None]], dim=1)  # M x 13
+    intrinsics = K[[0, 1, 0, 1], [0, 1, 2, 2]]  # fx, fy, cx, cy
+    return _transfer_depth(depth, transfer, intrinsics, rays[:2])
+
+
+@fused
+def _transfer_depth(
+    depth: torch.Tensor, transfer: torch.Tensor, intrinsics: torch.Tensor, rays: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The per-pixel part of :func:`_rigid_flow_on_rays`: (1, H, W) depth, per transfer (M, 13) the
+    entries of R^T, R^T t and whether they are finite, (4,) fx, fy, cx, cy, and the (2, H, W) ray x, y."""
+    m = transfer.shape[0]
+    x, y = rays.unbind(0)
     valid_t = _mask(torch.gt, depth, 0.0).mul_(_mask(torch.lt, depth, math.inf))  # 1 x H x W
     d = depth.nan_to_num(0.0, 0.0, 0.0).mul_(valid_t)
-    c = coef.reshape(m, 9, 1, 1).unbind(1)  # (R^T)_ij at 3 i + j, each M x 1 x 1 (one call, not 9 indexings)
-    o = offset.reshape(m, 3, 1, 1).unbind(1)
+    c = transfer.view(m, 13, 1, 1).unbind(1)  # (R^T)_ij at 3 i + j, R^T t at 9 + i, finite at 12
     moved = [
-        torch.addcmul(c[3 * i + 2], c[3 * i], x).addcmul_(c[3 * i + 1], y).mul_(d).sub_(o[i])
+        torch.addcmul(c[3 * i + 2], c[3 * i], x).addcmul_(c[3 * i + 1], y).mul_(d).sub_(c[9 + i])
         for i in range(3)
     ]  # 3 of M x H x W
     z = moved[2]
-    # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
-    finite = torch.isfinite(torch.cat([coef.reshape(m, 9), offset], dim=1)).all(1)  # M
-    weight = _mask(torch.gt, z, 1e-6).mul_(valid_t).mul_(finite.float().view(m, 1, 1))  # M x H x W: valid
+    weight = _mask(torch.gt, z, 1e-6).mul_(valid_t).mul_(c[12])  # M x H x W: valid
     inverse = (z * weight + (1.0 - weight)).reciprocal_()
-    (fx, _, cx), (_, fy, cy), _ = K.tolist()
+    fx, fy, cx, cy = intrinsics.unbind(0)
     u = torch.arange(rays.shape[-1], dtype=torch.float32)
     v = torch.arange(rays.shape[-2], dtype=torch.float32)[:, None]
     flow_u = (moved[0] * inverse).mul_(fx).add_(cx).sub_(u).mul_(weight)

@@ -1,0 +1,71 @@
+"""Fused elementwise kernels for the CPU data pipeline: ``torch.compile`` when it works, eager otherwise.
+
+The synthetic renderer spends most of its time in chains of elementwise ops over 10^4-10^5 values (a slab
+test per ray and box, texture coordinates per pixel). Run eagerly, every op is one pass over memory;
+``torch.compile`` (inductor) fuses a chain into one C++ loop, which runs 2-4x faster on one core. That
+needs a C++ compiler at run time; the first call of a kernel in a process compiles it (seconds; torch
+caches the result on disk, so later processes take well under a second per kernel).
+
+Set the environment variable ``MOVO_COMPILE=0`` to run every kernel eagerly. Without a working compiler
+the first failing compilation emits one warning and every kernel falls back to eager execution. Both
+paths compute the same values up to float rounding (a few units in the last place).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import torch
+
+__all__ = ["fused", "compile_enabled"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_state = {"failed": None}  # the exception that disabled compilation, once one did
+
+
+def compile_enabled() -> bool:
+    """Whether :func:`fused` kernels run compiled: ``MOVO_COMPILE`` is not ``0`` / ``false`` / ``off`` /
+    ``no``, and no compilation has failed in this process."""
+    setting = os.environ.get("MOVO_COMPILE", "1").strip().lower()
+    return setting not in ("0", "false", "off", "no") and _state["failed"] is None
+
+
+def fused(function: F) -> F:
+    """Decorate a pure tensor function to run through ``torch.compile`` (dynamic shapes, one graph).
+
+    The function must be traceable in one graph: tensors in, tensors out, Python numbers only as
+    constants of the computation. The compiled version is built at the first call; if building or
+    running it fails for a reason of the toolchain, a warning names the reason, compilation is switched
+    off for the process and the call runs eagerly (an error of the function itself then surfaces from
+    the eager call, as it would without compilation).
+    """
+    compiled: list[Callable[..., Any]] = []
+
+    @functools.wraps(function)
+    def call(*args: Any, **kwargs: Any) -> Any:
+        if not compile_enabled() or torch.compiler.is_compiling():
+            return function(*args, **kwargs)
+        if not compiled:
+            compiled.append(
+                torch.compile(function, dynamic=True, fullgraph=True, options={"compile_threads": 1})
+            )
+        try:
+            return compiled[0](*args, **kwargs)
+        except Exception as error:  # noqa: BLE001 - any failure of the toolchain: fall back, once, loudly
+            _state["failed"] = error
+            warnings.warn(
+                f"movo: torch.compile of {function.__qualname__} failed ({type(error).__name__}: "
+                f"{str(error).strip().splitlines()[0] if str(error).strip() else ''}); the data pipeline "
+                "runs eagerly (slower, same results). Set MOVO_COMPILE=0 to skip compilation.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return function(*args, **kwargs)
+
+    call.eager = function  # type: ignore[attr-defined]
+    return call  # type: ignore[return-value]

@@ -1,0 +1,104 @@
+"""The fused kernels of the data pipeline: compiled and eager paths agree, and the fallback is safe."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import torch
+
+from movo import _compile
+from movo._compile import compile_enabled, fused
+from movo.data import SyntheticDataset
+
+
+@pytest.fixture
+def fresh_state(monkeypatch):
+    monkeypatch.setitem(_compile._state, "failed", None)
+    monkeypatch.delenv("MOVO_COMPILE", raising=False)
+
+
+def test_fallback_warns_once_and_runs_eagerly(fresh_state, monkeypatch):
+    def broken(function, **kwargs):
+        def run(*args, **kw):
+            raise RuntimeError("C++ compiler not found")
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", broken)
+
+    @fused
+    def kernel(a):
+        return a * 2
+
+    with pytest.warns(RuntimeWarning, match="C\\+\\+ compiler not found"):
+        out = kernel(torch.ones(3))
+    assert torch.equal(out, torch.full((3,), 2.0))
+    assert not compile_enabled()
+    with warnings.catch_warnings():  # the second call neither warns nor tries again
+        warnings.simplefilter("error")
+        assert torch.equal(kernel(torch.ones(2)), torch.full((2,), 2.0))
+
+
+def test_an_error_of_the_function_itself_surfaces_from_the_eager_call(fresh_state, monkeypatch):
+    monkeypatch.setenv("MOVO_COMPILE", "0")
+
+    @fused
+    def kernel(a, b):
+        return a + b
+
+    with pytest.raises(RuntimeError, match="size of tensor"):
+        kernel(torch.ones(3), torch.ones(4))
+
+
+def test_environment_switch_skips_compilation(fresh_state, monkeypatch):
+    compiled = []
+
+    def record(function, **kwargs):
+        compiled.append(kwargs)
+        return function
+
+    monkeypatch.setattr(torch, "compile", record)
+
+    @fused
+    def kernel(a):
+        return a + 1
+
+    for value in ("0", "off", "False", "no"):
+        monkeypatch.setenv("MOVO_COMPILE", value)
+        assert not compile_enabled()
+        kernel(torch.zeros(2))
+    assert compiled == []
+    monkeypatch.setenv("MOVO_COMPILE", "1")
+    assert torch.equal(kernel(torch.zeros(2)), torch.ones(2))
+    assert len(compiled) == 1 and compiled[0]["dynamic"] and compiled[0]["fullgraph"]
+
+
+def _samples(scene: str, **kwargs) -> list[dict]:
+    # a new dataset per call: rendered frames are cached per dataset
+    ds = SyntheticDataset(scene, num_sequences=1, sequence_length=6, image_size=(48, 160), seed=3, **kwargs)
+    return [ds.make_sample(ds.sequences[0], frame, frame + 1) for frame in (0, 3)]
+
+
+@pytest.mark.parametrize(
+    "scene, kwargs",
+    [("outdoor", {}), ("indoor", {"moving_objects": 2, "depth_noise": 0.01, "brightness": 0.1})],
+)
+def test_compiled_samples_match_eager_samples(fresh_state, monkeypatch, scene, kwargs):
+    monkeypatch.setenv("MOVO_COMPILE", "1")
+    compiled = _samples(scene, **kwargs)
+    if not compile_enabled():
+        pytest.skip(f"torch.compile does not work here: {_compile._state['failed']}")
+    monkeypatch.setenv("MOVO_COMPILE", "0")
+    eager = _samples(scene, **kwargs)
+    for a, b in zip(compiled, eager):
+        found = b["depth"] > 0
+        assert float(found.float().mean()) > 0.3
+        # the same surfaces everywhere but on a rare pixel whose two nearest hits tie within rounding
+        assert float(((a["depth"] > 0) != found).float().mean()) < 1e-3
+        same = (a["depth"] - b["depth"]).abs() <= 1e-4 * b["depth"]
+        assert float(same.float().mean()) > 0.999
+        assert float((a["image"] - b["image"]).abs().amax(0)[same[0]].max()) < 1e-3
+        assert float((a["flow"] - b["flow"]).abs().amax(0)[(a["valid"] & b["valid"])[0]].max()) < 1e-3
+        assert float((a["valid"] != b["valid"]).float().mean()) < 2e-3
+        torch.testing.assert_close(a["pose"], b["pose"], rtol=0, atol=0)
