@@ -14,13 +14,20 @@ time on an idle core; much smaller when other processes share the core).
 - ``train step``: forward, backward and Adam (amsgrad) step of ``movo.nn.PoseRegressor`` on 7-channel
   motion-map-shaped input of the same size (the paper's network and input), per sample of a batch.
 
-The last lines print the generator's pairs/s and its ratio to the network's samples/s: a ratio above 1
-means one generator core keeps one training core busy.
+- ``random, eager``: the same with the fused kernels run eagerly (``MOVO_COMPILE=0``, what a machine
+  without a C++ compiler gets), switched per round in the same process.
+
+The renderer's elementwise kernels run through ``torch.compile`` by default (``movo._compile``); the first
+sample of a process compiles them (or loads them from torch's disk cache), which the benchmark times
+apart. The last lines print the generator's pairs/s and its ratio to the network's samples/s: a ratio
+above 1 means one generator core keeps one training core busy.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import statistics
 import time
 
@@ -46,19 +53,41 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     size = tuple(args.size)
 
+    from movo._compile import compile_enabled
     from movo.data import SyntheticDataset
+
+    @contextlib.contextmanager
+    def eager():
+        previous = os.environ.get("MOVO_COMPILE")
+        os.environ["MOVO_COMPILE"] = "0"
+        try:
+            yield
+        finally:
+            if previous is None:
+                del os.environ["MOVO_COMPILE"]
+            else:
+                os.environ["MOVO_COMPILE"] = previous
 
     rng = np.random.default_rng(args.seed)
     workloads = {}
+    first_sample = {}
     for scene in ("indoor", "outdoor"):
         ds = SyntheticDataset(scene, num_sequences=8, sequence_length=200, image_size=size, seed=args.seed)
         for sequence in ds.sequences:
             ds.trajectory(sequence)  # layouts and trajectories are built once per sequence and worker
-        ds[0]
+        start = time.perf_counter()
+        ds[0]  # compiles the kernels (or loads them from the disk cache) at the first scene
+        first_sample[scene] = time.perf_counter() - start
+        with eager():
+            ds[1]
 
         def random_access(ds=ds):
             for index in rng.integers(len(ds), size=args.pairs):
                 ds[int(index)]
+
+        def random_eager(ds=ds):
+            with eager():
+                random_access(ds)
 
         start = {"next": 0}
 
@@ -69,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             start["next"] += args.pairs
 
         workloads[f"{scene} random"] = (random_access, args.pairs)
+        workloads[f"{scene} random, eager"] = (random_eager, args.pairs)
         workloads[f"{scene} sequential"] = (sequential, args.pairs)
 
     try:
@@ -104,6 +134,11 @@ def main(argv: list[str] | None = None) -> int:
             results[name].append(timed(function, count))
     height, width = size
     print(f"synthetic generator vs {network_name}, {height}x{width}, 1 thread, {args.rounds} rounds, medians")
+    state = "compiled" if compile_enabled() else "eager (compilation off or unavailable)"
+    print(
+        f"  kernels {state}; first sample of the process {first_sample['indoor']:.1f} s (indoor, "
+        f"compiles or loads the kernels), {first_sample['outdoor']:.2f} s (outdoor)"
+    )
     medians = {}
     for name, values in results.items():
         wall = statistics.median(v[0] for v in values)
@@ -118,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
         if name != "train step":
             rate = 1 / medians[name]
             print(f"  {name:20s} generator / training = {rate / network_rate:6.2f}")
+    for scene in ("indoor", "outdoor"):
+        speedup = medians[f"{scene} random, eager"] / medians[f"{scene} random"]
+        print(f"  {scene + ' random':20s} compiled / eager = {speedup:6.2f}")
     return 0
 
 
