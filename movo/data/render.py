@@ -364,7 +364,6 @@ def render_views(
     if len(times) != views:
         raise ValueError(f"times has {len(times)} entries for {views} poses")
     K = camera_matrix.double().numpy()
-    x, y = rays[0], rays[1]
     signs = np.array([[(a >> b & 1) * 2 - 1 for b in range(3)] for a in range(8)], dtype=np.float64)  # 8 x 3
 
     # the boxes of all views at once: V x N arrays (a Python loop over views costs more in per-call overhead)
@@ -408,28 +407,21 @@ def render_views(
         # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
         plane = np.concatenate([R_wc[:, 1, :], -t_wc[:, 1:2]], axis=1).astype(np.float32)  # V x 4
         best, label = _ground_hit(rays[:2], torch.from_numpy(plane), torch.tensor(float(scene.max_depth)))
-    for view in range(views):
-        axes_c_v, centers_c_v = axes_c[view], centers_c[view]
-        for i in np.flatnonzero(scene.inside).tolist():
-            # a room seen from inside covers the whole image: every ray leaves it through its far side
-            # (the exit face: the slab with the nearest exit, the lower axis on ties; a ray leaves slab k
-            # through its positive side where it runs along +a_k)
-            t_far = code = None
-            for k in range(3):
-                a_k = axes_c_v[i, :, k]
-                along = float(a_k @ centers_c_v[i])
-                inverse = (x * float(a_k[0])).add_(y, alpha=float(a_k[1])).add_(float(a_k[2])).reciprocal_()
-                high = torch.maximum(inverse * (along - halves[i, k]), inverse * (along + halves[i, k]))
-                code_k = (inverse > 0).float().add_(2 * k)
-                if t_far is None:
-                    t_far, code = high, code_k
-                else:
-                    code = torch.where(high < t_far, code_k, code)
-                    torch.minimum(t_far, high, out=t_far)
-            t_far = t_far.nan_to_num_(_FAR, _FAR, -_FAR)
-            nearer = (t_far < best[view]) & (t_far > _NEAR) & (t_far < scene.max_depth)
-            best[view] = torch.where(nearer, t_far, best[view])
-            label[view] = torch.where(nearer, code.add_(6.0 * (i + 2)), label[view])
+    for i in np.flatnonzero(scene.inside).tolist():
+        # a room seen from inside covers the whole image: every ray leaves it through its far side
+        along = np.einsum("vjk,vj->vk", axes_c[:, i], centers_c[:, i])  # V x 3: a_k . c
+        slabs = np.concatenate(
+            [axes_c[:, i].transpose(0, 2, 1), (along - halves[i])[..., None], (along + halves[i])[..., None]],
+            axis=2,
+        )  # V x 3 (axis k) x 5: a_k, lower and upper bound
+        best, label = _room_exit(
+            rays[:2],
+            torch.from_numpy(slabs.astype(np.float32)),
+            best,
+            label,
+            torch.tensor(6.0 * (i + 2)),
+            torch.tensor(float(scene.max_depth)),
+        )
     if any(len(p[0]) for p in pairs):
         best, label = _cast_boxes(rays, best, label, pairs, scene)
     # floor(label / 6) for the integer label = 6 s + c, c < 6: (label + 0.5) / 6 sits at least 1/12 away from
@@ -456,6 +448,38 @@ def _ground_hit(
     t_hit = t_hit.nan_to_num_(_FAR, _FAR, -_FAR)  # no hit where the ray is parallel to the ground
     hit = _mask(torch.gt, t_hit, _NEAR).mul_(_mask(torch.lt, t_hit, max_depth))
     return _select(hit, t_hit, _FAR), hit.mul_(6.0 * 1 + 3)
+
+
+@fused
+def _room_exit(
+    rays: torch.Tensor,
+    slabs: torch.Tensor,
+    best: torch.Tensor,
+    label: torch.Tensor,
+    surface_code: torch.Tensor,
+    max_depth: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where a room seen from inside is nearer than ``best`` (V, H, W): its depth and label, given the
+    (2, H, W) ray x, y and per view the room's (V, 3, 5) slabs (axis a_k, lower and upper bound).
+
+    Every ray leaves the room through its far side: the exit face is the slab with the nearest exit (the
+    lower axis on ties); a ray leaves slab k through its positive side where it runs along +a_k.
+    """
+    x, y = rays.unbind(0)
+    t_far = code = None
+    for k in range(3):
+        slab = slabs[:, k].unsqueeze(-1).unsqueeze(-1)  # V x 5 x 1 x 1
+        inverse = (x * slab[:, 0]).add_(y * slab[:, 1]).add_(slab[:, 2]).reciprocal_()
+        high = torch.maximum(inverse * slab[:, 3], inverse * slab[:, 4])
+        code_k = (inverse > 0).float().add_(2 * k)
+        if t_far is None:
+            t_far, code = high, code_k
+        else:
+            code = torch.where(high < t_far, code_k, code)
+            t_far = torch.minimum(t_far, high)
+    t_far = t_far.nan_to_num_(_FAR, _FAR, -_FAR)
+    nearer = (t_far < best) & (t_far > _NEAR) & (t_far < max_depth)
+    return torch.where(nearer, t_far, best), torch.where(nearer, code.add_(surface_code), label)
 
 
 _TILE = 8  # pixels per tile side of the batched box test
