@@ -511,7 +511,7 @@ def _cast_boxes(
         padded = padded.view(-1, rows_t, _TILE, cols_t, _TILE).transpose(2, 3)
         return padded.reshape(-1, _TILE * _TILE)
 
-    tiles, tile_rows, tile_cols, params, ids = [], [], [], [], []
+    tiles, tile_rows, tile_cols, params = [], [], [], []
     for view, (drawn, rects, axes_c, centers_c, halves) in enumerate(pairs):
         if not len(drawn):
             continue
@@ -529,30 +529,33 @@ def _cast_boxes(
         tile_cols.append(tile_col)
         tiles.append(view * tiles_per_view + tile_row * cols_t + tile_col)
         along = np.einsum("nik,ni->nk", axes_c[drawn], centers_c[drawn])
-        # per box: the components of axis k at 3k..3k+2, its slab bounds at 9 + k and 12 + k
+        # per box: the components of axis k at 3k..3k+2, its slab bounds at 9 + k and 12 + k, its label
+        # base 6 surface at 15
         box_params = np.concatenate(
-            [axes_c[drawn].transpose(0, 2, 1).reshape(-1, 9), along - halves[drawn], along + halves[drawn]],
+            [
+                axes_c[drawn].transpose(0, 2, 1).reshape(-1, 9),
+                along - halves[drawn],
+                along + halves[drawn],
+                (drawn[:, None] + 2.0) * 6.0,
+            ],
             axis=1,
         )
         params.append(box_params[box])
-        ids.append((drawn[box] + 2) * 6)
     tile_index = torch.from_numpy(np.concatenate(tiles))
-    p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32))  # 15 x Q
+    p = torch.from_numpy(np.ascontiguousarray(np.concatenate(params).T, dtype=np.float32))  # 16 x Q
     # A ray grid's x depends on the column only and y on the row only: per pair, the 8 x values of its
     # tile's columns and the 8 y values of its rows (no gather of 64 of each).
     x_cols = F.pad(rays[0, 0], (0, pad[1])).view(cols_t, _TILE).T
     y_rows = F.pad(rays[1, :, 0], (0, pad[3])).view(rows_t, _TILE).T
     xs = torch.index_select(x_cols, 1, torch.from_numpy(np.concatenate(tile_cols)))  # 8 (column) x Q
     ys = torch.index_select(y_rows, 1, torch.from_numpy(np.concatenate(tile_rows))).unsqueeze(1)  # 8 x 1 x Q
-    t_hit, code = _slab_test(xs, ys, p, torch.tensor(float(scene.max_depth)))  # Q x 64 each
+    t_hit, labels = _slab_test(xs, ys, p, torch.tensor(float(scene.max_depth)))  # Q x 64 each
     scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
     best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
-    # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below)
-    winner = torch.index_select(best_tiles, 0, tile_index).eq_(t_hit)
+    # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below);
     # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
     # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
-    ids_float = torch.from_numpy(np.concatenate(ids).astype(np.float32)).unsqueeze(-1)
-    candidates = winner.mul_(code.add_(ids_float))
+    candidates = _winning_labels(best_tiles, tile_index, t_hit, labels)
     label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
     label_tiles = label_tiles.mul_(_mask(torch.lt, best_tiles, _FAR))
 
@@ -572,13 +575,14 @@ def _slab_test(
     Args:
         xs: (8, Q) ray x of the 8 columns of each pair's tile.
         ys: (8, 1, Q) ray y of its 8 rows.
-        p: (15, Q) per pair: the components of box axis k at rows 3k..3k+2, its slab bounds (the axis's
-            coordinate of the box centre minus and plus the half size) at rows 9 + k and 12 + k.
+        p: (16, Q) per pair: the components of box axis k at rows 3k..3k+2, its slab bounds (the axis's
+            coordinate of the box centre minus and plus the half size) at rows 9 + k and 12 + k, and 6
+            times its surface id at row 15.
         max_depth: () hits farther than this are no hits.
 
     Returns:
-        (Q, 64) hit distance along the ray (z-depth; ``_FAR`` where the ray misses) and (Q, 64) face code
-        ``2 k + (entering through the positive side)`` of the slab entered last.
+        (Q, 64) hit distance along the ray (z-depth; ``_FAR`` where the ray misses) and (Q, 64) label:
+        6 surface + the face code ``2 k + (entering through the positive side)`` of the slab entered last.
     """
     # The pixels of a tile outer and the pairs inner: every per-pixel operand is then contiguous along
     # the pairs (a box's parameters vary along them too), so that each op runs vectorized when eager;
@@ -605,7 +609,16 @@ def _slab_test(
     hit = t_far.clamp_(max=max_depth).gt_(t_near).mul_(_mask(torch.gt, t_near, _NEAR))
     t_hit = t_near.mul_(hit).add_(hit.neg_().add_(1.0), alpha=_FAR)  # _select without its bool mask
     # back to pairs outer for the reductions into tiles (a scatter along the inner dimension is slow)
-    return t_hit.T.contiguous(), code.T.contiguous()
+    return t_hit.T.contiguous(), code.add_(rows[15]).T.contiguous()
+
+
+def _winning_labels(
+    best_tiles: torch.Tensor, tile_index: torch.Tensor, t_hit: torch.Tensor, labels: torch.Tensor
+) -> torch.Tensor:
+    """The (Q, 64) labels of the pairs whose hit is the nearest of their pixel (0 elsewhere), given the
+    (tiles, 64) nearest hits, each pair's tile and its (Q, 64) hits and labels (eager: compiled, it runs
+    no faster)."""
+    return torch.index_select(best_tiles, 0, tile_index).eq_(t_hit).mul_(labels)
 
 
 _HORIZON = torch.tensor([0.78, 0.84, 0.9])
