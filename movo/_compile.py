@@ -36,10 +36,13 @@ def compile_enabled() -> bool:
 
 
 def fused(function: F) -> F:
-    """Decorate a pure tensor function to run through ``torch.compile`` (dynamic shapes, one graph).
+    """Decorate a pure tensor function to run through ``torch.compile`` (one graph).
 
     The function must be traceable in one graph: tensors in, tensors out, Python numbers only as
-    constants of the computation. The compiled version is built at the first call; if building or
+    constants of the computation (each new value compiles anew: pass varying numbers as tensors).
+    Shapes start static and become dynamic where a second call changes them (torch's automatic dynamic
+    shapes): a kernel called at one image size keeps the cheaper guards of static shapes (about 30 us
+    per call instead of 70). The compiled version is built at the first call; if building or
     running it fails for a reason of the toolchain, a warning names the reason, compilation is switched
     off for the process and the call runs eagerly (an error of the function itself then surfaces from
     the eager call, as it would without compilation).
@@ -52,7 +55,7 @@ def fused(function: F) -> F:
             return function(*args, **kwargs)
         if not compiled:
             compiled.append(
-                torch.compile(function, dynamic=True, fullgraph=True, options={"compile_threads": 1})
+                torch.compile(function, fullgraph=True, options={"compile_threads": 1})
             )
         try:
             return compiled[0](*args, **kwargs)

@@ -71,7 +71,7 @@ def test_environment_switch_skips_compilation(fresh_state, monkeypatch):
     assert compiled == []
     monkeypatch.setenv("MOVO_COMPILE", "1")
     assert torch.equal(kernel(torch.zeros(2)), torch.ones(2))
-    assert len(compiled) == 1 and compiled[0]["dynamic"] and compiled[0]["fullgraph"]
+    assert len(compiled) == 1 and compiled[0]["fullgraph"]
 
 
 def _samples(scene: str, **kwargs) -> list[dict]:
