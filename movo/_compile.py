@@ -45,7 +45,8 @@ def fused(function: F) -> F:
     per call instead of 70). The compiled version is built at the first call; if building or
     running it fails for a reason of the toolchain, a warning names the reason, compilation is switched
     off for the process and the call runs eagerly (an error of the function itself then surfaces from
-    the eager call, as it would without compilation).
+    the eager call, as it would without compilation). A kernel that has met more shapes than torch keeps
+    graphs for runs the further shapes eagerly, without a warning.
     """
     compiled: list[Callable[..., Any]] = []
 
@@ -54,11 +55,13 @@ def fused(function: F) -> F:
         if not compile_enabled() or torch.compiler.is_compiling():
             return function(*args, **kwargs)
         if not compiled:
-            compiled.append(
-                torch.compile(function, fullgraph=True, options={"compile_threads": 1})
-            )
+            compiled.append(torch.compile(function, fullgraph=True, options={"compile_threads": 1}))
         try:
             return compiled[0](*args, **kwargs)
+        except torch._dynamo.exc.FailOnRecompileLimitHit:
+            # this kernel has met more shapes than torch keeps graphs for (``recompile_limit``, e.g. many
+            # image sizes in one process): the shapes it has graphs for stay compiled, this one runs eagerly
+            return function(*args, **kwargs)
         except Exception as error:  # noqa: BLE001 - any failure of the toolchain: fall back, once, loudly
             _state["failed"] = error
             warnings.warn(

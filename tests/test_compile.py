@@ -102,3 +102,20 @@ def test_compiled_samples_match_eager_samples(fresh_state, monkeypatch, scene, k
         assert float((a["flow"] - b["flow"]).abs().amax(0)[(a["valid"] & b["valid"])[0]].max()) < 1e-3
         assert float((a["valid"] != b["valid"]).float().mean()) < 2e-3
         torch.testing.assert_close(a["pose"], b["pose"], rtol=0, atol=0)
+
+
+def test_more_shapes_than_the_recompile_limit_run_eagerly_without_disabling(fresh_state, monkeypatch):
+    import torch._dynamo
+
+    @fused
+    def kernel(a, scale: float):
+        return a * scale  # a new float compiles anew (a constant of the graph)
+
+    # (torch's config module must be patched with its own context manager: monkeypatch's undo deletes)
+    with torch._dynamo.config.patch(recompile_limit=1), warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        for scale in (2.0, 3.0, 4.0):
+            assert torch.equal(kernel(torch.ones(4), scale), torch.full((4,), scale))
+    if _compile._state["failed"] is not None:
+        pytest.skip(f"torch.compile does not work here: {_compile._state['failed']}")
+    assert compile_enabled()

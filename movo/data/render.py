@@ -710,7 +710,9 @@ def _shade(
     down = torch.from_numpy(-geometry[0][:, 1, :].astype(np.float32))  # V x 3
     frac, shade = frac.view(views, pixels), shade.view(views, pixels)
     texels = scene.textures.lookup(grid.view(views, pixels, 2))
-    colour = _colour(texels, frac, shade, found.view(views, pixels), rays.view(3, pixels), down)
+    # (found is float 0 / 1; all() on floats is several times slower than amin)
+    sky = float(found.amin()) == 0.0
+    colour = _colour(texels, frac, shade, found.view(views, pixels), rays.view(3, pixels), down, sky)
     return colour.view(views, 3, height, width)
 
 
@@ -760,11 +762,16 @@ def _colour(
     found: torch.Tensor,
     rays: torch.Tensor,
     down: torch.Tensor,
+    sky: bool,
 ) -> torch.Tensor:
     """Final colour (V, 3, P): the trilinear blend of the (V, 6, P) ``texels`` of two mip levels times the
     shade where a surface is hit (``found`` float 0 / 1), the sky elsewhere (horizon to zenith with the
-    ray's elevation: a colour at infinity, consistent between frames), clamped to [0, 1]."""
-    colour = torch.lerp(texels[:, :3], texels[:, 3:], frac.unsqueeze(1)).mul_((shade * found).unsqueeze(1))
+    ray's elevation: a colour at infinity, consistent between frames), clamped to [0, 1]. ``sky``: whether
+    any pixel misses (else the sky is skipped; compiled, one graph per value)."""
+    colour = torch.lerp(texels[:, :3], texels[:, 3:], frac.unsqueeze(1))
+    if not sky:
+        return colour.mul_(shade.unsqueeze(1)).clamp_(0.0, 1.0)
+    colour = colour.mul_((shade * found).unsqueeze(1))
     # blend = clamp(-(up . r) / |r|, 0, 1), the world's down axis in the camera frame given
     x, y, inverse_norm = rays.unbind(0)
     blend = (x * down[:, :1]).add_(y * down[:, 1:2]).add_(down[:, 2:]).mul_(inverse_norm).clamp_(0.0, 1.0)

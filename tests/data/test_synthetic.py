@@ -591,6 +591,9 @@ def test_rendering_under_inference_mode_matches_grad_mode():
         inside = fresh[1]
         inside_again = fresh[2]
     outside = dataset[1]
+    # equal up to float rounding: the fused kernels may run as different compiled graphs (static shapes
+    # at first, dynamic ones once a shape has changed), which round a few values differently in the last
+    # place
     for key in ("image", "image_next", "depth", "flow"):
-        torch.testing.assert_close(inside[key].clone(), outside[key])
+        torch.testing.assert_close(inside[key].clone(), outside[key], rtol=2e-5, atol=1e-4)
     assert torch.isfinite(inside_again["depth"]).all()
