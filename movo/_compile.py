@@ -6,7 +6,10 @@ test per ray and box, texture coordinates per pixel). Run eagerly, every op is o
 needs a C++ compiler at run time; the first call of a kernel in a process compiles it (seconds; torch
 caches the result on disk, so later processes take well under a second per kernel).
 
-Set the environment variable ``MOVO_COMPILE=0`` to run every kernel eagerly. Without a working compiler
+Small calls run eagerly: a kernel compiles only when it computes at least ``MIN_NUMEL`` values per
+output (16384: two views of 90x160 and up, one view of 96x320), since at smaller sizes the first compilation
+costs more than a short job saves (a quickstart at 48x80 took 35-52 s compiled against 30 s eager). Set
+the environment variable ``MOVO_COMPILE=0`` to run every kernel eagerly. Without a working compiler
 the first failing compilation emits one warning and every kernel falls back to eager execution. Both
 paths compute the same values up to float rounding (a few units in the last place).
 """
@@ -26,6 +29,7 @@ __all__ = ["fused", "compile_enabled"]
 F = TypeVar("F", bound=Callable[..., Any])
 
 _state = {"failed": None}  # the exception that disabled compilation, once one did
+MIN_NUMEL = 1 << 14  # smaller calls run eagerly (see the module's docstring)
 
 
 def compile_enabled() -> bool:
@@ -35,8 +39,12 @@ def compile_enabled() -> bool:
     return setting not in ("0", "false", "off", "no") and _state["failed"] is None
 
 
-def fused(function: F) -> F:
+def fused(function: F | None = None, *, work: Callable[..., int] | None = None) -> Any:
     """Decorate a pure tensor function to run through ``torch.compile`` (one graph).
+
+    Use as ``@fused``, or as ``@fused(work=f)`` with ``f(*args)`` the number of values the kernel
+    computes per output (default: the size of its largest tensor argument), which decides whether a call
+    is large enough to compile (``MIN_NUMEL``).
 
     The function must be traceable in one graph: tensors in, tensors out, Python numbers only as
     constants of the computation (each new value compiles anew: pass varying numbers as tensors).
@@ -48,11 +56,20 @@ def fused(function: F) -> F:
     the eager call, as it would without compilation). A kernel that has met more shapes than torch keeps
     graphs for runs the further shapes eagerly, without a warning.
     """
+    if function is None:
+        return functools.partial(fused, work=work)
     compiled: list[Callable[..., Any]] = []
 
     @functools.wraps(function)
     def call(*args: Any, **kwargs: Any) -> Any:
         if not compile_enabled() or torch.compiler.is_compiling():
+            return function(*args, **kwargs)
+        size = (
+            work(*args, **kwargs)
+            if work is not None
+            else max((a.numel() for a in args if isinstance(a, torch.Tensor)), default=0)
+        )
+        if size < MIN_NUMEL:
             return function(*args, **kwargs)
         if not compiled:
             compiled.append(torch.compile(function, fullgraph=True, options={"compile_threads": 1}))

@@ -15,7 +15,28 @@ from movo.data import SyntheticDataset
 @pytest.fixture
 def fresh_state(monkeypatch):
     monkeypatch.setitem(_compile._state, "failed", None)
+    monkeypatch.setattr(_compile, "MIN_NUMEL", 0)  # compile whatever the size
     monkeypatch.delenv("MOVO_COMPILE", raising=False)
+
+
+def test_small_calls_run_eagerly(fresh_state, monkeypatch):
+    compiled = []
+
+    def record(function, **kwargs):
+        compiled.append(function)
+        return function
+
+    monkeypatch.setattr(torch, "compile", record)
+    monkeypatch.setattr(_compile, "MIN_NUMEL", 100)
+
+    @fused
+    def kernel(a, b):
+        return a + b
+
+    kernel(torch.zeros(10, 9), torch.zeros(9))
+    assert compiled == []
+    kernel(torch.zeros(10, 10), torch.zeros(10))
+    assert len(compiled) == 1
 
 
 def test_fallback_warns_once_and_runs_eagerly(fresh_state, monkeypatch):

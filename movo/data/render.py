@@ -436,7 +436,7 @@ def render_views(
     ]
 
 
-@fused
+@fused(work=lambda rays, plane, max_depth: plane.shape[0] * rays[0].numel())
 def _ground_hit(
     rays: torch.Tensor, plane: torch.Tensor, max_depth: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -450,7 +450,7 @@ def _ground_hit(
     return _select(hit, t_hit, _FAR), hit.mul_(6.0 * 1 + 3)
 
 
-@fused
+@fused(work=lambda rays, slabs, best, *_: best.numel())
 def _room_exit(
     rays: torch.Tensor,
     slabs: torch.Tensor,
@@ -566,7 +566,7 @@ def _cast_boxes(
     return from_tiles(best_tiles), from_tiles(label_tiles)
 
 
-@fused
+@fused(work=lambda xs, ys, p, max_depth: 64 * p.shape[1])
 def _slab_test(
     xs: torch.Tensor, ys: torch.Tensor, p: torch.Tensor, max_depth: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -716,7 +716,7 @@ def _shade(
     return colour.view(views, 3, height, width)
 
 
-@fused
+@fused(work=lambda facets, z, *_: z.numel())
 def _surface_points(
     facets: torch.Tensor,
     z: torch.Tensor,
@@ -754,7 +754,7 @@ def _surface_points(
     return torch.stack([grid_x, grid_y], dim=-1), frac, facets[11]
 
 
-@fused
+@fused(work=lambda texels, frac, *_: frac.numel())
 def _colour(
     texels: torch.Tensor,
     frac: torch.Tensor,

@@ -528,7 +528,7 @@ def pair_flow(
     return flow.float(), valid
 
 
-@fused
+@fused(work=lambda flow, depth_next: depth_next.numel())
 def _target_grid(
     flow: torch.Tensor, depth_next: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -582,7 +582,7 @@ def _rigid_flow_on_rays(
     return _transfer_depth(depth, transfer, intrinsics, rays[:2])
 
 
-@fused
+@fused(work=lambda depth, transfer, *_: depth.numel() * transfer.shape[0])
 def _transfer_depth(
     depth: torch.Tensor, transfer: torch.Tensor, intrinsics: torch.Tensor, rays: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
