@@ -14,7 +14,9 @@ with image area times box count. The caster also records the face each ray enter
 enters last), so shading evaluates per-face affine maps of the ray (texture coordinates, normal, mip
 level) gathered by surface and face in one lookup. Textures are mip-mapped and sampled trilinearly from
 one atlas with a single ``grid_sample``: the level follows the pixel footprint on the surface, which keeps
-far surfaces free of aliasing (aliased texture would make frame t and frame t+1 disagree).
+far surfaces free of aliasing (aliased texture would make frame t and frame t+1 disagree). The
+elementwise chains (slab test, ground and room hits, texture coordinates, colour) are
+:func:`movo._compile.fused` kernels: compiled by ``torch.compile`` at 90x160 and up, eager otherwise.
 """
 
 from __future__ import annotations
