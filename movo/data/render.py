@@ -699,19 +699,17 @@ def _shade(
     facet_table = _surface_tables(scene, geometry, focal)
     pixels = height * width
     rows_per_view = torch.arange(0.0, views * (n + 2) * 6, (n + 2) * 6).unsqueeze(-1)  # V x 1
-    # one flat run over the pixels of all views (a kernel over (V, P) with small V vectorizes poorly)
     index = label.view(views, pixels).add(rows_per_view).view(-1).long()
     # (the gather runs eagerly: compiled, a gather of 12 values per pixel runs several times slower)
     grid, frac, shade = _surface_points(
-        torch.index_select(facet_table, 1, index),
-        depth.view(-1),
-        rays.view(3, pixels).repeat(1, views),
+        torch.index_select(facet_table, 1, index).view(12, views, pixels),
+        depth.view(views, pixels),
+        rays.view(3, 1, pixels),
         *scene.textures._grid_constants(),
     )
     # the world's down axis in the camera frame, per view (the sky's colour follows the ray's elevation)
     down = torch.from_numpy(-geometry[0][:, 1, :].astype(np.float32))  # V x 3
-    frac, shade = frac.view(views, pixels), shade.view(views, pixels)
-    texels = scene.textures.lookup(grid.view(views, pixels, 2))
+    texels = scene.textures.lookup(grid)
     # (found is float 0 / 1; all() on floats is several times slower than amin)
     sky = float(found.amin()) == 0.0
     colour = _colour(texels, frac, shade, found.view(views, pixels), rays.view(3, pixels), down, sky)
@@ -728,16 +726,17 @@ def _surface_points(
     to_x: float,
     to_y: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Texture lookup coordinates and shade of every pixel of every view, flattened.
+    """Texture lookup coordinates and shade of every pixel of every view.
 
     Args:
-        facets: (12, V P) the column of :func:`_surface_tables` of every pixel (by its view and label).
-        z: (V P,) depth (0 where nothing is hit).
-        rays: (3, V P) :func:`ray_grid` of every pixel: x, y, 1 / |r|.
+        facets: (12, V, P) the column of :func:`_surface_tables` of every pixel (by its view and label).
+        z: (V, P) depth (0 where nothing is hit).
+        rays: (3, 1, P) :func:`ray_grid`: x, y, 1 / |r| (the same for every view).
         size, levels, to_x, to_y: the texture bank's constants (``TextureBank._grid_constants``).
 
     Returns:
-        The (V P, 2) ``grid_sample`` grid and level fraction of :func:`_atlas_grid` and the (V P,) shade.
+        The (V, P, 2) ``grid_sample`` grid and (V, P) level fraction of :func:`_atlas_grid` and the
+        (V, P) shade.
     """
     x, y, inverse_norm = rays.unbind(0)
 
