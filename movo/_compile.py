@@ -90,5 +90,4 @@ def fused(function: F | None = None, *, work: Callable[..., int] | None = None) 
             )
             return function(*args, **kwargs)
 
-    call.eager = function  # type: ignore[attr-defined]
     return call  # type: ignore[return-value]

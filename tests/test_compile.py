@@ -19,14 +19,21 @@ def fresh_state(monkeypatch):
     monkeypatch.delenv("MOVO_COMPILE", raising=False)
 
 
-def test_small_calls_run_eagerly(fresh_state, monkeypatch):
-    compiled = []
+@pytest.fixture
+def compile_calls(monkeypatch):
+    """``torch.compile`` replaced by a stand-in that records its keyword arguments and compiles nothing."""
+    calls = []
 
     def record(function, **kwargs):
-        compiled.append(function)
+        calls.append(kwargs)
         return function
 
     monkeypatch.setattr(torch, "compile", record)
+    return calls
+
+
+def test_small_calls_run_eagerly(fresh_state, compile_calls, monkeypatch):
+    compiled = compile_calls
     monkeypatch.setattr(_compile, "MIN_NUMEL", 100)
 
     @fused
@@ -72,14 +79,8 @@ def test_an_error_of_the_function_itself_surfaces_from_the_eager_call(fresh_stat
         kernel(torch.ones(3), torch.ones(4))
 
 
-def test_environment_switch_skips_compilation(fresh_state, monkeypatch):
-    compiled = []
-
-    def record(function, **kwargs):
-        compiled.append(kwargs)
-        return function
-
-    monkeypatch.setattr(torch, "compile", record)
+def test_environment_switch_skips_compilation(fresh_state, compile_calls, monkeypatch):
+    compiled = compile_calls
 
     @fused
     def kernel(a):

@@ -163,8 +163,8 @@ class TextureBank:
         """
         if u.dim() == 1:
             return self.sample(texture[None], u[None], v[None], level[None])[0]
-        grid_x, grid_y, frac = _atlas_grid(texture, u, v, level, *self._grid_constants())
-        colour = self.lookup(torch.stack([grid_x, grid_y], dim=-1))
+        grid, frac = _atlas_grid(texture, u, v, level, *self._grid_constants())
+        colour = self.lookup(grid)
         return torch.lerp(colour[:, :3], colour[:, 3:], frac.unsqueeze(1))
 
     def _grid_constants(self) -> tuple[int, int, float, float]:
@@ -190,10 +190,9 @@ def _atlas_grid(
     levels: int,
     to_x: float,
     to_y: float,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Atlas coordinates of a trilinear lookup (see :meth:`TextureBank.sample`): the (B, P, 2)
-    ``grid_sample`` grid of level floor(l) as its (B, P) x and y, and the (B, P) fraction of level l + 1
-    to blend in."""
+    ``grid_sample`` grid of level floor(l) and the (B, P) fraction of level l + 1 to blend in."""
     level = level.clamp(0.0, levels - 1.0)
     base = level.floor()
     frac = level - base
@@ -208,7 +207,7 @@ def _atlas_grid(
     row = torch.mul(base, 2.0 * to_y).add_((2.0 * size + 0.5) * to_y - 1.0)  # top[l] + 0.5 + 2 size 2**-l
     grid_x = torch.addcmul(column, u.mul_(to_x), scale)
     grid_y = torch.addcmul(row, v.mul_(to_y).sub_(2.0 * size * to_y), scale)
-    return grid_x, grid_y, frac
+    return torch.stack([grid_x, grid_y], dim=-1), frac
 
 
 @dataclass
@@ -405,10 +404,11 @@ def render_views(
     # the face comes from the ray caster, which knows through which slab a ray enters
     best = torch.full((views, height, width), _FAR)
     label = torch.zeros((views, height, width))
+    max_depth = torch.tensor(float(scene.max_depth))  # (a tensor: a float would compile anew per value)
     if scene.ground:
         # ground plane y_w = 0, normal (0, 1, 0): in the camera frame n_c . X_c = -t_y
         plane = np.concatenate([R_wc[:, 1, :], -t_wc[:, 1:2]], axis=1).astype(np.float32)  # V x 4
-        best, label = _ground_hit(rays[:2], torch.from_numpy(plane), torch.tensor(float(scene.max_depth)))
+        best, label = _ground_hit(rays[:2], torch.from_numpy(plane), max_depth)
     for i in np.flatnonzero(scene.inside).tolist():
         # a room seen from inside covers the whole image: every ray leaves it through its far side
         along = np.einsum("vjk,vj->vk", axes_c[:, i], centers_c[:, i])  # V x 3: a_k . c
@@ -422,10 +422,10 @@ def render_views(
             best,
             label,
             torch.tensor(6.0 * (i + 2)),
-            torch.tensor(float(scene.max_depth)),
+            max_depth,
         )
     if any(len(p[0]) for p in pairs):
-        best, label = _cast_boxes(rays, best, label, pairs, scene)
+        best, label = _cast_boxes(rays, best, label, pairs, max_depth)
     # floor(label / 6) for the integer label = 6 s + c, c < 6: (label + 0.5) / 6 sits at least 1/12 away from
     # an integer, far more than the rounding of the product (floor division with a rounding mode is slow)
     surface = label.mul(1.0 / 6.0).add_(1.0 / 12.0).floor_()
@@ -492,7 +492,7 @@ def _cast_boxes(
     best: torch.Tensor,
     label: torch.Tensor,
     pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
-    scene: Scene,
+    max_depth: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Slab test of boxes against the pixels of their screen rectangles, batched over (box, tile) pairs.
 
@@ -500,8 +500,9 @@ def _cast_boxes(
     of all views in one batch of tensor ops (a Python loop over boxes costs more in per-op overhead than in
     arithmetic at these sizes). The nearest hit per pixel is an ``amin`` reduction over the pairs of each
     tile; ``best`` (V, H, W) and ``label`` (V, H, W, 6 surface + face code, as floats) come in holding the
-    ground's and the room's hits. The face a ray enters a box through is the slab it enters last (the lower
-    axis on ties), on its negative side where the ray runs along +a_k.
+    ground's and the room's hits; hits beyond ``max_depth`` (a 0-d tensor) are none. The face a ray
+    enters a box through is the slab it enters last (the lower axis on ties), on its negative side where
+    the ray runs along +a_k.
     """
     views, height, width = best.shape
     rows_t, cols_t = -(-height // _TILE), -(-width // _TILE)
@@ -551,13 +552,14 @@ def _cast_boxes(
     y_rows = F.pad(rays[1, :, 0], (0, pad[3])).view(rows_t, _TILE).T
     xs = torch.index_select(x_cols, 1, torch.from_numpy(np.concatenate(tile_cols)))  # 8 (column) x Q
     ys = torch.index_select(y_rows, 1, torch.from_numpy(np.concatenate(tile_rows))).unsqueeze(1)  # 8 x 1 x Q
-    t_hit, labels = _slab_test(xs, ys, p, torch.tensor(float(scene.max_depth)))  # Q x 64 each
+    t_hit, labels = _slab_test(xs, ys, p, max_depth)  # Q x 64 each
     scatter_index = tile_index.unsqueeze(-1).expand_as(t_hit)
     best_tiles = to_tiles(best, _FAR).scatter_reduce_(0, scatter_index, t_hit, "amin")
     # a pair wins its pixel where its hit is the nearest one (pixels no one hits are reset below);
     # labels as floats (exact below 2**24): on CPU a float scatter_reduce runs several times faster than
     # int64; the face code is below 6, so the largest label of a pixel's winners is that of its largest id
-    candidates = _winning_labels(best_tiles, tile_index, t_hit, labels)
+    # (eager: compiled, this gather and product run no faster)
+    candidates = torch.index_select(best_tiles, 0, tile_index).eq_(t_hit).mul_(labels)
     label_tiles = to_tiles(label, 0.0).scatter_reduce_(0, scatter_index, candidates, "amax")
     label_tiles = label_tiles.mul_(_mask(torch.lt, best_tiles, _FAR))
 
@@ -612,15 +614,6 @@ def _slab_test(
     t_hit = t_near.mul_(hit).add_(hit.neg_().add_(1.0), alpha=_FAR)  # _select without its bool mask
     # back to pairs outer for the reductions into tiles (a scatter along the inner dimension is slow)
     return t_hit.T.contiguous(), code.add_(rows[15]).T.contiguous()
-
-
-def _winning_labels(
-    best_tiles: torch.Tensor, tile_index: torch.Tensor, t_hit: torch.Tensor, labels: torch.Tensor
-) -> torch.Tensor:
-    """The (Q, 64) labels of the pairs whose hit is the nearest of their pixel (0 elsewhere), given the
-    (tiles, 64) nearest hits, each pair's tile and its (Q, 64) hits and labels (eager: compiled, it runs
-    no faster)."""
-    return torch.index_select(best_tiles, 0, tile_index).eq_(t_hit).mul_(labels)
 
 
 _HORIZON = torch.tensor([0.78, 0.84, 0.9])
@@ -751,8 +744,7 @@ def _surface_points(
     log_z = torch.log2(z.clamp(min=1e-6))
     log_cos = torch.add(facets[8], torch.log2(inverse_norm)).sub_(log_z).clamp_(min=math.log2(0.05))
     level = log_z.add_(facets[9]).sub_(log_cos, alpha=0.5)
-    grid_x, grid_y, frac = _atlas_grid(facets[10], u, v, level, size, levels, to_x, to_y)
-    return torch.stack([grid_x, grid_y], dim=-1), frac, facets[11]
+    return (*_atlas_grid(facets[10], u, v, level, size, levels, to_x, to_y), facets[11])
 
 
 @fused(work=lambda texels, frac, *_: frac.numel())

@@ -524,7 +524,12 @@ def pair_flow(
             z_target = torch.where(on_box, z_next[k], z_target)
     grid, inside, inverse_next = _target_grid(flow, depth_next)
     sampled = F.grid_sample(inverse_next[None], grid[None], mode="bilinear", align_corners=True)[0]
-    valid = _visible(sampled, z_target, valid, inside, torch.tensor(float(occlusion_tolerance))) > 0
+    # visible: the next frame's depth at the target (sampled as an inverse) within the tolerance of the
+    # point's depth in camera t+1
+    visible = _mask(torch.gt, sampled, 0.0).mul_(
+        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), occlusion_tolerance)
+    )
+    valid = (valid * inside).mul_(visible) > 0
     return flow.float(), valid
 
 
@@ -544,22 +549,6 @@ def _target_grid(
     return grid, inside, inverse_next
 
 
-def _visible(
-    sampled: torch.Tensor,
-    z_target: torch.Tensor,
-    valid: torch.Tensor,
-    inside: torch.Tensor,
-    tolerance: torch.Tensor,
-) -> torch.Tensor:
-    """The final validity (float 0 / 1: a compiled kernel writes bool several times slower): valid,
-    inside, and the next frame's depth at the target (``sampled``, as an inverse) within ``tolerance`` of
-    the point's depth ``z_target`` in camera t+1."""
-    visible = _mask(torch.gt, sampled, 0.0).mul_(
-        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), tolerance)
-    )
-    return (valid * inside).mul_(visible)
-
-
 def _rigid_flow_on_rays(
     depth: torch.Tensor, T_rel: torch.Tensor, K: torch.Tensor, rays: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -575,9 +564,10 @@ def _rigid_flow_on_rays(
     # P_t+1 = R^T (P_t - t) = d R^T (x, y, 1) - R^T t: component i of R^T r is column i of R dotted with r
     coef = R.transpose(1, 2).float()  # M x 3 (i) x 3 (j): (R^T)_ij
     offset = (R.transpose(1, 2) @ t[..., None])[..., 0].float()  # M x 3
+    entries = torch.cat([coef.reshape(m, 9), offset], dim=1)  # M x 12
     # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
-    finite = torch.isfinite(torch.cat([coef.reshape(m, 9), offset], dim=1)).all(1)  # M
-    transfer = torch.cat([coef.reshape(m, 9), offset, finite.float()[:, None]], dim=1)  # M x 13
+    finite = torch.isfinite(entries).all(1, keepdim=True)  # M x 1
+    transfer = torch.cat([entries, finite.float()], dim=1)  # M x 13
     intrinsics = K[[0, 1, 0, 1], [0, 1, 2, 2]]  # fx, fy, cx, cy
     return _transfer_depth(depth, transfer, intrinsics, rays[:2])
 
