@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 from movo.experiments import build_task, load_table
 from movo.experiments.spec import parse_override
@@ -94,6 +95,23 @@ def test_every_configuration_runs_forward_at_smoke_size(path):
         run = next(r for r in table.runs() if r.configuration is configuration)
         pose = build_task(run)(batch)
         assert pose.shape == (2, 6) and torch.isfinite(pose).all(), configuration.name
+
+
+@pytest.mark.parametrize("path", TABLES, ids=lambda p: p.stem)
+def test_profiles_scale_the_data_not_the_protocol(path):
+    full = load_table(path)
+    names = yaml.safe_load(path.read_text())["profiles"]
+    assert "smoke" in names and "preliminary" in names
+    for name in names:
+        table = load_table(path, profile=name)
+        assert table.protocol == full.protocol, name
+        assert table.benchmark["stride"] == full.benchmark["stride"], name
+        assert table.benchmark["flow"] == full.benchmark["flow"], name
+        assert table.configurations == full.configurations, name
+        # 'medium' is the CPU-sized run at the protocol's input size (docs/RESULTS.md).
+        if name == "medium":
+            assert table.benchmark["image_size"] == full.benchmark["image_size"]
+            assert len(table.training["seeds"]) >= 3
 
 
 def test_smoke_profile_scales_down():
