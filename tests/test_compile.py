@@ -33,7 +33,6 @@ def compile_calls(monkeypatch):
 
 
 def test_small_calls_run_eagerly(fresh_state, compile_calls, monkeypatch):
-    compiled = compile_calls
     monkeypatch.setattr(_compile, "MIN_NUMEL", 100)
 
     @fused
@@ -41,9 +40,9 @@ def test_small_calls_run_eagerly(fresh_state, compile_calls, monkeypatch):
         return a + b
 
     kernel(torch.zeros(10, 9), torch.zeros(9))
-    assert compiled == []
+    assert compile_calls == []
     kernel(torch.zeros(10, 10), torch.zeros(10))
-    assert len(compiled) == 1
+    assert len(compile_calls) == 1
 
 
 def test_fallback_warns_once_and_runs_eagerly(fresh_state, monkeypatch):
@@ -80,8 +79,6 @@ def test_an_error_of_the_function_itself_surfaces_from_the_eager_call(fresh_stat
 
 
 def test_environment_switch_skips_compilation(fresh_state, compile_calls, monkeypatch):
-    compiled = compile_calls
-
     @fused
     def kernel(a):
         return a + 1
@@ -90,10 +87,10 @@ def test_environment_switch_skips_compilation(fresh_state, compile_calls, monkey
         monkeypatch.setenv("MOVO_COMPILE", value)
         assert not compile_enabled()
         kernel(torch.zeros(2))
-    assert compiled == []
+    assert compile_calls == []
     monkeypatch.setenv("MOVO_COMPILE", "1")
     assert torch.equal(kernel(torch.zeros(2)), torch.ones(2))
-    assert len(compiled) == 1 and compiled[0]["fullgraph"]
+    assert len(compile_calls) == 1 and compile_calls[0]["fullgraph"]
 
 
 def _samples(scene: str, **kwargs) -> list[dict]:

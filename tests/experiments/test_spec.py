@@ -103,6 +103,7 @@ def test_profiles_scale_the_data_not_the_protocol(path):
     names = yaml.safe_load(path.read_text())["profiles"]
     assert "smoke" in names and "preliminary" in names
     for name in names:
+        # A profile scales the data and the schedule; the protocol itself is not changed.
         table = load_table(path, profile=name)
         assert table.protocol == full.protocol, name
         assert table.benchmark["stride"] == full.benchmark["stride"], name
@@ -120,8 +121,6 @@ def test_smoke_profile_scales_down():
     assert table.training["seeds"] == [0] and table.training["max_steps"] <= 2
     assert table.benchmark["image_size"][0] * table.benchmark["image_size"][1] < 90 * 160 / 10
     assert table.default_out().name == f"{full.name}_smoke"
-    # The protocol itself is not changed by a profile.
-    assert table.protocol == full.protocol and table.benchmark["stride"] == full.benchmark["stride"]
 
 
 def test_overrides_and_only():
