@@ -78,3 +78,13 @@ profiles:
         val: {seed: 42000, num_sequences: 1}
         test: {seed: 43000, num_sequences: 2}
     training: {seeds: [0, 1, 2], max_epochs: 15, batch_size: 16, lr_patience: 3}
+  # The protocol's 96x320 input with the 'preliminary' sequences and schedule (see docs/RESULTS.md).
+  medium:
+    benchmark:
+      image_size: [96, 320]
+      sequence_length: 121
+      splits:
+        train: {seed: 41000, num_sequences: 6}
+        val: {seed: 42000, num_sequences: 1}
+        test: {seed: 43000, num_sequences: 2}
+    training: {seeds: [0, 1, 2], max_epochs: 15, batch_size: 16, lr_patience: 3}
