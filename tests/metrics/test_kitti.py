@@ -159,9 +159,13 @@ def test_example_1_segments_match_kitti_odom_eval(data_root, seq):
     # that changes the poses by rounding only, which the clamped arccos amplifies by 1 / angle: the
     # observed worst case is 4e-10, within 1e-9.
     np.testing.assert_allclose(table[:, 1], reference[:, 1], rtol=1e-9, atol=0)
-    # with that move, as kitti_odom_eval does, the per-segment errors agree to the last bit here
+    # with that move, as kitti_odom_eval does, t_err, length and speed agree to the last bits; r_err
+    # agrees to the last bits on some CPUs only: numpy's SIMD code paths differ between machines, and the
+    # arccos near 0 amplifies their last-bit differences (up to 2e-10 relative seen on an AMD EPYC)
     moved = kitti_odom_eval(gt(data_root, seq).poses, estimate(data_root, "example_1", seq).poses).segments
-    np.testing.assert_allclose(moved.as_table(), reference, rtol=1e-13, atol=0)
+    moved_table = moved.as_table()
+    np.testing.assert_allclose(moved_table[:, [0, 2, 3, 4]], reference[:, [0, 2, 3, 4]], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(moved_table[:, 1], reference[:, 1], rtol=1e-9, atol=0)
 
 
 @pytest.mark.parametrize("seq", ["09", "10"])
