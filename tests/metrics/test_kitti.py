@@ -161,7 +161,7 @@ def test_example_1_segments_match_kitti_odom_eval(data_root, seq):
     np.testing.assert_allclose(table[:, 1], reference[:, 1], rtol=1e-9, atol=0)
     # with that move, as kitti_odom_eval does, t_err, length and speed agree to the last bits; r_err
     # agrees to the last bits on some CPUs only: numpy's SIMD code paths differ between machines, and the
-    # arccos near 0 amplifies their last-bit differences (up to 2e-10 relative seen on an AMD EPYC)
+    # arccos near 0 amplifies their last-bit differences (up to 1.7e-10 relative seen on an AMD EPYC)
     moved = kitti_odom_eval(gt(data_root, seq).poses, estimate(data_root, "example_1", seq).poses).segments
     moved_table = moved.as_table()
     np.testing.assert_allclose(moved_table[:, [0, 2, 3, 4]], reference[:, [0, 2, 3, 4]], rtol=1e-13, atol=0)
