@@ -1,12 +1,17 @@
-"""The common machinery of movo's frame-pair datasets: pairs, resizing, poses and optional flow.
+"""The common machinery of movo's frame-pair datasets: pairs, resizing, optional poses, times and flow.
 
 A reader subclasses :class:`FramePairDataset` and implements a handful of per-frame loaders; the base
 class turns them into DESIGN.md's sample schema (:mod:`movo.data.sample`), resizing images, depth and
 flow to ``image_size`` with the intrinsics update of :func:`movo.geometry.resize_camera_matrix`.
+Ground truth and timestamps are per sequence and optional: a sequence without poses yields samples
+without ``T_rel`` / ``pose``, and ``trajectory`` raises :class:`MissingGroundTruthError`.
 """
 
 from __future__ import annotations
 
+import math
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,22 +23,114 @@ from movo.data.pairs import Pair, make_pairs
 from movo.data.sample import resize_flow, resize_image
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
 
-__all__ = ["FramePairDataset"]
+__all__ = ["FramePairDataset", "MissingGroundTruthError", "read_times", "resolve_flow_estimator"]
+
+
+class MissingGroundTruthError(ValueError):
+    """A sequence has no ground-truth poses (e.g. KITTI 11-21, a recording without ``groundtruth.txt``).
+
+    Example:
+        >>> issubclass(MissingGroundTruthError, ValueError)
+        True
+    """
+
+
+def resolve_flow_estimator(flow: Any, argument: str = "flow") -> Any:
+    """A flow estimator from a name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), an estimator or None.
+
+    Names go through :func:`movo.data.build_flow_estimator` with its defaults; pass an estimator
+    object to set its parameters.
+
+    Raises:
+        ValueError: an unknown name (``"files"`` included: readers that have flow files handle it
+            before calling this).
+        TypeError: neither ``None``, a name nor a callable.
+
+    Example:
+        >>> type(resolve_flow_estimator("dis")).__name__
+        'OpenCVDISFlow'
+    """
+    if flow is None:
+        return None
+    if isinstance(flow, str):
+        from movo.data.frontends import FLOW_ESTIMATORS, build_flow_estimator
+
+        if flow not in FLOW_ESTIMATORS:
+            raise ValueError(
+                f"{argument}={flow!r}: not a flow estimator of this reader; give one of "
+                f"{sorted(FLOW_ESTIMATORS)}, a flow estimator object or None"
+            )
+        return build_flow_estimator(flow)
+    if not callable(flow):
+        raise TypeError(f"{argument} must be a name, a flow estimator or None, got {type(flow).__name__}")
+    return flow
+
+
+def read_times(path: str | os.PathLike) -> np.ndarray:
+    """Read a ``times.txt``: one timestamp (seconds) per line, ``(N,)`` float64.
+
+    Blank lines and lines starting with ``#`` are skipped; every other line holds one finite number,
+    and the times increase strictly.
+
+    Raises:
+        FileNotFoundError / ValueError naming the file and line.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "times.txt"
+        >>> _ = path.write_text("0.0\n0.1\n")
+        >>> read_times(path).tolist()
+        [0.0, 0.1]
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"times file not found: {path}")
+    times: list[float] = []
+    previous = None
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        if len(parts) != 1:
+            raise ValueError(f"{path}:{number}: expected one timestamp per line, got {len(parts)} values")
+        try:
+            value = float(parts[0])
+        except ValueError:
+            raise ValueError(f"{path}:{number}: not a number: {parts[0]!r}") from None
+        if not math.isfinite(value):
+            raise ValueError(f"{path}:{number}: timestamp {parts[0]!r} is not finite")
+        if previous is not None and value <= previous:
+            raise ValueError(
+                f"{path}:{number}: timestamp {value!r} does not increase (previous {previous!r})"
+            )
+        previous = value
+        times.append(value)
+    if not times:
+        raise ValueError(f"{path}: no timestamps")
+    return np.asarray(times, dtype=np.float64)
 
 
 class FramePairDataset(Dataset):
     """Map-style dataset of frame pairs yielding the sample schema.
 
-    Subclasses set ``self._num_frames`` (sequence -> frame count) and ``self._poses`` (sequence ->
-    ``(N, 4, 4)`` float64 ``T_w_c``) and implement :meth:`load_image`, :meth:`native_camera_matrix`
-    and, when they have them, :meth:`load_depth` and :meth:`load_flow`, then call :meth:`_finish`.
+    Subclasses set ``self._num_frames`` (sequence -> frame count), ``self._poses`` (sequence ->
+    ``(N, 4, 4)`` float64 ``T_w_c``, or ``None`` for a sequence without ground truth) and, where the
+    source has times, ``self._times`` (sequence -> ``(N,)`` float64 seconds); they implement
+    :meth:`load_image`, :meth:`native_camera_matrix` and, when they have them, :meth:`load_depth` and
+    :meth:`load_flow`, then call :meth:`_finish`.
+
+    **Convention:** a sample has ``T_rel`` / ``pose`` only when its sequence has ground truth, and
+    ``timestamp`` (0-dim float64, seconds: the time of frame t) only when it has times; absent keys
+    are never zero-filled.
 
     Args:
         image_size: ``(H, W)`` of the samples; ``None`` keeps the native size.
         stride: gap inside a pair (see :func:`movo.data.pairs.make_pairs`).
         step: gap between successive pairs.
-        flow_estimator: a flow estimator run on the (resized) images of each pair; ``None`` leaves
-            ``flow`` to the reader's own files, or absent.
+        flow_estimator: a flow estimator run on the (resized) images of each pair, or its name
+            (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``: :func:`resolve_flow_estimator`); ``None``
+            leaves ``flow`` to the reader's own files, or absent.
         depth_estimator: a depth source run on each (resized) image, e.g.
             :class:`~movo.data.frontends.TorchDepth`; ``None`` leaves ``depth`` to the reader.
     """
@@ -56,10 +153,11 @@ class FramePairDataset(Dataset):
         self.image_size = image_size
         self.stride = stride
         self.step = step
-        self.flow_estimator = flow_estimator
+        self.flow_estimator = resolve_flow_estimator(flow_estimator)
         self.depth_estimator = depth_estimator
         self._num_frames: dict[str, int] = {}
-        self._poses: dict[str, np.ndarray] = {}
+        self._poses: dict[str, np.ndarray | None] = {}
+        self._times: dict[str, np.ndarray | None] = {}
         self.pairs: list[Pair] = []
 
     # -- what subclasses provide ------------------------------------------------------------------
@@ -86,9 +184,14 @@ class FramePairDataset(Dataset):
     # -- public API ---------------------------------------------------------------------------------
     def _finish(self) -> None:
         for sequence, count in self._num_frames.items():
-            poses = self._poses[sequence]
-            if poses.shape != (count, 4, 4):
+            poses = self._poses.setdefault(sequence, None)
+            if poses is not None and poses.shape != (count, 4, 4):
                 raise ValueError(f"sequence {sequence!r}: {count} frames but poses of shape {poses.shape}")
+            times = self._times.setdefault(sequence, None)
+            if times is not None and times.shape != (count,):
+                raise ValueError(
+                    f"sequence {sequence!r}: {count} frames but timestamps of shape {times.shape}"
+                )
         self.pairs = make_pairs(self._num_frames, stride=self.stride, step=self.step)
 
     @property
@@ -101,10 +204,33 @@ class FramePairDataset(Dataset):
         self._check_sequence(sequence)
         return self._num_frames[sequence]
 
-    def trajectory(self, sequence: str) -> np.ndarray:
-        """Ground-truth ``T_w_c`` of every frame of a sequence, ``(N, 4, 4)`` float64 (a copy)."""
+    def has_ground_truth(self, sequence: str) -> bool:
+        """Whether a sequence has ground-truth poses (then its samples have ``T_rel`` and ``pose``)."""
         self._check_sequence(sequence)
-        return self._poses[sequence].copy()
+        return self._poses.get(sequence) is not None
+
+    def timestamps(self, sequence: str) -> np.ndarray | None:
+        """``(N,)`` float64 seconds of every frame of a sequence (a copy), or ``None`` without times."""
+        self._check_sequence(sequence)
+        times = self._times.get(sequence)
+        return None if times is None else times.copy()
+
+    def trajectory(self, sequence: str) -> np.ndarray:
+        """Ground-truth ``T_w_c`` of every frame of a sequence, ``(N, 4, 4)`` float64 (a copy).
+
+        Raises:
+            MissingGroundTruthError: the sequence has no ground truth.
+        """
+        return self._ground_truth(sequence).copy()
+
+    def _ground_truth(self, sequence: str) -> np.ndarray:
+        self._check_sequence(sequence)
+        poses = self._poses.get(sequence)
+        if poses is None:
+            raise MissingGroundTruthError(
+                f"sequence {sequence!r} of this {type(self).__name__} has no ground-truth poses"
+            )
+        return poses
 
     def _check_sequence(self, sequence: str) -> None:
         if sequence not in self._num_frames:
@@ -128,8 +254,12 @@ class FramePairDataset(Dataset):
         return resize_image(image_to_tensor(self.load_image(sequence, frame)), self.output_size(sequence))
 
     def relative_pose(self, sequence: str, frame: int, frame_next: int) -> torch.Tensor:
-        """``(4, 4)`` float64 ``T_rel = inv(T_w_t) @ T_w_t+stride``."""
-        poses = torch.from_numpy(self._poses[sequence])
+        """``(4, 4)`` float64 ``T_rel = inv(T_w_t) @ T_w_t+stride``.
+
+        Raises:
+            MissingGroundTruthError: the sequence has no ground truth.
+        """
+        poses = torch.from_numpy(self._ground_truth(sequence))
         return relative_pose(poses[frame], poses[frame_next])
 
     def __len__(self) -> int:
@@ -145,16 +275,20 @@ class FramePairDataset(Dataset):
         """The sample of any pair of frames of a sequence (not only those in :attr:`pairs`)."""
         self._check_sequence(sequence)
         size = self.output_size(sequence)
-        T_rel = self.relative_pose(sequence, frame, frame_next)
         sample: dict[str, Any] = {
             "image": self.image(sequence, frame),
             "image_next": self.image(sequence, frame_next),
             "camera_matrix": self.camera_matrix(sequence),
-            "T_rel": T_rel.float(),
-            "pose": pose_to_vector(T_rel).float(),
-            "sequence": sequence,
-            "frame": int(frame),
         }
+        if self.has_ground_truth(sequence):
+            T_rel = self.relative_pose(sequence, frame, frame_next)
+            sample["T_rel"] = T_rel.float()
+            sample["pose"] = pose_to_vector(T_rel).float()
+        sample["sequence"] = sequence
+        sample["frame"] = int(frame)
+        times = self._times.get(sequence)
+        if times is not None:
+            sample["timestamp"] = torch.tensor(float(times[frame]), dtype=torch.float64)
         if self.depth_estimator is not None:
             sample["depth"] = self.depth_estimator(sample["image"]).float()
             sample["depth_next"] = self.depth_estimator(sample["image_next"]).float()

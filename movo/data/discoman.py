@@ -2,13 +2,16 @@
 
 Layout of one trajectory folder (e.g. ``train/000001``)::
 
-    0_traj.json            {"trajectory": {"delta_time": 1/150, "frames": [{"id": "000000", "state":
-                           {"global": {"orientation": [w, x, y, z], "position": [x, y, z]}}}, ...]}}
+    0_traj.json            optional (the ground truth): {"trajectory": {"delta_time": 1/150, "frames":
+                           [{"id": "000000", "state": {"global": {"orientation": [w, x, y, z],
+                           "position": [x, y, z]}}}, ...]}}
     <id>_raycast.jpg       RGB render (640x360)
     <id>_depth.png         16-bit depth in millimetres, 0 = no value
 
 The JSON has one entry per rendered frame (150 Hz); the images exist for every ``frame_step``-th
-(5: 30 Hz, as the authors' parser kept). The intrinsics are in neither the files nor the public code:
+(5: 30 Hz, as the authors' parser kept). A folder of renders without ``0_traj.json`` is a sequence
+without ground truth and without times; its frames are its ``*_raycast.jpg`` files in id order. The
+intrinsics are in neither the files nor the public code:
 the user passes ``camera_matrix``.
 """
 
@@ -41,7 +44,10 @@ def read_discoman_trajectory(path: str | os.PathLike) -> tuple[list[str], np.nda
     movo's camera convention.
     """
     path = Path(path)
-    data = read_json(path)
+    return _parse_trajectory(read_json(path), path)
+
+
+def _parse_trajectory(data: Any, path: Path) -> tuple[list[str], np.ndarray]:
     try:
         frames = data["trajectory"]["frames"]
     except (KeyError, TypeError) as error:
@@ -69,6 +75,16 @@ def read_discoman_trajectory(path: str | os.PathLike) -> tuple[list[str], np.nda
     return ids, np.stack(poses)
 
 
+def _delta_time(data: Any, path: Path) -> float | None:
+    """The JSON's seconds per entry, or ``None`` when it has no ``delta_time``."""
+    value = data["trajectory"].get("delta_time")
+    if value is None:
+        return None
+    if not isinstance(value, int | float) or isinstance(value, bool) or not 0 < value < float("inf"):
+        raise ValueError(f"{path}: trajectory.delta_time must be a positive number, got {value!r}")
+    return float(value)
+
+
 class Discoman(FramePairDataset):
     """DISCOMAN frame pairs in movo's sample schema.
 
@@ -79,15 +95,18 @@ class Discoman(FramePairDataset):
     x right, y down, z forward, so ``T_w_c = T_w_body · diag(−1, −1, 1, 1)``
     (:data:`DISCOMAN_TO_MOVO_CAMERA`); the world frame stays the renderer's y-up one (only relative poses
     matter for odometry). Frames are the every-``frame_step``-th JSON entries (frame index k is id
-    ``k·frame_step``); depth is millimetres / 1000.
+    ``k·frame_step``), at ``timestamp`` = entry index · ``delta_time`` seconds; depth is millimetres /
+    1000. A folder without ``0_traj.json`` has no ground truth (samples without ``T_rel`` / ``pose``,
+    :meth:`trajectory` raises :class:`~movo.data.MissingGroundTruthError`) and no times.
 
     Args:
-        root: a trajectory folder (with ``0_traj.json``) or a folder of them (searched recursively).
+        root: a trajectory folder (with ``0_traj.json``, or only ``*_raycast.jpg`` renders) or a folder
+            of them (searched recursively).
         camera_matrix: ``(3, 3)`` K of the native renders.
         sequences: names (folder paths relative to ``root``) to keep; default all.
         frame_step: JSON entries per image (5: 150 Hz poses, 30 Hz images).
         depth: ``"sensor"`` (the depth renders), ``None``, or a depth source called on each image.
-        flow: a flow estimator or ``None`` (the layout has no flow files).
+        flow: a flow estimator, its name (``"dis"``, ...), or ``None`` (the layout has no flow files).
         image_size, stride, step: as for every reader (the paper: 90x160, ``stride=2, step=2``).
         depth_scale: raw depth units per metre.
     """
@@ -128,33 +147,52 @@ class Discoman(FramePairDataset):
         self._folders: dict[str, Path] = {}
         self._ids: dict[str, list[str]] = {}
         self._sizes: dict[str, tuple[int, int]] = {}
-        files = sorted(self.root.rglob("0_traj.json"))
-        if not files:
-            raise FileNotFoundError(f"no DISCOMAN trajectory (0_traj.json) under {self.root}")
-        found = {f.parent.relative_to(self.root).as_posix(): f for f in files}  # "." for root itself
+        folders = {f.parent for f in self.root.rglob("0_traj.json")}
+        folders |= {f.parent for f in self.root.rglob("*_raycast.jpg")}  # renders without ground truth
+        if not folders:
+            raise FileNotFoundError(f"no DISCOMAN trajectory (0_traj.json) or renders under {self.root}")
+        found = {f.relative_to(self.root).as_posix(): f for f in sorted(folders)}  # "." for root itself
         if sequences is None:
             names = list(found)
         else:
             names = [str(s) for s in sequences]
             missing = [name for name in names if name not in found]
             if missing:
-                raise FileNotFoundError(f"no 0_traj.json for sequences {missing} under {self.root}")
+                raise FileNotFoundError(
+                    f"no 0_traj.json or *_raycast.jpg renders for sequences {missing} under {self.root}"
+                )
         for name in names:
-            self._add_sequence(name, found[name])
+            if (found[name] / "0_traj.json").is_file():
+                self._add_sequence(name, found[name] / "0_traj.json")
+            else:
+                self._add_renders(name, found[name])
         self._finish()
 
-    def _add_sequence(self, name: str, json_path: Path) -> None:
-        folder = json_path.parent
-        ids, T_w_body = read_discoman_trajectory(json_path)
-        ids, T_w_body = ids[:: self.frame_step], T_w_body[:: self.frame_step]
+    def _add_renders(self, name: str, folder: Path) -> None:
+        suffix = "_raycast.jpg"
+        ids = sorted(p.name[: -len(suffix)] for p in folder.glob(f"*{suffix}"))
+        self._check_files(folder, ids, f"{folder} (no 0_traj.json)")
+        self._folders[name] = folder
+        self._ids[name] = ids
+        self._poses[name] = None
+        self._num_frames[name] = len(ids)
+
+    def _check_files(self, folder: Path, ids: list[str], source: str) -> None:
         for frame_id in ids:
             for path in [folder / f"{frame_id}_raycast.jpg"] + (
                 [folder / f"{frame_id}_depth.png"] if self.depth is not None else []
             ):
                 if not path.is_file():
-                    raise FileNotFoundError(
-                        f"{json_path} lists frame {frame_id} (frame_step {self.frame_step}): {path} missing"
-                    )
+                    raise FileNotFoundError(f"{source} lists frame {frame_id}: {path} missing")
+
+    def _add_sequence(self, name: str, json_path: Path) -> None:
+        folder = json_path.parent
+        data = read_json(json_path)
+        ids, T_w_body = _parse_trajectory(data, json_path)
+        delta_time = _delta_time(data, json_path)
+        entries = np.arange(len(ids))[:: self.frame_step]
+        ids, T_w_body = ids[:: self.frame_step], T_w_body[:: self.frame_step]
+        self._check_files(folder, ids, f"{json_path} (frame_step {self.frame_step})")
         images = sorted(folder.glob("*_raycast.jpg"))
         if len(images) != len(ids):
             raise ValueError(
@@ -164,6 +202,7 @@ class Discoman(FramePairDataset):
         self._folders[name] = folder
         self._ids[name] = ids
         self._poses[name] = T_w_body @ DISCOMAN_TO_MOVO_CAMERA
+        self._times[name] = None if delta_time is None else entries * delta_time
         self._num_frames[name] = len(ids)
 
     def frame_ids(self, sequence: str) -> list[str]:

@@ -8,10 +8,12 @@ Layout (``root``)::
     sequences/<seq>/depth_<cam>/<frame:06d>.npy          optional float32 (H, W) z-depth, 0 = unknown
     sequences/<seq>/flow_<cam>/<frame:06d>.npy           optional float32 (2, H, W) flow frame -> frame+1,
                                                          NaN where invalid
-    poses/<seq>.txt                                      12 numbers per frame: T_w_cam0, row-major 3x4
+    poses/<seq>.txt                                      optional (the ground truth; the test sequences
+                                                         11-21 have none): 12 numbers per frame,
+                                                         T_w_cam0, row-major 3x4
 
-A single sequence folder (``calib.txt``, ``image_N/``, and the poses in ``poses.txt``) is accepted as
-``root`` too.
+A single sequence folder (``calib.txt``, ``image_N/``, and the poses, if any, in ``poses.txt``) is
+accepted as ``root`` too.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from movo.data.base import FramePairDataset
+from movo.data.base import FramePairDataset, read_times
 from movo.data.frontends import StereoSGBMDepth
 from movo.data.io import image_to_tensor, read_image, read_npy
 from movo.data.sample import resize_depth, resize_image
@@ -139,12 +141,15 @@ class KittiOdometry(FramePairDataset):
     Args:
         root: the dataset root (``sequences/``, ``poses/``) or one sequence folder (with ``poses.txt``).
         sequences: list of names, ``"train"`` / ``"val"`` (``split``), or ``None`` for every sequence
-            that has a poses file.
+            that has a poses file (every folder under ``sequences/`` when there is no poses file at
+            all). A sequence without a poses file has no ground truth: its samples lack ``T_rel`` and
+            ``pose`` and :meth:`trajectory` raises :class:`~movo.data.MissingGroundTruthError`.
         camera: 0, 1 (gray) or 2, 3 (colour).
         depth: ``"stereo"``, ``"files"`` (``depth_<camera>/*.npy``), ``None`` (no depth), ``"auto"``
             (files when the folder exists, else stereo when OpenCV and the partner images are there), or
             a depth source called on each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
-        flow: ``"files"`` (``flow_<camera>/*.npy``, stride 1 only), a flow estimator, or ``None``.
+        flow: ``"files"`` (``flow_<camera>/*.npy``, stride 1 only), a flow estimator or its name
+            (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size: ``(H, W)`` of the samples (the paper: 96x320); ``None`` keeps the native size.
         stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
         stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
@@ -198,7 +203,6 @@ class KittiOdometry(FramePairDataset):
         self._calib: dict[str, dict[str, np.ndarray]] = {}
         self._depth_mode: dict[str, str | None] = {}
         self._sizes: dict[str, tuple[int, int]] = {}
-        self._times: dict[str, np.ndarray | None] = {}
         splits = {**_SPLITS, **(split or {})}
         single = (self.root / "calib.txt").is_file() and not (self.root / "sequences").is_dir()
         if single:
@@ -213,8 +217,13 @@ class KittiOdometry(FramePairDataset):
                 sequences = splits[sequences]
             if sequences is None:
                 sequences = sorted(p.stem for p in (self.root / "poses").glob("*.txt"))
+                if not sequences:  # no ground truth at all (e.g. only the test sequences)
+                    sequences = sorted(p.parent.name for p in (self.root / "sequences").glob("*/calib.txt"))
                 if not sequences:
-                    raise FileNotFoundError(f"no poses files in {self.root / 'poses'}")
+                    raise FileNotFoundError(
+                        f"no poses files in {self.root / 'poses'} and no sequence folders with calib.txt "
+                        f"in {self.root / 'sequences'}"
+                    )
             for name in sequences:
                 self._add_sequence(
                     str(name), self.root / "sequences" / str(name), self.root / "poses" / f"{name}.txt", depth
@@ -229,20 +238,22 @@ class KittiOdometry(FramePairDataset):
         if f"P{self.camera}" not in calib:
             raise ValueError(f"{folder / 'calib.txt'}: no P{self.camera} for camera {self.camera}")
         images = sorted(image_dir.glob("*.png"))
-        poses = read_kitti_poses(poses_path)
-        if len(images) != len(poses):
+        if not images:
+            raise FileNotFoundError(f"no PNG images in {image_dir}")
+        poses = read_kitti_poses(poses_path) if poses_path.is_file() else None
+        if poses is not None and len(images) != len(poses):
             raise ValueError(f"{len(images)} images in {image_dir} but {len(poses)} poses in {poses_path}")
         expected = [f"{i:06d}.png" for i in range(len(images))]
         if [p.name for p in images] != expected:
             raise ValueError(f"{image_dir}: image names must be 000000.png ... {expected[-1]} without gaps")
         offsets = camera_offsets(calib)
         T_c0_ci = np.linalg.inv(offsets[self.camera])
-        self._poses[name] = poses @ T_c0_ci
+        self._poses[name] = None if poses is None else poses @ T_c0_ci
         self._num_frames[name] = len(images)
         self._folders[name] = folder
         self._calib[name] = calib
         times = folder / "times.txt"
-        self._times[name] = np.loadtxt(times, ndmin=1) if times.is_file() else None
+        self._times[name] = read_times(times) if times.is_file() else None
         if self._times[name] is not None and len(self._times[name]) != len(images):
             raise ValueError(f"{len(self._times[name])} timestamps in {times} but {len(images)} images")
         self._depth_mode[name] = self._choose_depth(name, folder, depth)
@@ -285,11 +296,6 @@ class KittiOdometry(FramePairDataset):
 
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._calib[sequence][f"P{self.camera}"][:, :3].copy()
-
-    def timestamps(self, sequence: str) -> np.ndarray | None:
-        """Per-frame timestamps from ``times.txt`` (seconds), or ``None`` when the file is absent."""
-        self._check_sequence(sequence)
-        return None if self._times[sequence] is None else self._times[sequence].copy()
 
     def baseline(self, sequence: str) -> float:
         """Distance (m) between the chosen camera and its stereo partner, from the P matrices."""

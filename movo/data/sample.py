@@ -10,12 +10,14 @@ key                     shape               meaning
 ``flow``                (2, H, W) float32   forward flow t -> t + stride in pixels (du, dv)
 ``valid``               (1, H, W) bool      pixels whose flow and depth are trustworthy
 ``camera_matrix``       (3, 3) float32      K of these images (after any resize)
-``T_rel``               (4, 4) float32      pose of camera t + stride in camera t
+``T_rel``               (4, 4) float32      pose of camera t + stride in camera t (ground truth)
 ``pose``                (6,) float32        ``T_rel`` as (t_x, t_y, t_z, r_x, r_y, r_z)
 ``sequence``/``frame``  str / int           where the pair comes from (frame = index of frame t)
+``timestamp``           () float64          time of frame t in seconds, where the source has times
 ======================  ==================  =====================================================
 
-Keys a source cannot provide are absent, never zero-filled.
+Keys a source cannot provide (``T_rel`` / ``pose`` of a sequence without ground truth, ``flow`` of a
+reader without an estimator) are absent, never zero-filled.
 """
 
 from __future__ import annotations
@@ -49,9 +51,9 @@ SAMPLE_SHAPES: dict[str, tuple[Any, ...]] = {
     "pose": (6,),
 }
 #: keys every sample has.
-REQUIRED_KEYS = ("image", "image_next", "camera_matrix", "T_rel", "pose", "sequence", "frame")
+REQUIRED_KEYS = ("image", "image_next", "camera_matrix", "sequence", "frame")
 #: keys present only when the source provides them.
-OPTIONAL_KEYS = ("depth", "depth_next", "flow", "valid")
+OPTIONAL_KEYS = ("depth", "depth_next", "flow", "valid", "T_rel", "pose", "timestamp")
 
 
 def validate_sample(sample: Mapping[str, Any], batched: bool = False) -> None:
@@ -98,6 +100,13 @@ def validate_sample(sample: Mapping[str, Any], batched: bool = False) -> None:
                 raise ValueError(f"sample['valid'] must be bool, got {value.dtype}")
         elif value.dtype != torch.float32:
             raise ValueError(f"sample[{key!r}] must be float32, got {value.dtype}")
+    if ("T_rel" in sample) != ("pose" in sample):
+        raise KeyError("sample has one of 'T_rel' and 'pose' without the other")
+    if "timestamp" in sample:
+        value = sample["timestamp"]
+        if not isinstance(value, torch.Tensor) or value.dtype != torch.float64 or value.ndim != lead:
+            shape = "(B,)" if batched else "0-dim"
+            raise ValueError(f"sample['timestamp'] must be a {shape} float64 tensor, got {value!r}")
     for key in ("image", "image_next"):
         value = sample[key]
         if value.numel() and (value.min() < 0 or value.max() > 1):

@@ -3,13 +3,13 @@
 Layout of a sequence folder (``rgbd_dataset_freiburg1_desk`` ...)::
 
     rgb.txt, depth.txt        "timestamp filename" lines ('#' comments)
-    groundtruth.txt           "timestamp tx ty tz qx qy qz qw": T_world_cam of the colour camera
+    groundtruth.txt           optional: "timestamp tx ty tz qx qy qz qw", T_world_cam of the colour camera
     rgb/<timestamp>.png       640x480 RGB
     depth/<timestamp>.png     640x480 16-bit, metres = value / 5000, 0 = no measurement
 
 Only the listed files that exist are used (short excerpts ship the full lists). Each rgb frame is paired
-with a depth frame by TUM's ``associate.py`` rule, and the ground truth is interpolated at the rgb
-timestamp.
+with a depth frame by TUM's ``associate.py`` rule, and the ground truth, when there is one, is
+interpolated at the rgb timestamp.
 """
 
 from __future__ import annotations
@@ -191,7 +191,10 @@ class TumRgbd(FramePairDataset):
     **Convention:** frames are the rgb frames that have an associated depth frame (``associate``,
     ``max_difference``) and a ground-truth pose (interpolated at the rgb timestamp, linear position +
     slerp; frames inside mocap dropouts longer than ``max_gt_gap`` or outside its span are left out with
-    a warning; :attr:`frame_timestamps` lists the kept ones). ``groundtruth.txt`` is the pose of the
+    a warning; :attr:`frame_timestamps` lists the kept ones, and every sample carries its rgb time as
+    ``timestamp``). A recording without ``groundtruth.txt`` keeps every associated frame and has no
+    ground truth: its samples lack ``T_rel`` / ``pose`` and :meth:`trajectory` raises
+    :class:`~movo.data.MissingGroundTruthError`. ``groundtruth.txt`` is the pose of the
     colour camera (x right, y down, z forward, as movo's camera). Depth is value / ``depth_scale``
     (5000) metres, 0 = unknown; it is registered to the colour image and is not undistorted. With
     ``undistort=True`` the colour images are undistorted with the camera's distortion (OpenCV) and K is
@@ -206,7 +209,7 @@ class TumRgbd(FramePairDataset):
         undistort: undistort the colour images (needs OpenCV).
         depth: ``"sensor"`` (the Kinect files), ``None``, or a depth source called on each image
             (e.g. :class:`~movo.data.frontends.TorchDepth`).
-        flow: a flow estimator or ``None``.
+        flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size, stride, step: as for every reader.
         max_difference: rgb-depth association window (s), TUM's default 0.02.
         max_gt_gap: largest ground-truth gap (s) to interpolate across.
@@ -280,9 +283,13 @@ class TumRgbd(FramePairDataset):
             matches = associate([t for t, _ in rgb], [t for t, _ in depth], self.max_difference)
         else:
             matches = [(i, None) for i in range(len(rgb))]
-        stamps, gt = read_tum_trajectory(folder / "groundtruth.txt")
         query = np.array([rgb[i][0] for i, _ in matches])
-        poses, known = interpolate_poses(stamps, gt, query, max_gap=max_gt_gap)
+        has_gt = (folder / "groundtruth.txt").is_file()
+        if has_gt:
+            stamps, gt = read_tum_trajectory(folder / "groundtruth.txt")
+            poses, known = interpolate_poses(stamps, gt, query, max_gap=max_gt_gap)
+        else:
+            poses, known = None, np.ones(len(matches), dtype=bool)
         unmatched = len(rgb) - len(matches)
         if unmatched or not known.all():
             warnings.warn(
@@ -292,11 +299,13 @@ class TumRgbd(FramePairDataset):
             )
         keep = [m for m, ok in zip(matches, known) if ok]
         if not keep:
-            raise ValueError(f"{folder}: no rgb frame has both depth and ground truth")
+            needs = "both depth and ground truth" if has_gt else "a depth frame"
+            raise ValueError(f"{folder}: no rgb frame has {needs}")
         self._rgb[name] = [rgb[i][1] for i, _ in keep]
         self._depth_files[name] = [depth[j][1] for _, j in keep] if self.depth is not None else []
-        self.frame_timestamps[name] = np.array([rgb[i][0] for i, _ in keep])
-        self._poses[name] = poses[known]
+        self.frame_timestamps[name] = np.array([rgb[i][0] for i, _ in keep], dtype=np.float64)
+        self._times[name] = self.frame_timestamps[name]
+        self._poses[name] = None if poses is None else poses[known]
         self._num_frames[name] = len(keep)
         if camera_matrix is not None:
             K = np.asarray(camera_matrix, dtype=np.float64)

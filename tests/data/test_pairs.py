@@ -59,6 +59,13 @@ def test_validate_sample_accepts_and_rejects():
     bad["image"] = bad["image"] * 300
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         validate_sample(bad)
+    no_ground_truth = _sample()
+    del no_ground_truth["T_rel"], no_ground_truth["pose"]
+    validate_sample({**no_ground_truth, "timestamp": torch.tensor(1.5, dtype=torch.float64)})
+    with pytest.raises(ValueError, match="timestamp"):
+        validate_sample({**no_ground_truth, "timestamp": torch.tensor(1.5)})  # float32 loses ms at 1e9 s
+    with pytest.raises(ValueError, match="timestamp"):
+        validate_sample({**no_ground_truth, "timestamp": 1.5})
 
 
 def test_convention_resize_flow_scales_displacements():

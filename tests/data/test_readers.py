@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 from movo.data import Discoman, KittiOdometry, TumRgbd, validate_sample
 from movo.data.discoman import DISCOMAN_TO_MOVO_CAMERA
 from movo.data.kitti import read_kitti_calib
-from movo.data.tum import associate, interpolate_poses
+from movo.data.tum import associate, interpolate_poses, read_tum_list
 
 cv2 = pytest.importorskip("cv2")
 
@@ -346,3 +346,175 @@ def test_readers_accept_a_depth_module(tmp_path):
     sample = ds[0]
     assert sample["depth"].shape == (1, 24, 40) and torch.all(sample["depth_next"] == 3.0)
     assert sample["valid"].sum() == 24 * 40 - 1  # the NaN flow pixel
+
+
+# -- sequences without ground truth -----------------------------------------------------------------------
+
+
+def _link(source, target, leave_out=()):
+    """A folder of symlinks to ``source``'s entries, without ``leave_out`` (the ground-truth files)."""
+    target.mkdir(parents=True)
+    for entry in sorted(source.iterdir()):
+        if entry.name not in leave_out:
+            (target / entry.name).symlink_to(entry)
+    return target
+
+
+KITTI_EXCERPT = "real/kitti_odom_01_000000-000050"
+
+
+def _assert_same_frames(with_gt, without_gt, sequence, index):
+    a, b = with_gt[index], without_gt[index]
+    for key in ("image", "image_next", "depth", "depth_next", "camera_matrix", "valid"):
+        if key in a or key in b:
+            torch.testing.assert_close(b[key], a[key], rtol=0, atol=0, msg=key)
+    assert "T_rel" in a and "pose" in a
+    assert "T_rel" not in b and "pose" not in b
+    assert b["frame"] == a["frame"] and b["sequence"] == sequence
+    return a, b
+
+
+def test_kitti_without_poses_reads_the_same_frames(data_root, tmp_path):
+    from movo.data import MissingGroundTruthError
+
+    source = data_root / KITTI_EXCERPT
+    times = 0.1036 * np.arange(51) + 0.25
+    # the test-sequence layout: sequences/11/ with no poses/ folder at all
+    folder = _link(source, tmp_path / "sequences" / "11", leave_out=("poses.txt",))
+    (folder / "times.txt").write_text("".join(f"{t:.6e}\n" for t in times))
+    size = (94, 310)
+    with_gt = KittiOdometry(source, "01", camera=0, image_size=size, step=10)
+    without_gt = KittiOdometry(tmp_path, sequences=["11"], camera=0, image_size=size, step=10)
+    assert KittiOdometry(tmp_path, camera=0, depth=None).sequences == ["11"]  # None: every folder
+    assert with_gt.has_ground_truth("01") and not without_gt.has_ground_truth("11")
+    assert without_gt.depth_mode("11") == "stereo" and len(without_gt) == len(with_gt) == 5
+    for index in (0, 3):
+        _, sample = _assert_same_frames(with_gt, without_gt, "11", index)
+        validate_sample(sample)
+        assert sample["timestamp"].dtype == torch.float64 and sample["timestamp"].ndim == 0
+        assert sample["timestamp"].item() == float(f"{times[10 * index]:.6e}")
+    np.testing.assert_array_equal(without_gt.timestamps("11"), np.loadtxt(folder / "times.txt"))
+    assert with_gt.timestamps("01") is None and "timestamp" not in with_gt[0]
+    with pytest.raises(MissingGroundTruthError, match="'11'"):
+        without_gt.trajectory("11")
+    with pytest.raises(ValueError, match="no ground-truth"):  # a ValueError subclass
+        without_gt.relative_pose("11", 0, 1)
+    # a single sequence folder without poses.txt
+    single = KittiOdometry(folder, camera=0, depth=None, image_size=size)
+    assert single.sequences == ["11"] and not single.has_ground_truth("11")
+    assert "T_rel" not in single[0]
+
+
+def test_kitti_times_file_errors_name_the_line(tmp_path):
+    seq = _write_kitti(tmp_path)
+    (seq / "times.txt").write_text("0.0\n0.1\nzero\n0.3\n")
+    with pytest.raises(ValueError, match=r"times.txt:3: not a number"):
+        KittiOdometry(tmp_path, camera=2, depth=None)
+    (seq / "times.txt").write_text("0.0\n0.1\n0.1\n0.3\n")
+    with pytest.raises(ValueError, match=r"times.txt:3: .*does not increase"):
+        KittiOdometry(tmp_path, camera=2, depth=None)
+    (seq / "times.txt").write_text("0.0\n0.1\n0.2\n")
+    with pytest.raises(ValueError, match="3 timestamps .*times.txt but 4 images"):
+        KittiOdometry(tmp_path, camera=2, depth=None)
+
+
+def test_tum_without_groundtruth_reads_the_same_frames(data_root, tmp_path):
+    from movo.data import MissingGroundTruthError
+
+    for name, index in (
+        ("rgbd_dataset_freiburg1_desk_9frames", 2),
+        ("rgbd_dataset_freiburg1_rpy_200frames", 150),
+    ):
+        source = data_root / "real/tum_rgbd" / name
+        copy = _link(source, tmp_path / name, leave_out=("groundtruth.txt",))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with_gt = TumRgbd(source, image_size=(120, 160))
+            without_gt = TumRgbd(copy, image_size=(120, 160))
+        assert not without_gt.has_ground_truth(name) and with_gt.has_ground_truth(name)
+        # without ground truth every associated rgb frame is kept; with it, those inside the mocap span
+        kept = np.isin(without_gt.frame_timestamps[name], with_gt.frame_timestamps[name])
+        np.testing.assert_array_equal(without_gt.frame_timestamps[name][kept], with_gt.frame_timestamps[name])
+        offset = int(np.argmax(kept))
+        listed = {round(t, 6) for t, _ in read_tum_list(source / "rgb.txt")}
+        assert {round(t, 6) for t in without_gt.timestamps(name)} <= listed
+        a = with_gt[index]
+        b = without_gt[index + offset]
+        for key in ("image", "image_next", "depth", "depth_next", "camera_matrix", "valid"):
+            torch.testing.assert_close(b[key], a[key], rtol=0, atol=0, msg=key)
+        assert "T_rel" not in b and "pose" not in b and "T_rel" in a
+        assert b["timestamp"].dtype == torch.float64
+        assert b["timestamp"].item() == a["timestamp"].item() == with_gt.frame_timestamps[name][index]
+        rgb_file = with_gt._rgb[name][index]
+        assert a["timestamp"].item() == float(rgb_file.stem)  # rgb/<timestamp>.png
+        validate_sample(b)
+        with pytest.raises(MissingGroundTruthError, match=name):
+            without_gt.trajectory(name)
+
+
+def test_discoman_without_trajectory_reads_the_same_frames(data_root, tmp_path):
+    from movo.data import MissingGroundTruthError
+
+    source = data_root / "real/discoman_sample_000001"
+    copy = _link(source, tmp_path / "000001", leave_out=("0_traj.json", "camera_gt.csv"))
+    with_gt = Discoman(source, DISCOMAN_K)
+    without_gt = Discoman(tmp_path, DISCOMAN_K)
+    assert without_gt.sequences == ["000001"]
+    assert without_gt.frame_ids("000001") == with_gt.frame_ids(".")
+    assert not without_gt.has_ground_truth("000001") and with_gt.has_ground_truth(".")
+    for index in range(len(with_gt)):
+        a, b = with_gt[index], without_gt[index]
+        for key in ("image", "image_next", "depth", "depth_next", "camera_matrix", "valid"):
+            torch.testing.assert_close(b[key], a[key], rtol=0, atol=0, msg=key)
+        assert "T_rel" not in b and "pose" not in b and "timestamp" not in b
+    # with the JSON, frame k is entry 5k at delta_time seconds per entry
+    delta = json.loads((source / "0_traj.json").read_text())["trajectory"]["delta_time"]
+    np.testing.assert_allclose(with_gt.timestamps("."), [5 * k * delta for k in range(5)], rtol=1e-15)
+    assert with_gt[2]["timestamp"].item() == 10 * delta
+    assert without_gt.timestamps("000001") is None
+    with pytest.raises(MissingGroundTruthError, match="000001"):
+        without_gt.trajectory("000001")
+    (copy / "000010_depth.png").unlink()
+    with pytest.raises(FileNotFoundError, match="000010_depth.png"):
+        Discoman(tmp_path, DISCOMAN_K)
+
+
+def test_readers_take_flow_estimators_by_name(tmp_path):
+    from movo.data import OpenCVDISFlow
+
+    _write_kitti(tmp_path)
+    ds = KittiOdometry(tmp_path, camera=2, depth="files", flow="dis")
+    assert isinstance(ds.flow_estimator, OpenCVDISFlow)
+    sample = ds[1]
+    expected = OpenCVDISFlow()(sample["image"], sample["image_next"])
+    torch.testing.assert_close(sample["flow"], torch.where(torch.isfinite(expected), expected, 0.0))
+    with pytest.raises(ValueError, match="flow='raft'.*dis"):
+        KittiOdometry(tmp_path, camera=2, flow="raft")
+    with pytest.raises(TypeError, match="flow"):
+        KittiOdometry(tmp_path, camera=2, flow=3)
+
+
+def test_tum_and_discoman_take_flow_names(data_root):
+    folder = data_root / "real/tum_rgbd/rgbd_dataset_freiburg1_desk_9frames"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = TumRgbd(folder, image_size=(60, 80), flow="farneback")
+        assert ds[0]["flow"].shape == (2, 60, 80)
+        with pytest.raises(ValueError, match="flow='files'"):
+            TumRgbd(folder, flow="files")
+    ds = Discoman(data_root / "real/discoman_sample_000001", DISCOMAN_K, image_size=(45, 80), flow="dis")
+    assert ds[0]["flow"].shape == (2, 45, 80)
+
+
+def test_default_collate_batches_samples_without_ground_truth(tmp_path):
+    from torch.utils.data import DataLoader
+
+    seq = _write_kitti(tmp_path)
+    (tmp_path / "poses" / "00.txt").unlink()
+    ds = KittiOdometry(tmp_path, camera=2, depth="files", flow="files")
+    batch = next(iter(DataLoader(ds, batch_size=3)))
+    validate_sample(batch, batched=True)
+    assert "T_rel" not in batch and "pose" not in batch
+    assert batch["timestamp"].dtype == torch.float64 and batch["timestamp"].shape == (3,)
+    np.testing.assert_array_equal(batch["timestamp"].numpy(), np.loadtxt(seq / "times.txt")[:3])
+    assert batch["sequence"] == ["00"] * 3 and batch["frame"].tolist() == [0, 1, 2]

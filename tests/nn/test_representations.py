@@ -357,3 +357,24 @@ def test_gradcheck_float64():
         ),
         (flow, depth),
     )
+
+
+@pytest.mark.parametrize("name", sorted(REPRESENTATIONS))
+def test_batches_without_ground_truth_give_the_same_input(tmp_path, name):
+    # A reader's batch of a sequence without poses has no T_rel / pose but a float64 timestamp (and the
+    # sequence names and frames): every representation must give what it gives on the ground-truth batch.
+    from torch.utils.data import DataLoader
+
+    from movo.data import KittiOdometry, SyntheticDataset, write_kitti
+
+    write_kitti(tmp_path, SyntheticDataset("indoor", sequence_length=4, image_size=(24, 32), seed=1))
+    with_gt = next(iter(DataLoader(KittiOdometry(tmp_path, camera=2, flow="files"), batch_size=3)))
+    (tmp_path / "poses" / "00.txt").unlink()
+    without_gt = next(iter(DataLoader(KittiOdometry(tmp_path, ["00"], camera=2, flow="files"), batch_size=3)))
+    assert "T_rel" in with_gt and "T_rel" not in without_gt and "pose" not in without_gt
+    assert without_gt["timestamp"].dtype == torch.float64
+    for input_size in (None, (12, 16)):
+        representation = build_representation(name, input_size=input_size)
+        expected = representation(with_gt)
+        assert expected.shape[0] == 3 and torch.isfinite(expected).all()
+        assert torch.equal(representation(without_gt), expected)
