@@ -1,13 +1,15 @@
 """Data of movo: frame-pair datasets in DESIGN.md's sample schema, flow and depth front ends, caches.
 
-Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN), with or without ground truth, the
-synthetic scene generator, the flow estimators and depth sources that fill ``flow``/``depth``, and the
-``movo prepare`` cache. See docs/data.md.
+Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN) and of a user's own frame folders
+(:class:`FrameFolder`), with or without ground truth, the synthetic scene generator, the flow
+estimators and depth sources that fill ``flow``/``depth``, and the ``movo prepare`` cache. See
+docs/data.md.
 """
 
 from movo.data.base import FramePairDataset, MissingGroundTruthError
 from movo.data.cache import CachedDataset, open_cache
 from movo.data.discoman import Discoman
+from movo.data.folder import FrameFolder
 from movo.data.frontends import (
     DepthSource,
     FlowEstimator,
@@ -37,6 +39,7 @@ __all__ = [
     "DepthSource",
     "Discoman",
     "FlowEstimator",
+    "FrameFolder",
     "FramePairDataset",
     "KittiOdometry",
     "MissingGroundTruthError",

@@ -78,7 +78,7 @@ def read_times(path: str | os.PathLike) -> np.ndarray:
     Example:
         >>> import tempfile, pathlib
         >>> path = pathlib.Path(tempfile.mkdtemp()) / "times.txt"
-        >>> _ = path.write_text("0.0\n0.1\n")
+        >>> _ = path.write_text("0.0\\n0.1\\n")
         >>> read_times(path).tolist()
         [0.0, 0.1]
     """

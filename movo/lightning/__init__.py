@@ -12,6 +12,7 @@ from movo.lightning.callbacks import (
 from movo.lightning.datamodule import (
     DiscomanDataModule,
     EpochShuffleSampler,
+    FolderDataModule,
     InMemoryDataset,
     KittiDataModule,
     SyntheticDataModule,
@@ -23,6 +24,7 @@ from movo.lightning.task import VisualOdometryTask
 __all__ = [
     "DiscomanDataModule",
     "EpochShuffleSampler",
+    "FolderDataModule",
     "InMemoryDataset",
     "KittiDataModule",
     "PredictionWriter",

@@ -3,7 +3,8 @@
 ``VODataModule`` owns what every source shares (batch size, workers, seeds, the epoch-seeded shuffle that
 makes a resumed run see the same batches as an uninterrupted one); each subclass says how to build the
 dataset of one split: :class:`SyntheticDataModule` (rendered on the fly, the default),
-:class:`KittiDataModule`, :class:`TumDataModule`, :class:`DiscomanDataModule`.
+:class:`KittiDataModule`, :class:`TumDataModule`, :class:`DiscomanDataModule`, :class:`FolderDataModule` (a
+user's own frame folders).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ __all__ = [
     "SPLITS",
     "DiscomanDataModule",
     "EpochShuffleSampler",
+    "FolderDataModule",
     "InMemoryDataset",
     "KittiDataModule",
     "SyntheticDataModule",
@@ -511,6 +513,64 @@ class DiscomanDataModule(_RealDataModule):
             self.root, self.camera_matrix, sequences=self.sequences[split], **self._kwargs(split)
         )
         return self._cached(dataset)
+
+
+class FolderDataModule(_RealDataModule):
+    """A user's own footage in DESIGN.md's frame-folder layout via :class:`movo.data.FrameFolder`.
+
+    ``root`` is one frame folder (its sequence is named after it) or a folder of them. Depth comes from
+    ``depth/`` files or stereo (``FrameFolder``'s ``depth="auto"``; set ``dataset_kwargs: {depth: ...}``
+    to choose), flow from an estimator. Sequences without ``poses.txt`` have no ground truth: use them
+    for ``movo predict`` (or a self-supervised loss), not a supervised one.
+
+    Args:
+        root: a frame folder or a folder of frame folders.
+        train_sequences, val_sequences, test_sequences: frame folder names per split.
+        predict_sequences: sequences of ``movo predict`` (default: the test sequences).
+        flow: the name of a ``movo.data.build_flow_estimator`` estimator (frame folders hold no flow), or
+            ``None``.
+        flow_kwargs: keyword arguments of the estimator.
+        dataset_kwargs: further keyword arguments of ``FrameFolder`` (depth, stereo, ...).
+        cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
+    """
+
+    dataset_name = "frame folder"
+
+    def __init__(
+        self,
+        root: str | Path | None = None,
+        train_sequences: Sequence[str] = (),
+        val_sequences: Sequence[str] = (),
+        test_sequences: Sequence[str] = (),
+        predict_sequences: Sequence[str] | None = None,
+        flow: str | None = "dis",
+        flow_kwargs: dict[str, Any] | None = None,
+        dataset_kwargs: dict[str, Any] | None = None,
+        cache: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if flow == "files":
+            raise ValueError("data.flow: frame folders hold no flow files; name an estimator ('dis', ...)")
+        super().__init__(
+            root,
+            train_sequences,
+            val_sequences,
+            test_sequences,
+            predict_sequences,
+            flow,
+            flow_kwargs,
+            dataset_kwargs,
+            cache,
+            **kwargs,
+        )
+
+    def build_dataset(self, split: str) -> Dataset | None:
+        from movo.data import FrameFolder
+
+        if not self.sequences[split]:
+            return None
+        return self._cached(FrameFolder(self.root, sequences=self.sequences[split], **self._kwargs(split)))
 
 
 def _seed_worker(worker_id: int) -> None:
