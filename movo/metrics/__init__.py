@@ -7,6 +7,14 @@ kitti-odom-eval, evo / the TUM RGB-D tools, the paper authors' code) and reprodu
 
 from movo.metrics._se3 import nearest_rotation, rotation_angle
 from movo.metrics.alignment import ALIGNMENTS, align_trajectory, umeyama_alignment
+from movo.metrics.association import (
+    ASSOCIATIONS,
+    DEFAULT_MAX_DIFFERENCE,
+    Matching,
+    associate_timestamps,
+    match_frames,
+    match_trajectories,
+)
 from movo.metrics.errors import (
     AbsoluteTrajectoryError,
     ErrorStatistics,
@@ -27,18 +35,17 @@ from movo.metrics.kitti import (
 )
 from movo.metrics.kitti_odom_eval import KittiOdomEvalResult, kitti_odom_eval
 from movo.metrics.trajectory import (
-    Matching,
     Trajectory,
     TrajectoryFileError,
-    associate_timestamps,
-    match_frames,
-    match_trajectories,
+    TrajectoryFileWarning,
     read_trajectory,
     write_trajectory,
 )
 
 __all__ = [
     "ALIGNMENTS",
+    "ASSOCIATIONS",
+    "DEFAULT_MAX_DIFFERENCE",
     "KITTI_LENGTHS",
     "AbsoluteTrajectoryError",
     "ErrorStatistics",
@@ -49,6 +56,7 @@ __all__ = [
     "RelativePoseError",
     "Trajectory",
     "TrajectoryFileError",
+    "TrajectoryFileWarning",
     "align_trajectory",
     "associate_timestamps",
     "ate",

@@ -5,6 +5,7 @@ Examples::
     movo eval --gt dataset/poses --pred results/ --align sim3 --plot figures/ --json metrics.json
     movo eval --gt gt_poses --pred result/example_0 --protocol kitti-odom-eval --align sim3
     movo eval --gt groundtruth.txt --pred estimate.txt --format tum --align se3 --delta 1 --delta-unit m
+    movo eval --gt groundtruth.txt --pred estimate.txt --align se3 --association evo   # as evo_ape -a
 """
 
 from __future__ import annotations
@@ -13,10 +14,12 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from movo.metrics.association import ASSOCIATIONS
 from movo.metrics.evaluation import (
     PROTOCOLS,
     EvaluationSettings,
@@ -25,7 +28,12 @@ from movo.metrics.evaluation import (
     pool_results,
 )
 from movo.metrics.kitti import KITTI_LENGTHS
-from movo.metrics.trajectory import TrajectoryFileError, read_trajectory, write_text_atomic
+from movo.metrics.trajectory import (
+    TrajectoryFileError,
+    TrajectoryFileWarning,
+    read_trajectory,
+    write_text_atomic,
+)
 
 __all__ = ["main"]
 
@@ -82,7 +90,18 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--delta-unit", choices=("frames", "m"), default="frames", help="unit of --delta")
     parser.add_argument("--all-pairs", action="store_true", help="RPE over every start frame")
     parser.add_argument(
-        "--max-difference", type=float, default=0.02, help="TUM timestamp association tolerance (s)"
+        "--association",
+        choices=ASSOCIATIONS,
+        default="unique",
+        help="TUM timestamp association: unique = TUM associate.py (closest pairs first, each pose once, "
+        "|dt| < 0.02 s); evo = evo's associate_trajectories (nearest stamp for each pose of the shorter "
+        "trajectory, |dt| <= 0.01 s, poses of the longer may repeat)",
+    )
+    parser.add_argument(
+        "--max-difference",
+        type=float,
+        default=None,
+        help="TUM timestamp association tolerance (s); default 0.02 (unique) or 0.01 (evo)",
     )
     parser.add_argument(
         "--orthonormalize",
@@ -212,6 +231,7 @@ def _run(args: argparse.Namespace) -> int:
             delta_unit=args.delta_unit,
             all_pairs=args.all_pairs,
             max_difference=args.max_difference,
+            association=args.association,
         )
     except ValueError as error:
         raise EvalError(str(error)) from None
@@ -221,13 +241,24 @@ def _run(args: argparse.Namespace) -> int:
 
     results: list[SequenceResult] = []
     notes: list[str] = []
+    file_warnings: list[str] = []
     progress = tqdm(pairs, desc="movo eval", unit="seq", file=sys.stderr, leave=False,
                     disable=args.no_progress or len(pairs) < 2)  # fmt: skip
     for name, gt_path, pred_path in progress:
         progress.set_postfix_str(name)
         try:
-            gt = read_trajectory(gt_path, args.format, orthonormalize=args.orthonormalize)
-            pred = read_trajectory(pred_path, args.format, orthonormalize=args.orthonormalize)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", TrajectoryFileWarning)
+                gt = read_trajectory(gt_path, args.format, orthonormalize=args.orthonormalize)
+                pred = read_trajectory(pred_path, args.format, orthonormalize=args.orthonormalize)
+            for warning in caught:
+                if issubclass(warning.category, TrajectoryFileWarning):
+                    print(f"movo eval: warning: {warning.message}", file=sys.stderr)
+                    file_warnings.append(str(warning.message))
+                else:
+                    warnings.warn_explicit(
+                        warning.message, warning.category, warning.filename, warning.lineno
+                    )
             result = evaluate_sequence(name, gt, pred, settings)
         except (TrajectoryFileError, ValueError) as error:
             message = str(error)
@@ -267,12 +298,14 @@ def _run(args: argparse.Namespace) -> int:
                 "rpe_delta_unit": settings.delta_unit,
                 "rpe_all_pairs": settings.all_pairs,
                 "max_difference_s": settings.max_difference,
+                "association": settings.association,
                 "format": args.format,
                 "orthonormalize": args.orthonormalize,
             },
             "ground_truth": str(args.gt),
             "estimate": str(args.pred),
             "sequences": {r.name: r.as_dict() for r in results},
+            "file_warnings": file_warnings,
         }
         if pooled is not None:
             document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}

@@ -10,6 +10,7 @@ import numpy as np
 
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import _align
+from movo.metrics.association import Matching, matched_for_metric
 
 __all__ = [
     "AbsoluteTrajectoryError",
@@ -56,7 +57,7 @@ class ErrorStatistics:
         return asdict(self)
 
 
-@dataclass
+@dataclass(repr=False)
 class AbsoluteTrajectoryError:
     """Result of :func:`ate`.
 
@@ -68,6 +69,7 @@ class AbsoluteTrajectoryError:
         scale: scale applied to the estimate's translations.
         aligned: (N, 4, 4) the aligned estimate.
         gt: (N, 4, 4) the ground truth.
+        matching: how the poses were paired, when the inputs were trajectories (``None`` for arrays).
         rotation_errors: (N,) per-pose rotation errors (deg), computed when first read.
         rotation: statistics of the rotation errors (deg), computed when first read.
     """
@@ -79,10 +81,18 @@ class AbsoluteTrajectoryError:
     scale: float
     aligned: np.ndarray
     gt: np.ndarray
+    matching: Matching | None = None
 
     @property
     def rmse(self) -> float:
         return self.translation.rmse
+
+    def __repr__(self) -> str:
+        t = self.translation
+        return (
+            f"AbsoluteTrajectoryError(rmse={t.rmse:.6g} m, mean={t.mean:.6g} m, max={t.max:.6g} m, n={t.n}, "
+            f"align={self.align!r}, scale={self.scale:.9g}, per-pose arrays {self.translation_errors.shape})"
+        )
 
     @cached_property
     def rotation_errors(self) -> np.ndarray:
@@ -96,22 +106,34 @@ class AbsoluteTrajectoryError:
         return ErrorStatistics.from_errors(self.rotation_errors)
 
 
-def ate(gt: Any, pred: Any, align: str = "none") -> AbsoluteTrajectoryError:
+def ate(
+    gt: Any,
+    pred: Any,
+    align: str = "none",
+    *,
+    max_difference: float | None = None,
+    association: str = "unique",
+) -> AbsoluteTrajectoryError:
     """Absolute trajectory error after alignment, as evo's ``evo_ape`` (and TUM's ``evaluate_ate``).
 
     The estimate is aligned with :func:`~movo.metrics.align_trajectory` (``none``, ``origin``, ``se3``,
     ``sim3``, ``scale``); the translation error of pose i is ``|p'_i - g_i|`` (evo
     ``-r trans_part``), the rotation error the angle of ``inv(P'_i) G_i`` (evo ``-r angle_deg``).
 
-    **Convention:** poses ``T_w_c`` matched row by row (associate first, see
-    :func:`~movo.metrics.match_trajectories`). Rotation angles are the SO(3)-log angle of the nearest
+    **Convention:** poses ``T_w_c`` matched row by row; two :class:`~movo.metrics.Trajectory` objects are
+    paired first by :func:`~movo.metrics.match_trajectories` (frame ids, or timestamps), as ``movo eval``
+    pairs them. Rotation angles are the SO(3)-log angle of the nearest
     rotation (evo with SciPy >= 1.15), robust at small angles; the inverse is the rigid (transposed)
     inverse, as evo's.
 
     Args:
-        gt: (N, 4, 4) ground truth (numpy or torch).
-        pred: (N, 4, 4) estimate.
+        gt: (N, 4, 4) ground truth (numpy or torch), or a :class:`~movo.metrics.Trajectory`.
+        pred: (N, 4, 4) estimate, or a :class:`~movo.metrics.Trajectory` (then both are).
         align: ``"none"``, ``"origin"``, ``"se3"``, ``"sim3"`` or ``"scale"``.
+        max_difference: timestamp tolerance (s) for trajectories with timestamps; ``None`` is the
+            association's default (0.02 s unique, 0.01 s evo).
+        association: ``"unique"`` (TUM ``associate.py``) or ``"evo"``, see
+            :func:`~movo.metrics.associate_timestamps`.
 
     Returns:
         :class:`AbsoluteTrajectoryError`; ``.rmse`` is the ATE in metres.
@@ -122,6 +144,9 @@ def ate(gt: Any, pred: Any, align: str = "none") -> AbsoluteTrajectoryError:
         >>> round(ate(g, p, align="sim3").rmse, 12), round(ate(g, p, align="sim3").scale, 12)
         (0.0, 2.0)
     """
+    gt, pred, _, matching = matched_for_metric(
+        gt, pred, max_difference=max_difference, association=association
+    )
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     aligned, transform, scale = _align(gt, pred, align)
@@ -135,6 +160,7 @@ def ate(gt: Any, pred: Any, align: str = "none") -> AbsoluteTrajectoryError:
         scale=scale,
         aligned=aligned,
         gt=gt,
+        matching=matching,
     )
 
 
@@ -228,7 +254,7 @@ def rpe_pairs(
     return np.stack([first[keep], best[keep]], axis=1)
 
 
-@dataclass
+@dataclass(repr=False)
 class RelativePoseError:
     """Result of :func:`rpe`.
 
@@ -244,6 +270,7 @@ class RelativePoseError:
         all_pairs: whether every start frame was used.
         align: the alignment applied before.
         scale: the alignment's scale.
+        matching: how the poses were paired, when the inputs were trajectories (``None`` for arrays).
     """
 
     translation: ErrorStatistics
@@ -255,6 +282,16 @@ class RelativePoseError:
     all_pairs: bool
     align: str
     scale: float
+    matching: Matching | None = None
+
+    def __repr__(self) -> str:
+        t = self.translation
+        pairs = "all pairs" if self.all_pairs else "consecutive"
+        return (
+            f"RelativePoseError(translation rmse={t.rmse:.6g} m, mean={t.mean:.6g} m, n={t.n}, "
+            f"delta={self.delta:g} {self.unit} ({pairs}), align={self.align!r}, scale={self.scale:.9g}, "
+            f"per-pair arrays {self.translation_errors.shape})"
+        )
 
     @cached_property
     def rotation_errors(self) -> np.ndarray:
@@ -275,6 +312,8 @@ def rpe(
     align: str = "none",
     pairs_from: str = "pred",
     rel_delta_tol: float = 0.1,
+    max_difference: float | None = None,
+    association: str = "unique",
 ) -> RelativePoseError:
     """Relative pose error as evo's ``evo_rpe`` (Sturm et al. 2012, the TUM ``evaluate_rpe`` error).
 
@@ -283,13 +322,14 @@ def rpe(
     rotation error the angle of ``R_E`` (deg). With ``align``, the estimate is first aligned as in
     :func:`ate` (only the scale matters for RPE).
 
-    **Convention:** poses ``T_w_c`` matched row by row. Inverses are rigid (transposed rotation), as in
+    **Convention:** poses ``T_w_c`` matched row by row (two :class:`~movo.metrics.Trajectory` objects are
+    paired first, as in :func:`ate`). Inverses are rigid (transposed rotation), as in
     evo; the angle is the SO(3)-log angle of the nearest rotation (evo with SciPy >= 1.15), not the
     clamped arccos: on 7-digit KITTI rotations the mean 1-frame angle of the two differs by about 2 %.
 
     Args:
-        gt: (N, 4, 4) ground truth.
-        pred: (N, 4, 4) estimate.
+        gt: (N, 4, 4) ground truth, or a :class:`~movo.metrics.Trajectory`.
+        pred: (N, 4, 4) estimate, or a :class:`~movo.metrics.Trajectory` (then both are).
         delta: pair distance in frames or metres.
         unit: ``"frames"`` or ``"m"``.
         all_pairs: use every start frame (evo ``--all_pairs``).
@@ -297,6 +337,8 @@ def rpe(
         pairs_from: ``"pred"`` (evo's default) or ``"gt"`` (evo ``--pairs_from_reference``): whose path
             defines metre-based pairs.
         rel_delta_tol: relative tolerance of all-pairs metre pairs.
+        max_difference: timestamp tolerance (s) for trajectories, as in :func:`ate`.
+        association: ``"unique"`` or ``"evo"``, as in :func:`ate`.
 
     Returns:
         :class:`RelativePoseError`.
@@ -308,6 +350,9 @@ def rpe(
         >>> r.translation.n, round(r.translation.mean, 12), r.rotation.max
         (4, 0.1, 0.0)
     """
+    gt, pred, _, matching = matched_for_metric(
+        gt, pred, max_difference=max_difference, association=association
+    )
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if pairs_from not in ("pred", "gt"):
@@ -331,4 +376,5 @@ def rpe(
         all_pairs=all_pairs,
         align=align,
         scale=scale,
+        matching=matching,
     )

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE, matched_for_metric
 from movo.metrics.errors import AbsoluteTrajectoryError, ErrorStatistics, RelativePoseError, ate, rpe
 from movo.metrics.kitti import (
     KITTI_LENGTHS,
@@ -25,7 +26,7 @@ from movo.metrics.kitti import (
     pool_kitti_errors,
 )
 from movo.metrics.kitti_odom_eval import kitti_odom_eval
-from movo.metrics.trajectory import Matching, Trajectory, match_trajectories
+from movo.metrics.trajectory import Matching, Trajectory
 
 __all__ = ["PROTOCOLS", "EvaluationSettings", "SequenceResult", "evaluate_sequence", "pool_results"]
 
@@ -47,7 +48,12 @@ _ALIGN_TEXT = {
 
 @dataclass
 class EvaluationSettings:
-    """The protocol of one ``movo eval`` run."""
+    """The protocol of one ``movo eval`` run.
+
+    ``association`` is the timestamp rule (``"unique"`` or ``"evo"``, see
+    :func:`~movo.metrics.associate_timestamps`); ``max_difference`` ``None`` becomes its default
+    (0.02 s or 0.01 s).
+    """
 
     protocol: str = "movo"
     align: str = "none"
@@ -56,12 +62,17 @@ class EvaluationSettings:
     delta: float = 1
     delta_unit: str = "frames"
     all_pairs: bool = False
-    max_difference: float = 0.02
+    max_difference: float | None = None
     kitti_metrics: bool = True
+    association: str = "unique"
 
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if self.association not in ASSOCIATIONS:
+            raise ValueError(f"association must be one of {ASSOCIATIONS}, got {self.association!r}")
+        if self.max_difference is None:
+            self.max_difference = DEFAULT_MAX_DIFFERENCE[self.association]
         allowed = tuple(_ALIGN_TEXT) if self.protocol == "kitti-odom-eval" else tuple(_ALIGN_TEXT)[:-1]
         if self.align not in allowed:
             raise ValueError(
@@ -111,15 +122,25 @@ class EvaluationSettings:
                 f"RPE: RMSE over {pairs} at delta = {self.delta:g} {self.delta_unit} of |t_E| (m) and "
                 "SO(3)-log angle of R_E (deg), E = inv(inv(G_i) G_j) inv(P_i) P_j (evo RPE)",
             ]
+        if self.association == "evo":
+            rule = (
+                f"nearest timestamp within {self.max_difference:g} s (<=) for each pose of the shorter "
+                "trajectory, rows of the longer may repeat (evo associate_trajectories)"
+            )
+        else:
+            rule = (
+                f"timestamps within {self.max_difference:g} s (<), closest pairs first, each row once "
+                "(TUM associate.py)"
+            )
         lines += [
-            f"association: equal frame ids (KITTI) or timestamps within {self.max_difference:g} s (TUM)",
+            f"association: equal frame ids (KITTI) or {rule} (TUM)",
             "pooled: t_rel/r_rel over all segments (devkit stats.txt), RMSE variant mean over sequences, "
             "ATE/RPE over all poses/pairs",
         ]
         return lines
 
 
-@dataclass
+@dataclass(repr=False)
 class SequenceResult:
     """Everything computed for one sequence.
 
@@ -142,6 +163,10 @@ class SequenceResult:
     rpe_translation_errors: np.ndarray = field(repr=False)
     rpe_rotation_errors: np.ndarray = field(repr=False)
     rpe_statistic: str = "rmse"
+
+    def __repr__(self) -> str:
+        numbers = ", ".join(f"{k}={v:.6g}" for k, v in self.headline().items())
+        return f"SequenceResult({self.name!r}, {self.matching.num_matched} poses matched, {numbers})"
 
     def headline(self) -> dict[str, float]:
         """The numbers of the printed table."""
@@ -199,19 +224,18 @@ def evaluate_sequence(
     Raises:
         ValueError: when fewer than 2 poses match, or kitti-odom-eval's protocol gets TUM files.
     """
-    if gt.frames is not None and not np.array_equal(gt.frames, np.arange(len(gt))):
-        raise ValueError(
-            f"sequence {name}: the ground truth {gt.path} must have every frame 0..N-1 (KITTI segments are "
-            "counted in frames)"
-        )
-    matching = match_trajectories(gt, pred, settings.max_difference)
-    if matching.num_matched < 2:
-        raise ValueError(f"sequence {name}: {matching.report()}; at least 2 are needed")
+    if settings.protocol == "kitti-odom-eval" and gt.frames is None:
+        raise ValueError(f"sequence {name}: protocol kitti-odom-eval needs KITTI files (frame ids)")
+    _, pred_m, _, matching = matched_for_metric(
+        gt,
+        pred,
+        per_frame=gt.frames is not None,
+        max_difference=settings.max_difference,
+        association=settings.association,
+        name=name,
+    )
     gt_m = gt.poses[matching.gt_index]
-    pred_m = pred.poses[matching.pred_index]
     if settings.protocol == "kitti-odom-eval":
-        if gt.frames is None:
-            raise ValueError(f"sequence {name}: protocol kitti-odom-eval needs KITTI files (frame ids)")
         frames = matching.gt_index
         result = kitti_odom_eval(gt.poses, pred_m, frames=frames, align=_TO_KITTI_ODOM_EVAL[settings.align])
         return SequenceResult(

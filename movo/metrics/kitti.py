@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from movo.metrics._se3 import as_poses, rotation_angle
+from movo.metrics.association import Matching, matched_for_metric
 
 __all__ = [
     "KITTI_LENGTHS",
@@ -87,7 +88,7 @@ def kitti_segments(
     return first[valid], last[valid].astype(np.int64), length[valid]
 
 
-@dataclass
+@dataclass(repr=False)
 class KittiErrors:
     """Per-segment KITTI errors of one or more sequences (the devkit's ``errors/NN.txt`` columns).
 
@@ -100,6 +101,7 @@ class KittiErrors:
         speed: (S,) ``length / (0.1 * (last - first + 1))`` (m/s at KITTI's 10 Hz), as the devkit writes.
         lengths: the lengths asked for.
         sequence: (S,) sequence name of each segment (pooled results), or empty.
+        matching: how the poses were paired, when the inputs were trajectories (``None`` for arrays).
     """
 
     first_frame: np.ndarray
@@ -110,10 +112,18 @@ class KittiErrors:
     speed: np.ndarray
     lengths: tuple[float, ...] = KITTI_LENGTHS
     sequence: np.ndarray = field(default_factory=lambda: np.array([], dtype=str))
+    matching: Matching | None = None
 
     @property
     def num_segments(self) -> int:
         return len(self.first_frame)
+
+    def __repr__(self) -> str:
+        lengths = f"{self.lengths[0]:g}..{self.lengths[-1]:g} m" if self.lengths else "none"
+        return (
+            f"KittiErrors(t_rel={self.t_rel:.6g} %, r_rel={self.r_rel:.6g} deg/100m, "
+            f"num_segments={self.num_segments}, lengths {lengths}, per-segment arrays {self.t_err.shape})"
+        )
 
     @property
     def t_rel(self) -> float:
@@ -170,16 +180,22 @@ def kitti_errors(
     either whole trajectory, not to its scale: scale-align first for a monocular estimate.
 
     Args:
-        gt: (N, 4, 4) ground truth, one pose per frame 0..N-1 (numpy or torch).
-        pred: (M, 4, 4) estimate.
+        gt: (N, 4, 4) ground truth, one pose per frame 0..N-1 (numpy or torch), or a KITTI
+            :class:`~movo.metrics.Trajectory` with every frame 0..N-1.
+        pred: (M, 4, 4) estimate, or a KITTI :class:`~movo.metrics.Trajectory` (12 or 13 columns): two
+            trajectories are paired by frame id, as ``movo eval`` pairs them.
         frames: (M,) frame of each ``pred`` row (e.g. kitti-odom-eval's 13-column files); ``None``
             means ``pred`` has every frame (M = N). Segments whose first or last frame has no estimate
-            are skipped, as kitti-odom-eval does.
+            are skipped, as kitti-odom-eval does. Arrays only.
         lengths: segment lengths (m).
         step: frames between segment starts.
 
     Returns:
         :class:`KittiErrors`; ``.t_rel`` and ``.r_rel`` are the published numbers.
+
+    Raises:
+        ValueError: for trajectories with timestamps (TUM), a ground truth without every frame, or fewer
+            than 2 matched poses.
 
     Example:
         >>> t = np.eye(4)[None].repeat(201, 0); t[:, 2, 3] = np.arange(201.0)  # 1 m per frame along z
@@ -188,6 +204,7 @@ def kitti_errors(
         >>> e.num_segments, round(e.t_rel, 9), e.r_rel
         (10, 1.01, 0.0)
     """
+    gt, pred, frames, matching = matched_for_metric(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     row_of_frame, lengths, first, last, length = _matched_segments(gt, pred, frames, lengths, step)
@@ -200,7 +217,7 @@ def kitti_errors(
     t_norm = np.sqrt(t[:, 0] * t[:, 0] + t[:, 1] * t[:, 1] + t[:, 2] * t[:, 2])
     r = rotation_angle(error[:, :3, :3], "arccos")
     speed = length / (0.1 * (last - first + 1.0))
-    return KittiErrors(first, last, length, r / length, t_norm / length, speed, lengths)
+    return KittiErrors(first, last, length, r / length, t_norm / length, speed, lengths, matching=matching)
 
 
 def pool_kitti_errors(errors: dict[str, KittiErrors]) -> KittiErrors:
@@ -225,7 +242,7 @@ def pool_kitti_errors(errors: dict[str, KittiErrors]) -> KittiErrors:
     )  # fmt: skip
 
 
-@dataclass
+@dataclass(repr=False)
 class KittiRMSE:
     """The paper's RMSE variant of the KITTI metrics.
 
@@ -233,11 +250,20 @@ class KittiRMSE:
         rmse_t: mean over lengths of the per-length RMS translation error divided by the length, in %.
         rmse_r: the same for the rotation angle, in deg/100 m.
         per_length: ``{length: (rmse_t %, rmse_r deg/100 m, number of segments)}``.
+        matching: how the poses were paired, when the inputs were trajectories (``None`` for arrays).
     """
 
     rmse_t: float
     rmse_r: float
     per_length: dict[float, tuple[float, float, int]]
+    matching: Matching | None = None
+
+    def __repr__(self) -> str:
+        segments = sum(v[2] for v in self.per_length.values())
+        return (
+            f"KittiRMSE(rmse_t={self.rmse_t:.6g} %, rmse_r={self.rmse_r:.6g} deg/100m, "
+            f"{len(self.per_length)} lengths, {segments} segments)"
+        )
 
 
 def kitti_rmse(
@@ -269,9 +295,10 @@ def kitti_rmse(
     length is left out of the mean (the two agree whenever every length has segments).
 
     Args:
-        gt: (N, 4, 4) ground truth, one pose per frame.
-        pred: (M, 4, 4) estimate.
-        frames: (M,) frame of each ``pred`` row, ``None`` when M = N.
+        gt: (N, 4, 4) ground truth, one pose per frame, or a KITTI :class:`~movo.metrics.Trajectory`.
+        pred: (M, 4, 4) estimate, or a KITTI :class:`~movo.metrics.Trajectory` (paired by frame id, as
+            in :func:`kitti_errors`).
+        frames: (M,) frame of each ``pred`` row, ``None`` when M = N (arrays only).
         lengths: segment lengths (m).
         step: frames between segment starts (1 in the authors' code).
 
@@ -285,6 +312,7 @@ def kitti_rmse(
         >>> round(r.rmse_t, 9), r.per_length[100.0][2]  # (2.02 + 2.01) / 2; starts 0..199
         (2.015, 200)
     """
+    gt, pred, frames, matching = matched_for_metric(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     row_of_frame, lengths, first, last, length = _matched_segments(gt, pred, frames, lengths, step)
@@ -308,11 +336,12 @@ def kitti_rmse(
                 int(mask.sum()),
             )
     if not per_length:
-        return KittiRMSE(float("nan"), float("nan"), {})
+        return KittiRMSE(float("nan"), float("nan"), {}, matching)
     return KittiRMSE(
         float(np.mean([v[0] for v in per_length.values()])),
         float(np.mean([v[1] for v in per_length.values()])),
         per_length,
+        matching,
     )
 
 

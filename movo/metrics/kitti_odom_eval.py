@@ -14,6 +14,7 @@ import numpy as np
 
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import umeyama_alignment
+from movo.metrics.association import Matching, matched_for_metric
 from movo.metrics.kitti import KITTI_LENGTHS, KittiErrors, kitti_errors
 
 __all__ = ["KITTI_ODOM_EVAL_ALIGNMENTS", "KittiOdomEvalResult", "kitti_odom_eval"]
@@ -34,7 +35,7 @@ KITTI_ODOM_EVAL_ALIGNMENTS: dict[str, str] = {
 }
 
 
-@dataclass
+@dataclass(repr=False)
 class KittiOdomEvalResult:
     """What ``eval_odom.py`` prints for one sequence, plus the per-segment errors.
 
@@ -52,6 +53,7 @@ class KittiOdomEvalResult:
         ate_errors: (M,) position errors (m).
         rpe_translation_errors: (M-1,) consecutive-frame translation errors (m).
         rpe_rotation_errors: (M-1,) consecutive-frame rotation errors (deg).
+        matching: how the poses were paired, when the inputs were trajectories (``None`` for arrays).
     """
 
     t_rel: float
@@ -67,6 +69,15 @@ class KittiOdomEvalResult:
     ate_errors: np.ndarray
     rpe_translation_errors: np.ndarray
     rpe_rotation_errors: np.ndarray
+    matching: Matching | None = None
+
+    def __repr__(self) -> str:
+        return (
+            f"KittiOdomEvalResult(t_rel={self.t_rel:.6g} %, r_rel={self.r_rel:.6g} deg/100m, "
+            f"ate={self.ate:.6g} m, rpe_trans={self.rpe_trans:.6g} m, rpe_rot={self.rpe_rot:.6g} deg, "
+            f"align={self.align!r}, scale={self.scale:.9g}, num_segments={self.segments.num_segments}, "
+            f"poses gt {self.gt_moved.shape} / aligned {self.aligned.shape})"
+        )
 
 
 def kitti_odom_eval(
@@ -97,9 +108,11 @@ def kitti_odom_eval(
     same numbers whenever the predicted frames are contiguous, as in its examples).
 
     Args:
-        gt: (N, 4, 4) ground truth for frames 0..N-1.
-        pred: (M, 4, 4) estimate.
-        frames: (M,) frame of each ``pred`` row (13-column files); ``None`` when M = N.
+        gt: (N, 4, 4) ground truth for frames 0..N-1, or a KITTI :class:`~movo.metrics.Trajectory` with
+            every frame 0..N-1.
+        pred: (M, 4, 4) estimate, or a KITTI :class:`~movo.metrics.Trajectory` (12 or 13 columns): two
+            trajectories are paired by frame id, as ``movo eval --protocol kitti-odom-eval`` pairs them.
+        frames: (M,) frame of each ``pred`` row (13-column files); ``None`` when M = N. Arrays only.
         align: kitti-odom-eval's ``"none"``, ``"scale"``, ``"scale_7dof"``, ``"6dof"``, ``"7dof"``, or the
             aliases ``"origin"`` (= none: the tool always starts both at the first predicted frame),
             ``"se3"`` (= 6dof) and ``"sim3"`` (= 7dof).
@@ -118,6 +131,7 @@ def kitti_odom_eval(
     if align not in KITTI_ODOM_EVAL_ALIGNMENTS:
         raise ValueError(f"align must be one of {sorted(KITTI_ODOM_EVAL_ALIGNMENTS)}, got {align!r}")
     mode = KITTI_ODOM_EVAL_ALIGNMENTS[align]
+    gt, pred, frames, matching = matched_for_metric(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if frames is None:
@@ -178,4 +192,5 @@ def kitti_odom_eval(
         ate_errors=ate_errors,
         rpe_translation_errors=rpe_translation_errors,
         rpe_rotation_errors=rpe_rotation * 180.0 / np.pi,
+        matching=matching,
     )

@@ -1,12 +1,14 @@
-"""Trajectory files: KITTI (12 or 13 columns) and TUM, reading, writing and association.
+"""Trajectory files: KITTI (12 or 13 columns) and TUM, reading and writing.
 
 A trajectory is a stack of camera-to-world poses ``T_w_c`` (N, 4, 4) float64, with either integer frame
-ids (KITTI) or timestamps in seconds (TUM).
+ids (KITTI) or timestamps in seconds (TUM). Pairing two trajectories is :mod:`movo.metrics.association`
+(its names are also importable from here).
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,11 +17,13 @@ import numpy as np
 
 from movo._atomic import write_text_atomic
 from movo.metrics._se3 import as_poses, matrix_to_quaternion, nearest_rotation, quaternion_to_matrix
+from movo.metrics.association import Matching, associate_timestamps, match_frames, match_trajectories
 
 __all__ = [
     "Matching",
     "Trajectory",
     "TrajectoryFileError",
+    "TrajectoryFileWarning",
     "associate_timestamps",
     "match_frames",
     "match_trajectories",
@@ -30,12 +34,25 @@ __all__ = [
 #: Largest accepted entry of |R^T R - I| when reading (KITTI files with 7 digits reach about 2e-7).
 ORTHONORMALITY_TOLERANCE = 1e-4
 
+#: TUM quaternions are normalised on reading; a warning names the lines where ``| |q| - 1 |`` exceeds this.
+QUATERNION_NORM_WARNING = 1e-3
+
+#: TUM quaternions shorter than this are refused (no rotation can be read from them).
+QUATERNION_NORM_MIN = 1e-6
+
+#: Largest accepted |frame id|: 2**53, beyond which float64 no longer holds every integer.
+MAX_FRAME_ID = 2**53
+
 
 class TrajectoryFileError(ValueError):
     """A trajectory file that cannot be read; the message names the file and, where known, the line."""
 
 
-@dataclass
+class TrajectoryFileWarning(UserWarning):
+    """A trajectory file read with a repair (rows reordered by time, quaternions normalised)."""
+
+
+@dataclass(repr=False)
 class Trajectory:
     """Poses read from a file.
 
@@ -43,7 +60,7 @@ class Trajectory:
         poses: (N, 4, 4) float64 camera-to-world poses ``T_w_c``.
         frames: (N,) int64 frame ids (KITTI: the line number, or the first column of 13-column files);
             ``None`` for TUM files.
-        timestamps: (N,) float64 seconds (TUM); ``None`` for KITTI files.
+        timestamps: (N,) float64 seconds (TUM), non-decreasing; ``None`` for KITTI files.
         path: the file read, if any.
         format: ``"kitti"`` or ``"tum"``.
     """
@@ -56,6 +73,16 @@ class Trajectory:
 
     def __len__(self) -> int:
         return len(self.poses)
+
+    def __repr__(self) -> str:
+        if self.frames is not None and len(self.frames):
+            ids = f", frames {int(self.frames[0])}..{int(self.frames[-1])}"
+        elif self.timestamps is not None and len(self.timestamps):
+            ids = f", timestamps {self.timestamps[0]:.6f}..{self.timestamps[-1]:.6f} s"
+        else:
+            ids = ""
+        where = f", path={str(self.path)!r}" if self.path is not None else ""
+        return f"Trajectory(format={self.format!r}, poses {self.poses.shape}{ids}{where})"
 
     @property
     def positions(self) -> np.ndarray:
@@ -73,12 +100,38 @@ class Trajectory:
         )
 
 
-def _parse_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Numbers of the data lines of ``path`` and their 1-based line numbers; blank and ``#`` lines skipped."""
+def _line_list(line_numbers: np.ndarray, limit: int = 8) -> str:
+    """``"12, 13 and 40"`` or ``"12, 13, ... (25 lines)"``."""
+    shown = [str(int(n)) for n in line_numbers[:limit]]
+    if len(line_numbers) > limit:
+        return ", ".join(shown) + f", ... ({len(line_numbers)} lines)"
+    return shown[0] if len(shown) == 1 else ", ".join(shown[:-1]) + " and " + shown[-1]
+
+
+def _read_text(path: Path) -> str:
+    """The file as text: UTF-8, a leading byte-order mark dropped (as evo does)."""
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as error:
         raise TrajectoryFileError(f"{path}: cannot read trajectory file ({error.strerror})") from error
+    if b"\0" in data:
+        line = data.count(b"\n", 0, data.index(b"\0")) + 1
+        raise TrajectoryFileError(
+            f"{path}:{line}: NUL byte: a binary file (or UTF-16 text), not a UTF-8 text trajectory file"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        line = data.count(b"\n", 0, error.start) + 1
+        raise TrajectoryFileError(
+            f"{path}:{line}: not UTF-8 text (byte 0x{data[error.start]:02x}); trajectory files are plain "
+            "text (a binary file, or text in another encoding such as Latin-1?)"
+        ) from None
+
+
+def _parse_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Numbers of the data lines of ``path`` and their 1-based line numbers; blank and ``#`` lines skipped."""
+    text = _read_text(path)
     rows: list[list[float]] = []
     line_numbers: list[int] = []
     width = None
@@ -123,6 +176,62 @@ def _check_rotations(path: Path, poses: np.ndarray, line_numbers: np.ndarray, to
         )
 
 
+def _frame_ids(path: Path, ids: np.ndarray, line_numbers: np.ndarray) -> np.ndarray:
+    """The first column of a 13-column file as int64 frame ids: integers, in range, strictly increasing."""
+    bad = np.flatnonzero(ids != np.round(ids))
+    if bad.size:
+        raise TrajectoryFileError(
+            f"{path}:{line_numbers[bad[0]]}: frame id {float(ids[bad[0]]):g} is not an integer"
+        )
+    bad = np.flatnonzero(np.abs(ids) > MAX_FRAME_ID)
+    if bad.size:
+        raise TrajectoryFileError(
+            f"{path}:{line_numbers[bad[0]]}: frame id {float(ids[bad[0]]):g} is out of range (|id| <= 2**53)"
+        )
+    frames = ids.astype(np.int64)
+    bad = np.flatnonzero(np.diff(frames) <= 0)
+    if bad.size:
+        raise TrajectoryFileError(f"{path}:{line_numbers[bad[0] + 1]}: frame ids must be strictly increasing")
+    return frames
+
+
+def _tum_rows(path: Path, rows: np.ndarray, line_numbers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Timestamps and poses of TUM rows, ordered by time (stable); warnings for the repairs."""
+    timestamps = rows[:, 0].copy()
+    quaternion = rows[:, 4:8]
+    norm = np.linalg.norm(quaternion, axis=1)
+    bad = np.flatnonzero(norm < QUATERNION_NORM_MIN)
+    if bad.size:
+        raise TrajectoryFileError(
+            f"{path}:{line_numbers[bad[0]]}: quaternion norm {norm[bad[0]]:.3g} is (near) zero: no rotation"
+        )
+    off = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_WARNING)
+    if off.size:
+        low, high = norm[off].min(), norm[off].max()
+        norms = f"norm {low:.6g}" if low == high else f"norms {low:.6g} to {high:.6g}"
+        warnings.warn(
+            f"{path}: quaternions not of unit length (| |q| - 1 | > {QUATERNION_NORM_WARNING:g}, {norms}) "
+            f"on line {_line_list(line_numbers[off])}; normalised, as evo does",
+            TrajectoryFileWarning,
+            stacklevel=3,
+        )
+    poses = np.zeros((len(rows), 4, 4))
+    poses[:, 3, 3] = 1.0
+    poses[:, :3, :3] = quaternion_to_matrix(quaternion)
+    poses[:, :3, 3] = rows[:, 1:4]
+    back = np.flatnonzero(np.diff(timestamps) <= 0) + 1
+    if back.size:
+        order = np.argsort(timestamps, kind="stable")
+        warnings.warn(
+            f"{path}: timestamps not strictly increasing (line {_line_list(line_numbers[back])}: not later "
+            "than the line before); all rows are kept and ordered by time, equal timestamps in file order",
+            TrajectoryFileWarning,
+            stacklevel=3,
+        )
+        timestamps, poses = timestamps[order], poses[order]
+    return timestamps, poses
+
+
 def read_trajectory(
     path: str | os.PathLike,
     format: str = "auto",
@@ -132,15 +241,20 @@ def read_trajectory(
 ) -> Trajectory:
     """Read a KITTI or TUM trajectory file.
 
-    Formats:
+    Formats (UTF-8 text; a leading byte-order mark is skipped):
 
     - KITTI: 12 numbers per line, the top 3x4 rows of ``T_w_c`` row-major
       (``r00 r01 r02 tx r10 r11 r12 ty r20 r21 r22 tz``); line i (0-based, blank and ``#`` lines skipped)
       is frame i.
     - KITTI with frame ids (kitti-odom-eval's 13-column variant): ``frame r00 ... tz``, frames may be
-      missing; ids must be integers and strictly increasing.
-    - TUM: ``timestamp tx ty tz qx qy qz qw`` (quaternion scalar last, normalised on reading); ``#``
-      comments. Timestamps must be strictly increasing.
+      missing; ids must be integers of at most 2**53 in magnitude and strictly increasing.
+    - TUM: ``timestamp tx ty tz qx qy qz qw`` (quaternion scalar last); ``#`` comments. Quaternions are
+      normalised, as evo does; a :class:`TrajectoryFileWarning` names the lines whose norm is off 1 by
+      more than :data:`QUATERNION_NORM_WARNING` (1e-3), and a norm below :data:`QUATERNION_NORM_MIN`
+      (1e-6) is refused. Timestamps that repeat or decrease (the official fr2/desk ground truth repeats
+      one) are kept, as evo keeps them: the rows are sorted by time (stable: equal timestamps stay in
+      file order) and one :class:`TrajectoryFileWarning` names the lines. The association
+      (:func:`~movo.metrics.associate_timestamps`) then decides which rows are used.
 
     **Convention:** poses are camera-to-world ``T_w_c`` in float64. Rotations are accepted when
     ``max |R^T R - I| <= tolerance`` and ``det R > 0`` (KITTI files printed with 7 significant digits
@@ -155,12 +269,13 @@ def read_trajectory(
         tolerance: largest accepted entry of ``|R^T R - I|``.
 
     Returns:
-        A :class:`Trajectory` with ``frames`` (KITTI) or ``timestamps`` (TUM).
+        A :class:`Trajectory` with ``frames`` (KITTI) or ``timestamps`` (TUM, non-decreasing).
 
     Raises:
-        TrajectoryFileError: naming the file and line, for a wrong column count, text that is not a
-            number, non-finite values, an empty file, a rotation far from orthonormal, or frame ids /
-            timestamps that are not strictly increasing.
+        TrajectoryFileError: naming the file and line, for a file that is not UTF-8 text (binary, Latin-1),
+            a wrong column count, text that is not a number, non-finite values, an empty file, a rotation
+            far from orthonormal, a (near) zero quaternion, or frame ids that are not integers, out of
+            range or not strictly increasing.
 
     Example:
         >>> import tempfile, pathlib
@@ -183,41 +298,18 @@ def read_trajectory(
         raise TrajectoryFileError(f"{path}:{line_numbers[0]}: TUM lines have 8 numbers, got {width}")
 
     n = len(rows)
-    poses = np.zeros((n, 4, 4))
-    poses[:, 3, 3] = 1.0
     frames = timestamps = None
     if format == "kitti":
+        poses = np.zeros((n, 4, 4))
+        poses[:, 3, 3] = 1.0
         poses[:, :3, :] = rows[:, -12:].reshape(n, 3, 4)
         if width == 13:
-            ids = rows[:, 0]
-            bad = np.flatnonzero(ids != np.round(ids))
-            if bad.size:
-                raise TrajectoryFileError(
-                    f"{path}:{line_numbers[bad[0]]}: frame id {float(ids[bad[0]]):g} is not an integer"
-                )
-            frames = ids.astype(np.int64)
+            frames = _frame_ids(path, rows[:, 0], line_numbers)
         else:
             frames = np.arange(n, dtype=np.int64)
-        order_key = frames
-        what = "frame ids"
-    else:
-        timestamps = rows[:, 0].copy()
-        quaternion = rows[:, 4:8]
-        norm = np.linalg.norm(quaternion, axis=1)
-        bad = np.flatnonzero(np.abs(norm - 1.0) > max(tolerance, 1e-3))
-        if bad.size:
-            raise TrajectoryFileError(
-                f"{path}:{line_numbers[bad[0]]}: quaternion norm {norm[bad[0]]:.6g} is far from 1"
-            )
-        poses[:, :3, :3] = quaternion_to_matrix(quaternion)
-        poses[:, :3, 3] = rows[:, 1:4]
-        order_key = timestamps
-        what = "timestamps"
-    bad = np.flatnonzero(np.diff(order_key) <= 0)
-    if bad.size:
-        raise TrajectoryFileError(f"{path}:{line_numbers[bad[0] + 1]}: {what} must be strictly increasing")
-    if format == "kitti":
         _check_rotations(path, poses, line_numbers, tolerance)
+    else:
+        timestamps, poses = _tum_rows(path, rows, line_numbers)
     if orthonormalize:
         poses[:, :3, :3] = nearest_rotation(poses[:, :3, :3])
     return Trajectory(poses=poses, frames=frames, timestamps=timestamps, path=path, format=format)
@@ -281,117 +373,3 @@ def write_trajectory(
         raise ValueError(f"format must be 'kitti' or 'tum', got {format!r}")
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
-
-
-@dataclass
-class Matching:
-    """Rows of two trajectories that belong together.
-
-    Attributes:
-        gt_index: (M,) rows of the ground truth.
-        pred_index: (M,) rows of the estimate, paired with ``gt_index``.
-        num_gt: poses in the ground truth.
-        num_pred: poses in the estimate.
-        rule: how the pairs were made, for the printed protocol.
-    """
-
-    gt_index: np.ndarray
-    pred_index: np.ndarray
-    num_gt: int
-    num_pred: int
-    rule: str
-
-    @property
-    def num_matched(self) -> int:
-        return len(self.gt_index)
-
-    def report(self) -> str:
-        """One line: how many poses were matched and how many of each side were dropped."""
-        return (
-            f"{self.num_matched} poses matched by {self.rule}; dropped "
-            f"{self.num_gt - self.num_matched} of {self.num_gt} ground-truth and "
-            f"{self.num_pred - self.num_matched} of {self.num_pred} estimated poses"
-        )
-
-
-def match_frames(gt_frames: Any, pred_frames: Any) -> Matching:
-    """Pair poses with equal frame ids (KITTI).
-
-    Args:
-        gt_frames: (N,) integer ids, strictly increasing.
-        pred_frames: (M,) integer ids, strictly increasing.
-
-    Returns:
-        A :class:`Matching` sorted by frame id.
-    """
-    gt_frames = np.asarray(gt_frames)
-    pred_frames = np.asarray(pred_frames)
-    _, gt_index, pred_index = np.intersect1d(gt_frames, pred_frames, return_indices=True)
-    return Matching(gt_index, pred_index, len(gt_frames), len(pred_frames), "equal frame ids")
-
-
-def associate_timestamps(
-    gt_timestamps: Any, pred_timestamps: Any, max_difference: float = 0.02, offset: float = 0.0
-) -> Matching:
-    """Pair timestamps by the rule of TUM RGB-D's ``associate.py`` (also evo's ``sync``).
-
-    Every pair with ``|t_gt - (t_pred + offset)| < max_difference`` is a candidate; candidates are taken
-    in order of increasing difference, each timestamp at most once. The result is sorted by ``t_gt``.
-
-    Args:
-        gt_timestamps: (N,) seconds.
-        pred_timestamps: (M,) seconds.
-        max_difference: largest accepted difference (s), 0.02 as in the TUM tools.
-        offset: added to the estimated timestamps first.
-
-    Returns:
-        A :class:`Matching`.
-
-    Example:
-        >>> m = associate_timestamps([0.0, 1.0, 2.0], [0.005, 1.5, 2.01])
-        >>> m.gt_index.tolist(), m.pred_index.tolist()
-        ([0, 2], [0, 2])
-    """
-    a = np.asarray(gt_timestamps, dtype=np.float64)
-    b = np.asarray(pred_timestamps, dtype=np.float64) + offset
-    order_b = np.argsort(b, kind="stable")
-    b_sorted = b[order_b]
-    lo = np.searchsorted(b_sorted, a - max_difference, side="left")
-    hi = np.searchsorted(b_sorted, a + max_difference, side="right")
-    counts = hi - lo
-    ia = np.repeat(np.arange(len(a)), counts)
-    starts = np.repeat(lo, counts)
-    within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    ib = order_b[starts + within]
-    difference = np.abs(a[ia] - b[ib])
-    keep = difference < max_difference
-    ia, ib, difference = ia[keep], ib[keep], difference[keep]
-    order = np.lexsort((ib, ia, difference))
-    used_a = np.zeros(len(a), bool)
-    used_b = np.zeros(len(b), bool)
-    pairs = []
-    for k in order:
-        i, j = ia[k], ib[k]
-        if not used_a[i] and not used_b[j]:
-            used_a[i] = used_b[j] = True
-            pairs.append((i, j))
-    pairs.sort()
-    gt_index = np.array([p[0] for p in pairs], dtype=np.int64)
-    pred_index = np.array([p[1] for p in pairs], dtype=np.int64)
-    return Matching(gt_index, pred_index, len(a), len(b), f"timestamps within {max_difference:g} s")
-
-
-def match_trajectories(gt: Trajectory, pred: Trajectory, max_difference: float = 0.02) -> Matching:
-    """Pair two trajectories by frame ids (both KITTI) or timestamps (both TUM).
-
-    Raises:
-        ValueError: when one has frame ids and the other timestamps.
-    """
-    if gt.frames is not None and pred.frames is not None:
-        return match_frames(gt.frames, pred.frames)
-    if gt.timestamps is not None and pred.timestamps is not None:
-        return associate_timestamps(gt.timestamps, pred.timestamps, max_difference)
-    raise ValueError(
-        f"cannot pair {gt.path} ({gt.format}) with {pred.path} ({pred.format}): "
-        "one has frame ids, the other timestamps"
-    )

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from movo.cli import main
-from movo.metrics import write_trajectory
+from movo.metrics import read_trajectory, write_trajectory
 
 from ._reference import reference_values, segment_table, trajectories
 
@@ -212,3 +212,34 @@ def test_eval_help_and_bad_option(capsys):
     with pytest.raises(SystemExit) as info:
         main(["eval", "--gt", "a", "--pred", "b", "--align", "7dof"])
     assert info.value.code == 2
+
+
+def test_eval_accepts_a_repeated_timestamp_and_names_its_line(data_root, tmp_path, capsys):
+    # the official fr2/desk ground truth repeats a timestamp; here one line of fr1/desk's is repeated with
+    # the camera 1 m further along x
+    folder = data_root / "real" / "tum_rgbd" / "rgbd_dataset_freiburg1_desk_9frames"
+    lines = (folder / "groundtruth.txt").read_text().splitlines()
+    assert lines[303].startswith("1305031452.7995 ")  # file line 304: the 301st pose
+    fields = lines[303].split()
+    fields[1] = repr(float(fields[1]) + 1.0)
+    lines.insert(304, " ".join(fields))  # file line 305
+    (tmp_path / "gt.txt").write_text("\n".join(lines) + "\n")
+    original = read_trajectory(folder / "groundtruth.txt")
+    subset = original.subset(np.arange(0, len(original), 3))  # includes the 301st pose
+    write_trajectory(tmp_path / "est.txt", subset.poses, format="tum", timestamps=subset.timestamps)
+    args = ["eval", "--gt", str(tmp_path / "gt.txt"), "--pred", str(tmp_path / "est.txt")]
+    args += ["--json", str(tmp_path / "m.json")]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "movo eval: warning: " in captured.err
+    assert "(line 305: not later than the line before)" in captured.err
+    assert "779 poses matched by timestamps within 0.02 s; dropped 1557 of 2336 ground-truth" in captured.out
+    # each row once, closest first, ties to the earlier row: the estimate is the first of the two rows
+    assert float(table_row(captured.out, "est")[7]) == 0.0
+    assert json.loads((tmp_path / "m.json").read_text())["file_warnings"][0].startswith(str(tmp_path))
+    # evo's rule takes the later of two equal stamps, the shifted pose: 1 m error in 1 of 779 pairs
+    assert main([*args, "--association", "evo"]) == 0
+    output = capsys.readouterr().out
+    assert "nearest timestamps within 0.01 s (evo)" in output
+    assert "association: equal frame ids (KITTI) or nearest timestamp within 0.01 s (<=)" in output
+    assert float(table_row(output, "est")[7]) == pytest.approx(1 / np.sqrt(779), rel=1e-9)

@@ -7,7 +7,8 @@ import importlib
 
 import pytest
 
-MODULES = ["_se3", "alignment", "errors", "kitti", "kitti_odom_eval", "trajectory", "evaluation", "plots"]
+MODULES = ["_se3", "alignment", "association", "errors", "kitti", "kitti_odom_eval", "trajectory",
+           "evaluation", "plots"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -7,6 +7,7 @@ import pytest
 
 from movo.metrics import (
     TrajectoryFileError,
+    TrajectoryFileWarning,
     associate_timestamps,
     match_frames,
     match_trajectories,
@@ -107,8 +108,12 @@ def test_write_accepts_torch(tmp_path):
             r":2: frame ids must be strictly increasing",
         ),
         ("2.5 1 0 0 0 0 1 0 0 0 0 1 0\n", r":1: frame id 2.5 is not an integer"),
-        ("1 0 0 0 0 0 0 2\n", r":1: quaternion norm 2 is far from 1"),
-        ("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", r":2: timestamps must be strictly increasing"),
+        ("1 0 0 0 0 0 0 0\n", r":1: quaternion norm 0 is \(near\) zero"),
+        ("1 0 0 0 0 0 0 1\n2 0 0 0 1e-9 0 0 0\n", r":2: quaternion norm 1e-09 is \(near\) zero"),
+        ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 nan 1\n", r":2: non-finite"),
+        ("1e20 1 0 0 0 0 1 0 0 0 0 1 0\n", r":1: frame id 1e\+20 is out of range"),
+        ("0 1 0 0 0 0 1 0 0 0 0 1 0\n1e20 1 0 0 0 0 1 0 0 0 0 1 0\n", r":2: frame id 1e\+20 is out of"),
+        ("-1e20 1 0 0 0 0 1 0 0 0 0 1 0\n5 1 0 0 0 0 1 0 0 0 0 1 0\n", r":1: frame id -1e\+20 is out of"),
     ],
 )
 def test_bad_files_name_file_and_line(tmp_path, text, message):
@@ -117,6 +122,84 @@ def test_bad_files_name_file_and_line(tmp_path, text, message):
     with pytest.raises(TrajectoryFileError, match=message) as info:
         read_trajectory(path)
     assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", r":3: NUL byte: a binary file"),
+        (np.arange(12.0).tobytes(), r":1: NUL byte: a binary file"),
+        (
+            "1 0 0 0 0 1 0 0 0 0 1 0\n# cam\u00e9ra gauche\n1 0 0 0 0 1 0 0 0 0 1 1\n".encode("latin-1"),
+            r":2: not UTF-8 text \(byte 0xe9\)",
+        ),
+        (b"\xff\xd8\xff\xe0 JFIF", r":1: not UTF-8 text \(byte 0xff\)"),
+    ],
+    ids=["png", "float64-array", "latin-1-comment", "jpeg"],
+)
+def test_binary_and_latin1_files_name_file_and_line(tmp_path, data, message):
+    path = tmp_path / "bad.txt"
+    path.write_bytes(data)
+    with pytest.raises(TrajectoryFileError, match=message) as info:
+        read_trajectory(path)
+    assert str(path) in str(info.value)
+
+
+def test_utf8_byte_order_mark_is_skipped(tmp_path):
+    # what Windows editors write; evo skips it too
+    path = tmp_path / "bom.txt"
+    path.write_bytes(b"\xef\xbb\xbf1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 2.5\n")
+    kitti = read_trajectory(path)
+    np.testing.assert_array_equal(kitti.frames, [0, 1])
+    assert kitti.positions[1, 2] == 2.5
+    path.write_bytes(b"\xef\xbb\xbf# timestamp tx ty tz qx qy qz qw\n10.5 1 2 3 0 0 0 1\n")
+    tum = read_trajectory(path)
+    assert tum.format == "tum" and tum.timestamps.tolist() == [10.5]
+    np.testing.assert_array_equal(tum.poses[0, :3, 3], [1, 2, 3])
+
+
+def test_quaternions_off_unit_length_are_normalised_with_one_warning(tmp_path):
+    path = tmp_path / "q.txt"
+    s = np.sqrt(0.5)
+    # line 2: twice a unit quaternion; line 3 within 1e-3 of unit (silent); line 4: rotation of 90 deg
+    # about z at norm 3
+    path.write_text(
+        f"# t x y z qx qy qz qw\n1 0 0 0 0 0 0 2\n2 0 0 0 0 0 0 1.0009\n3 0 0 0 0 0 {3 * s} {3 * s}\n"
+    )
+    with pytest.warns(TrajectoryFileWarning) as record:
+        trajectory = read_trajectory(path)
+    assert len(record) == 1
+    text = str(record[0].message)
+    assert str(path) in text and "on line 2 and 4" in text and "norms 2 to 3" in text, text
+    np.testing.assert_allclose(trajectory.poses[0], np.eye(4), atol=1e-15)
+    np.testing.assert_allclose(trajectory.poses[1], np.eye(4), atol=1e-15)
+    np.testing.assert_allclose(trajectory.poses[2, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
+
+
+def test_repeated_and_decreasing_timestamps_are_kept_and_ordered_with_one_warning(tmp_path):
+    path = tmp_path / "groundtruth.txt"
+    # x is the line's own label; line 4 repeats 2.0, line 5 goes back to 1.5
+    lines = ["# timestamp tx ty tz qx qy qz qw"]
+    lines += [f"{t} {x} 0 0 0 0 0 1" for t, x in [(1.0, 2), (2.0, 3), (2.0, 4), (1.5, 5), (3.0, 6)]]
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(TrajectoryFileWarning) as record:
+        trajectory = read_trajectory(path)
+    assert len(record) == 1
+    text = str(record[0].message)
+    assert str(path) in text and "line 4 and 5" in text and "all rows are kept" in text, text
+    np.testing.assert_array_equal(trajectory.timestamps, [1.0, 1.5, 2.0, 2.0, 3.0])
+    np.testing.assert_array_equal(trajectory.positions[:, 0], [2, 5, 3, 4, 6])  # stable: 3 before 4
+
+
+def test_convention_association_uses_each_row_once_with_repeated_timestamps():
+    gt = [1.0, 2.0, 2.0, 3.0]  # as read from a file with a repeated timestamp
+    pred = [1.0, 2.0, 2.001, 3.0]
+    m = associate_timestamps(gt, pred)
+    assert m.gt_index.tolist() == [0, 1, 2, 3] and m.pred_index.tolist() == [0, 1, 2, 3]
+    # evo's rule pairs both estimates at 2.0 / 2.001 with the later of the two equal rows
+    m = associate_timestamps(gt, pred, method="evo")
+    assert m.gt_index.tolist() == [0, 2, 2, 3] and m.pred_index.tolist() == [0, 1, 2, 3]
+    assert "dropped 1 of 4 ground-truth and 0 of 4 estimated" in m.report()
 
 
 def test_missing_file_and_format_mismatch(tmp_path):
