@@ -170,7 +170,8 @@ def associate_timestamps(
     taken when ``d_up <= max_difference`` and ``d_up < d_low``, else u_(k-1) when
     ``d_low <= max_difference`` and ``d_low <= d_up``; stamps t below ``u_0 - max_difference`` or above
     ``u_last + max_difference`` get no pair. That is the nearest stamp, accepted at a difference *equal*
-    to the tolerance, the earlier of two equidistant stamps. With u not sorted, the nearest stamp is found
+    to the tolerance; of two stamps equally far on either side the earlier, of repeated stamps equal to t
+    the last (but the first of two repeated last stamps). With u not sorted, the nearest stamp is found
     by exhaustive search (the first row on ties), accepted when ``<= max_difference``. Each driving stamp
     is used at most once, but a stamp of the other side can be paired with several: one estimated pose
     can be paired with two ground-truth poses, or the reverse. Pairs come in the driver's order. Default
