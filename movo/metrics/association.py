@@ -249,7 +249,7 @@ def _is_trajectory(value: Any) -> bool:
     return isinstance(value, Trajectory)
 
 
-def matched_for_metric(
+def _pair_inputs(
     gt: Any,
     pred: Any,
     *,

@@ -10,7 +10,7 @@ import numpy as np
 
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import _align
-from movo.metrics.association import Matching, matched_for_metric
+from movo.metrics.association import Matching, _pair_inputs
 
 __all__ = [
     "AbsoluteTrajectoryError",
@@ -144,9 +144,7 @@ def ate(
         >>> round(ate(g, p, align="sim3").rmse, 12), round(ate(g, p, align="sim3").scale, 12)
         (0.0, 2.0)
     """
-    gt, pred, _, matching = matched_for_metric(
-        gt, pred, max_difference=max_difference, association=association
-    )
+    gt, pred, _, matching = _pair_inputs(gt, pred, max_difference=max_difference, association=association)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     aligned, transform, scale = _align(gt, pred, align)
@@ -350,9 +348,7 @@ def rpe(
         >>> r.translation.n, round(r.translation.mean, 12), r.rotation.max
         (4, 0.1, 0.0)
     """
-    gt, pred, _, matching = matched_for_metric(
-        gt, pred, max_difference=max_difference, association=association
-    )
+    gt, pred, _, matching = _pair_inputs(gt, pred, max_difference=max_difference, association=association)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if pairs_from not in ("pred", "gt"):

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE, matched_for_metric
+from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE, _pair_inputs
 from movo.metrics.errors import AbsoluteTrajectoryError, ErrorStatistics, RelativePoseError, ate, rpe
 from movo.metrics.kitti import (
     KITTI_LENGTHS,
@@ -226,7 +226,7 @@ def evaluate_sequence(
     """
     if settings.protocol == "kitti-odom-eval" and gt.frames is None:
         raise ValueError(f"sequence {name}: protocol kitti-odom-eval needs KITTI files (frame ids)")
-    _, pred_m, _, matching = matched_for_metric(
+    _, pred_m, _, matching = _pair_inputs(
         gt,
         pred,
         per_frame=gt.frames is not None,

@@ -58,7 +58,7 @@ def test_convention_tum_line_order_and_quaternion_scalar_last(tmp_path):
     np.testing.assert_array_equal(trajectory.timestamps, [1305031102.175304, 1305031102.2])
     np.testing.assert_allclose(trajectory.poses[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
     np.testing.assert_array_equal(trajectory.poses[0, :3, 3], [1, 2, 3])
-    # quaternions off unit norm within tolerance are normalised (far from unit: see the bad-file test)
+    # quaternions off unit norm by less than 1e-3 are normalised silently (more: see the warning test)
     path.write_text("1 0 0 0 0 0 0 1.0000001\n")
     np.testing.assert_allclose(read_trajectory(path).poses[0], np.eye(4), atol=1e-15)
 
