@@ -68,7 +68,7 @@ def test_kitti_config_on_real_kitti_frames(data_root, tmp_path):
         f"--data.root={data_root / 'real' / sequence}",
         f"--data.train_sequences=[{sequence}]", f"--data.val_sequences=[{sequence}]",
         "--data.test_sequences=[]",
-        "--data.dataset_kwargs={camera: 0}", "--data.batch_size=2", "--trainer.fast_dev_run=true",
+        "--data.camera=0", "--data.batch_size=2", "--trainer.fast_dev_run=true",
         f"--trainer.default_root_dir={tmp_path}", "--trainer.enable_progress_bar=false",
     ]  # fmt: skip
     cli = lightning_main(argv)

@@ -22,7 +22,7 @@ from movo.data.frontends import (
     build_flow_estimator,
 )
 from movo.data.kitti import KITTI_TRAIN_SEQUENCES, KITTI_VAL_SEQUENCES, KittiOdometry
-from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs
+from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs, sequence_name
 from movo.data.sample import validate_sample
 from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, write_kitti
 from movo.data.tum import TUM_CAMERAS, TumRgbd
@@ -52,6 +52,7 @@ __all__ = [
     "build_flow_estimator",
     "make_pairs",
     "open_cache",
+    "sequence_name",
     "validate_sample",
     "write_kitti",
 ]

@@ -9,12 +9,14 @@ Layout of a cache folder::
 
 (the ``.npy`` conventions of the KITTI-layout extras; ``<sequence>`` is the sequence name with ``/``
 written as ``__`` and ``.`` as ``_root``). Every file is written atomically, so a file that exists is
-complete and a killed run resumes where it stopped.
+complete and a killed run resumes where it stopped; the hidden temporary file a killed run was writing
+(``.<name>.<8 random characters>.tmp``, :func:`movo.data.io.atomic_write`) is removed by the next run.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,9 @@ __all__ = ["CACHE_FORMAT", "CacheLayout", "CachedDataset", "open_cache"]
 
 #: version of the cache layout, recorded in ``metadata.json``.
 CACHE_FORMAT = 1
+#: the temporary name :func:`movo._atomic.atomic_write` gives a cache file while writing it
+#: (``tempfile.mkstemp(prefix=".<name>.", suffix=".tmp")``: 8 characters of ``[a-z0-9_]``).
+_TEMPORARY_NAME = re.compile(r"\.(metadata\.json|\d{6}(_\d{6})?\.npy)\.[a-z0-9_]{8}\.tmp")
 
 
 class CacheLayout:
@@ -60,6 +65,25 @@ class CacheLayout:
 
     def write_depth(self, sequence: str, frame: int, depth: torch.Tensor) -> None:
         write_npy(self.depth(sequence, frame), depth.detach().float().cpu().reshape(depth.shape[-2:]).numpy())
+
+    def remove_temporary_files(self) -> list[Path]:
+        """Delete the temporary files a killed writer left (nothing else), and return their paths.
+
+        Only movo's own names are touched, and only where the cache writes: ``.metadata.json.*.tmp`` in
+        the root, ``.<frame>[_<frame>].npy.*.tmp`` in ``<sequence>/flow`` and ``<sequence>/depth``. Two
+        writers must not fill one cache folder at the same time (the one starting would delete the
+        other's file in progress).
+        """
+        if not self.root.is_dir():
+            return []
+        folders = [self.root, *self.root.glob("*/flow"), *self.root.glob("*/depth")]
+        removed = []
+        for folder in folders:
+            for path in folder.glob(".*.tmp"):
+                if path.is_file() and not path.is_symlink() and _TEMPORARY_NAME.fullmatch(path.name):
+                    path.unlink()
+                    removed.append(path)
+        return sorted(removed)
 
 
 class CachedDataset(Dataset):

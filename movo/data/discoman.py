@@ -24,7 +24,8 @@ import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix
 
 from movo.data.base import FramePairDataset
-from movo.data.io import read_depth_png, read_image, read_json
+from movo.data.io import check_image_sizes, read_depth_png, read_image, read_json
+from movo.data.pairs import sequence_name
 from movo.data.sample import resize_depth
 
 __all__ = ["DISCOMAN_TO_MOVO_CAMERA", "Discoman", "read_discoman_trajectory"]
@@ -32,6 +33,9 @@ __all__ = ["DISCOMAN_TO_MOVO_CAMERA", "Discoman", "read_discoman_trajectory"]
 #: ``T_body_cam``: movo's camera axes (x right, y down, z forward) expressed in the renderer's body
 #: axes (x left, y up, z forward). A rotation by pi about the common z axis.
 DISCOMAN_TO_MOVO_CAMERA = np.diag([-1.0, -1.0, 1.0, 1.0])
+#: Largest accepted |norm - 1| of a stored quaternion, as :func:`movo.metrics.read_trajectory` accepts in
+#: TUM files (the renderer's float32 quaternions are unit to about 1e-7).
+_QUATERNION_NORM_TOLERANCE = 1e-3
 
 
 def read_discoman_trajectory(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
@@ -55,11 +59,18 @@ def read_discoman_trajectory(path: str | os.PathLike) -> tuple[list[str], np.nda
             ids.append(str(frame["id"]))
         except (KeyError, TypeError) as error:
             raise ValueError(f"{path}: frame {index} lacks id or global orientation/position") from error
+        except ValueError as error:  # text, or ragged lists
+            raise ValueError(
+                f"{path}: frame {index}: orientation/position are not numbers ({error})"
+            ) from None
         if q.shape != (4,) or t.shape != (3,) or not np.isfinite(q).all() or not np.isfinite(t).all():
             raise ValueError(f"{path}: frame {index} has a bad orientation {q} or position {t}")
         norm = np.linalg.norm(q)
-        if not 0.9 < norm < 1.1:
-            raise ValueError(f"{path}: frame {index}: orientation {q} is not a unit quaternion")
+        if abs(norm - 1.0) > _QUATERNION_NORM_TOLERANCE:
+            raise ValueError(
+                f"{path}: frame {index} (id {ids[-1]}): orientation {q.tolist()} is not a unit quaternion "
+                f"(norm {norm:.6g})"
+            )
         pose = np.eye(4)
         pose[:3, :3] = quaternion_to_rotation_matrix(torch.from_numpy(q / norm)).numpy()
         pose[:3, 3] = t
@@ -96,7 +107,7 @@ class Discoman(FramePairDataset):
         self,
         root: str | os.PathLike,
         camera_matrix: Any,
-        sequences: Sequence[str] | None = None,
+        sequences: Sequence[str | int] | None = None,
         frame_step: int = 5,
         depth: str | None = "sensor",
         flow: Any = None,
@@ -135,10 +146,13 @@ class Discoman(FramePairDataset):
         if sequences is None:
             names = list(found)
         else:
-            names = [str(s) for s in sequences]
+            names = [sequence_name(s) for s in sequences]
             missing = [name for name in names if name not in found]
             if missing:
-                raise FileNotFoundError(f"no 0_traj.json for sequences {missing} under {self.root}")
+                hint = ""
+                if any(isinstance(s, int) for s in sequences):
+                    hint = " (YAML reads unquoted numbers such as 000010 as integers: quote the names)"
+                raise FileNotFoundError(f"no 0_traj.json for sequences {missing} under {self.root}{hint}")
         for name in names:
             self._add_sequence(name, found[name])
         self._finish()
@@ -161,6 +175,7 @@ class Discoman(FramePairDataset):
                 f"{len(images)} images in {folder} but {len(ids)} poses in {json_path} "
                 f"at frame_step={self.frame_step}"
             )
+        self._sizes[name] = check_image_sizes([folder / f"{frame_id}_raycast.jpg" for frame_id in ids])
         self._folders[name] = folder
         self._ids[name] = ids
         self._poses[name] = T_w_body @ DISCOMAN_TO_MOVO_CAMERA

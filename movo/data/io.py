@@ -1,9 +1,10 @@
-"""File I/O of movo.data: atomic writes, images, depth files, ``.npy`` arrays and Middlebury ``.flo``.
+"""File I/O of movo.data: atomic writes, images, depth files, ``.npy`` arrays, Middlebury ``.flo``,
+timestamp lists, and the checks the readers run on them before trusting a folder.
 
-Every reader raises an error that names the file; every writer writes to a temporary name in the target
-folder and renames it (``os.replace``), so an interrupted run never leaves a truncated file behind.
-Images are read with OpenCV when it is installed (faster, reads 16-bit PNGs unchanged) and with
-scikit-image otherwise.
+Every reader raises an error that names the file (and line, for text files); every writer writes to a
+temporary name in the target folder and renames it (``os.replace``), so an interrupted run never leaves a
+truncated file behind. Images are read with OpenCV when it is installed (faster, reads 16-bit PNGs
+unchanged) and with scikit-image otherwise; image sizes come from the file headers (Pillow's lazy open).
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ from __future__ import annotations
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from PIL import Image
 
 from movo._atomic import atomic_write
 
@@ -27,12 +30,15 @@ except ImportError:  # pragma: no cover - exercised only without the extra
 __all__ = [
     "FLO_MAGIC",
     "atomic_write",
+    "check_image_sizes",
     "image_to_tensor",
     "read_depth_png",
     "read_flo",
     "read_image",
+    "read_image_size",
     "read_json",
     "read_npy",
+    "read_times",
     "write_flo",
     "write_json",
     "write_npy",
@@ -140,20 +146,137 @@ def read_gray(path: str | os.PathLike) -> np.ndarray:
 def read_depth_png(path: str | os.PathLike, scale: float) -> np.ndarray:
     """Read a 16-bit depth PNG as metric depth.
 
+    **Convention:** only 16-bit single-channel images are depth. An 8-bit image (a preview, or a
+    colour-mapped rendering) would read as depths of at most 255 / ``scale`` (0.05 m for TUM) and a
+    3-channel one has no single depth per pixel: both are refused, naming the file.
+
     Args:
         path: the PNG (TUM: value / 5000 = metres; DISCOMAN: millimetres, value / 1000).
         scale: raw value per metre.
 
     Returns:
         ``(H, W)`` float32 depth in metres, 0 where the file holds 0 (no measurement).
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        OSError: the file cannot be decoded, or is not a 16-bit single-channel image.
+
+    Example:
+        >>> import tempfile, pathlib, numpy as np, cv2
+        >>> path = str(pathlib.Path(tempfile.mkdtemp()) / "d.png")
+        >>> _ = cv2.imwrite(path, np.array([[0, 5000]], np.uint16))
+        >>> read_depth_png(path, scale=5000.0).tolist()
+        [[0.0, 1.0]]
     """
     path = Path(path)
     raw = _read_raw(path, unchanged=True)
     if raw.ndim != 2:
-        raise OSError(f"expected a single-channel depth image, got shape {raw.shape} in {path}")
-    if raw.dtype not in (np.uint16, np.uint8, np.int32, np.float32):
-        raise OSError(f"unexpected depth image dtype {raw.dtype} in {path}")
+        raise OSError(
+            f"{path}: a depth image must be 16-bit single-channel, this one has {raw.shape[2]} channels"
+        )
+    if raw.dtype != np.uint16:
+        raise OSError(
+            f"{path}: a depth image must be 16-bit single-channel, this one holds {raw.dtype} values"
+            + (
+                f" (at most {255 / float(scale):.3g} m at {float(scale):g} per metre)"
+                if raw.dtype == np.uint8
+                else ""
+            )
+        )
     return (raw.astype(np.float64) / float(scale)).astype(np.float32)
+
+
+def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """``(H, W)`` of an image from its header, without decoding the pixels.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        OSError: the header cannot be read (not an image Pillow knows).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image not found: {path}")
+    try:
+        with Image.open(path) as image:  # lazy: reads the header only
+            width, height = image.size
+    except OSError as error:  # PIL.UnidentifiedImageError is an OSError
+        raise OSError(f"cannot read the header of image {path}: {error}") from error
+    return int(height), int(width)
+
+
+def check_image_sizes(paths: Sequence[str | os.PathLike]) -> tuple[int, int]:
+    """The common ``(H, W)`` of a sequence's frames, from their headers (cheap: no pixel is decoded).
+
+    The intrinsics of a sequence belong to one image size, and every frame is resized to the output size
+    with them: a frame of another size would get wrong intrinsics. Such a sequence is refused.
+
+    Args:
+        paths: the frames, in order (at least one).
+
+    Returns:
+        ``(H, W)`` of every frame.
+
+    Raises:
+        ValueError: a frame's size differs from the first frame's; the message names both files.
+    """
+    if not paths:
+        raise ValueError("check_image_sizes: no image files given")
+    first = read_image_size(paths[0])
+    for path in paths[1:]:
+        size = read_image_size(path)
+        if size != first:
+            raise ValueError(
+                f"{path}: frame of {size[1]}x{size[0]} pixels, but {paths[0]} is {first[1]}x{first[0]}: "
+                "the frames of a sequence must all have one size (its intrinsics are for that size)"
+            )
+    return first
+
+
+def read_times(path: str | os.PathLike) -> np.ndarray:
+    """Read a timestamp list (``times.txt``): one number per line, seconds, strictly increasing.
+
+    Blank lines and ``#`` comments are skipped.
+
+    Returns:
+        ``(N,)`` float64 seconds.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: naming the file and line, for a line that is not one finite number or a time that
+            does not follow the previous one.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "times.txt"
+        >>> _ = path.write_text("0.000000e+00\\n1.036224e-01\\n")
+        >>> read_times(path).tolist()
+        [0.0, 0.1036224]
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"timestamp file not found: {path}")
+    times: list[float] = []
+    previous = None
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.split()
+        if len(fields) != 1:
+            raise ValueError(f"{path}:{number}: expected one timestamp per line, got {len(fields)} fields")
+        try:
+            value = float(fields[0])
+        except ValueError:
+            raise ValueError(f"{path}:{number}: not a number: {fields[0]!r}") from None
+        if not np.isfinite(value):
+            raise ValueError(f"{path}:{number}: non-finite timestamp {fields[0]!r}")
+        if previous is not None and value <= previous:
+            raise ValueError(
+                f"{path}:{number}: timestamp {value!r} does not follow {previous!r} (line before)"
+            )
+        times.append(value)
+        previous = value
+    return np.asarray(times, dtype=np.float64)
 
 
 def read_flo(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:

@@ -28,8 +28,10 @@ import torch
 
 from movo.data.base import FramePairDataset
 from movo.data.frontends import StereoSGBMDepth
-from movo.data.io import image_to_tensor, read_image, read_npy
+from movo.data.io import check_image_sizes, image_to_tensor, read_image, read_npy, read_times
+from movo.data.pairs import sequence_name
 from movo.data.sample import resize_depth, resize_image
+from movo.metrics.trajectory import read_trajectory
 
 __all__ = [
     "KITTI_TRAIN_SEQUENCES",
@@ -53,6 +55,12 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Lines may carry labels (``"P0: ..."``, the official files) or not (then they are P0, P1, P2, P3, Tr in
     order). Every line must hold 12 numbers.
 
+    **Convention:** every projection is a rectified ``P_i = K_i [I | t_i]``: its left 3x3 block is a
+    camera matrix (finite, ``fx, fy > 0``, zeros below the diagonal, last row ``(0, 0, 1)``), so it is
+    invertible. Camera 0 is the reference of the rig and of the poses file: ``P0 = K_0 [I | 0]``. An
+    unlabelled file that lost its first line reads P1 as P0 and fails that check instead of giving
+    camera 1's offsets to every camera.
+
     Raises:
         FileNotFoundError / ValueError naming the file and line.
     """
@@ -60,6 +68,8 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"KITTI calibration file not found: {path}")
     matrices: dict[str, np.ndarray] = {}
+    lines: dict[str, int] = {}
+    positional: set[str] = set()
     unlabelled = ["P0", "P1", "P2", "P3", "Tr"]
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         line = line.strip()
@@ -78,35 +88,59 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
             if not unlabelled:
                 raise ValueError(f"{path}:{number}: too many unlabelled lines")
             label = unlabelled[0]
+            positional.add(label)
         if label in unlabelled:
             unlabelled.remove(label)
         matrices[label] = np.array(values, dtype=np.float64).reshape(3, 4)
+        lines[label] = number
     if "P0" not in matrices:
         raise ValueError(f"{path}: no P0 matrix")
+    for label in ("P0", "P1", "P2", "P3"):
+        if label in matrices:
+            _check_projection(path, lines[label], label, matrices[label])
+    P0 = matrices["P0"]
+    if np.abs(P0[:, 3]).max() > 1e-9 * P0[0, 0]:
+        hint = " (an unlabelled file missing its first line reads P1 as P0)" if "P0" in positional else ""
+        raise ValueError(
+            f"{path}:{lines['P0']}: P0 must be K [I | 0], camera 0 being the rig's reference, but its last "
+            f"column is {P0[:, 3].tolist()}{hint}"
+        )
     return matrices
 
 
+def _check_projection(path: Path, number: int, label: str, P: np.ndarray) -> None:
+    K = P[:, :3]
+    if not np.isfinite(P).all():
+        raise ValueError(f"{path}:{number}: {label} has non-finite values")
+    scale = max(abs(K[0, 0]), abs(K[1, 1]), 1.0)
+    below = np.abs([K[1, 0], K[2, 0], K[2, 1]]).max()
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or below > 1e-9 * scale or abs(K[2, 2] - 1.0) > 1e-9:
+        raise ValueError(
+            f"{path}:{number}: {label} is not a rectified projection K [I | t] (its left 3x3 block "
+            f"{K.tolist()} must have fx, fy > 0, zeros below the diagonal and a last row (0, 0, 1))"
+        )
+
+
 def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
-    """Read a KITTI ``poses/NN.txt``: ``(N, 4, 4)`` float64 ``T_w_cam0``, one line per frame."""
+    """Read a KITTI ``poses/NN.txt``: ``(N, 4, 4)`` float64 ``T_w_cam0``, one line per frame.
+
+    Read by :func:`movo.metrics.read_trajectory`, with its checks: 12 numbers per line (or 13 with frame
+    ids 0, 1, ... N-1), finite values, rotations orthonormal to 1e-4 with ``det R > 0``.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError (:class:`~movo.metrics.TrajectoryFileError`): naming the file and line.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"KITTI poses file not found: {path}")
-    poses = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            values = [float(x) for x in line.split()]
-        except ValueError as error:
-            raise ValueError(f"{path}:{number}: not a list of numbers ({error})") from error
-        if len(values) != 12:
-            raise ValueError(f"{path}:{number}: expected 12 numbers, got {len(values)}")
-        pose = np.eye(4)
-        pose[:3] = np.reshape(values, (3, 4))
-        poses.append(pose)
-    if not poses:
-        raise ValueError(f"{path}: no poses")
-    return np.stack(poses)
+    trajectory = read_trajectory(path, format="kitti")
+    if not np.array_equal(trajectory.frames, np.arange(len(trajectory))):
+        missing = int(np.flatnonzero(trajectory.frames != np.arange(len(trajectory)))[0])
+        raise ValueError(
+            f"{path}: frame ids must be 0 .. N-1, one line per frame; frame {missing} is missing"
+        )
+    return trajectory.poses
 
 
 def camera_offsets(calib: dict[str, np.ndarray]) -> dict[int, np.ndarray]:
@@ -138,7 +172,8 @@ class KittiOdometry(FramePairDataset):
 
     Args:
         root: the dataset root (``sequences/``, ``poses/``) or one sequence folder (with ``poses.txt``).
-        sequences: list of names, ``"train"`` / ``"val"`` (``split``), or ``None`` for every sequence
+        sequences: list of names (integers are KITTI's two-digit names, ``0`` -> ``"00"``: YAML reads an
+            unquoted ``00`` as 0), ``"train"`` / ``"val"`` (``split``), or ``None`` for every sequence
             that has a poses file.
         camera: 0, 1 (gray) or 2, 3 (colour).
         depth: ``"stereo"``, ``"files"`` (``depth_<camera>/*.npy``), ``None`` (no depth), ``"auto"``
@@ -160,7 +195,7 @@ class KittiOdometry(FramePairDataset):
     def __init__(
         self,
         root: str | os.PathLike,
-        sequences: Sequence[str] | str | None = None,
+        sequences: Sequence[str | int] | str | None = None,
         camera: int = 2,
         depth: str | None = "auto",
         flow: Any = None,
@@ -168,7 +203,7 @@ class KittiOdometry(FramePairDataset):
         stride: int = 1,
         step: int = 1,
         stereo: StereoSGBMDepth | None = None,
-        split: dict[str, Sequence[str]] | None = None,
+        split: dict[str, Sequence[str | int]] | None = None,
     ) -> None:
         estimator = None if flow in (None, "files") else flow
         depth_estimator = None if depth is None or isinstance(depth, str) else depth
@@ -203,6 +238,7 @@ class KittiOdometry(FramePairDataset):
         single = (self.root / "calib.txt").is_file() and not (self.root / "sequences").is_dir()
         if single:
             names = [sequences] if isinstance(sequences, str) else list(sequences or [self.root.name])
+            names = [sequence_name(name) for name in names]
             if len(names) != 1:
                 raise ValueError(f"{self.root} is a single sequence folder; pass one name, got {names}")
             self._add_sequence(names[0], self.root, self.root / "poses.txt", depth)
@@ -215,9 +251,9 @@ class KittiOdometry(FramePairDataset):
                 sequences = sorted(p.stem for p in (self.root / "poses").glob("*.txt"))
                 if not sequences:
                     raise FileNotFoundError(f"no poses files in {self.root / 'poses'}")
-            for name in sequences:
+            for name in map(sequence_name, sequences):
                 self._add_sequence(
-                    str(name), self.root / "sequences" / str(name), self.root / "poses" / f"{name}.txt", depth
+                    name, self.root / "sequences" / name, self.root / "poses" / f"{name}.txt", depth
                 )
         self._finish()
 
@@ -235,6 +271,7 @@ class KittiOdometry(FramePairDataset):
         expected = [f"{i:06d}.png" for i in range(len(images))]
         if [p.name for p in images] != expected:
             raise ValueError(f"{image_dir}: image names must be 000000.png ... {expected[-1]} without gaps")
+        self._sizes[name] = check_image_sizes(images)
         offsets = camera_offsets(calib)
         T_c0_ci = np.linalg.inv(offsets[self.camera])
         self._poses[name] = poses @ T_c0_ci
@@ -242,10 +279,18 @@ class KittiOdometry(FramePairDataset):
         self._folders[name] = folder
         self._calib[name] = calib
         times = folder / "times.txt"
-        self._times[name] = np.loadtxt(times, ndmin=1) if times.is_file() else None
+        self._times[name] = read_times(times) if times.is_file() else None
         if self._times[name] is not None and len(self._times[name]) != len(images):
             raise ValueError(f"{len(self._times[name])} timestamps in {times} but {len(images)} images")
         self._depth_mode[name] = self._choose_depth(name, folder, depth)
+        if self._depth_mode[name] == "stereo":
+            partner = folder / f"image_{_STEREO_PARTNER[self.camera]}"
+            partner_size = check_image_sizes([partner / path.name for path in images])
+            if partner_size != self._sizes[name]:
+                raise ValueError(
+                    f"{partner}: stereo partner frames of {partner_size[1]}x{partner_size[0]} pixels, but "
+                    f"{image_dir} holds {self._sizes[name][1]}x{self._sizes[name][0]}"
+                )
 
     def _choose_depth(self, name: str, folder: Path, depth: str | None) -> str | None:
         partner = folder / f"image_{_STEREO_PARTNER[self.camera]}"

@@ -6,9 +6,10 @@ Example::
         --depth stereo --image-size 96 320 --sequences 00 01 02 08
 
 Progress bar, resumable (pairs whose files exist are skipped; files are written atomically, so an
-existing file is complete), a ``metadata.json`` recording the dataset, its options, the estimator and
-depth source with their parameters, and an error when an existing cache was made with other settings.
-Read the cache back with :func:`movo.data.cache.open_cache`.
+existing file is complete, and the temporary files of a killed run are removed), a ``metadata.json``
+recording the dataset, its options, the estimator and depth source with their parameters, and an error
+when an existing cache was made with other settings. Read the cache back with
+:func:`movo.data.cache.open_cache`.
 """
 
 from __future__ import annotations
@@ -90,6 +91,13 @@ def prepare(
     estimator = None if flow is None else build_flow_estimator(flow, **(flow_params or {}))
     dataset = build_dataset(dataset_name, options, depth=depth)
     layout = CacheLayout(out)
+    removed = layout.remove_temporary_files()
+    if removed:
+        print(
+            f"movo prepare: removed {len(removed)} unfinished temporary file(s) of an interrupted run "
+            f"from {layout.root}",
+            file=sys.stderr,
+        )
     depth_config: dict[str, Any] | None = None
     if depth is not None:
         depth_config = {"source": depth}
@@ -249,7 +257,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, int]:
             limit=args.limit,
             progress=not args.quiet,
         )
-    except (ValueError, FileNotFoundError, ImportError, TypeError) as error:
+    except (ValueError, OSError, ImportError, TypeError) as error:  # OSError: unreadable or bad files
         print(f"movo prepare: error: {error}", file=sys.stderr)
         raise SystemExit(2) from error
     print(

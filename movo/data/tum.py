@@ -22,12 +22,14 @@ from typing import Any
 
 import numpy as np
 import torch
-from kornia.geometry.conversions import quaternion_to_rotation_matrix
+from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from kornia.geometry.quaternion import Quaternion
 
 from movo.data.base import FramePairDataset
-from movo.data.io import read_depth_png, read_image
+from movo.data.io import check_image_sizes, read_depth_png, read_image
+from movo.data.pairs import sequence_name
 from movo.data.sample import resize_depth
+from movo.metrics.trajectory import read_trajectory
 
 try:  # the ``opencv`` extra
     import cv2
@@ -76,29 +78,22 @@ def read_tum_list(path: str | os.PathLike) -> list[tuple[float, str]]:
 
 def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read ``groundtruth.txt``: timestamps ``(N,)`` and quaternions-with-positions ``(N, 7)`` as
-    ``(tx, ty, tz, qw, qx, qy, qz)`` (converted from the file's x, y, z, w order to Kornia's w, x, y, z)."""
+    ``(tx, ty, tz, qw, qx, qy, qz)`` (converted from the file's x, y, z, w order to Kornia's w, x, y, z).
+
+    Read by :func:`movo.metrics.read_trajectory`, with its checks: 8 finite numbers per line, unit
+    quaternions (to 1e-3; normalised), strictly increasing timestamps.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError (:class:`~movo.metrics.TrajectoryFileError`): naming the file and line.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"TUM ground-truth file not found: {path}")
-    stamps, rows = [], []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = line.replace(",", " ").split()
-        if len(parts) != 8:
-            raise ValueError(f"{path}:{number}: expected 8 numbers 'timestamp tx ty tz qx qy qz qw'")
-        try:
-            values = [float(x) for x in parts]
-        except ValueError as error:
-            raise ValueError(f"{path}:{number}: not a list of numbers ({error})") from error
-        t, tx, ty, tz, qx, qy, qz, qw = values
-        stamps.append(t)
-        rows.append((tx, ty, tz, qw, qx, qy, qz))
-    if not stamps:
-        raise ValueError(f"{path}: no poses")
-    order = np.argsort(stamps, kind="stable")
-    return np.asarray(stamps)[order], np.asarray(rows, dtype=np.float64)[order]
+    trajectory = read_trajectory(path, format="tum")
+    rotation = torch.from_numpy(np.ascontiguousarray(trajectory.poses[:, :3, :3]))
+    quaternion = rotation_matrix_to_quaternion(rotation).numpy()  # (w, x, y, z); sign is free for slerp
+    return trajectory.timestamps, np.concatenate([trajectory.poses[:, :3, 3], quaternion], axis=1)
 
 
 def associate(
@@ -216,7 +211,7 @@ class TumRgbd(FramePairDataset):
     def __init__(
         self,
         root: str | os.PathLike,
-        sequences: Sequence[str] | None = None,
+        sequences: Sequence[str | int] | None = None,
         camera: str | None = None,
         camera_matrix: Any = None,
         distortion: Sequence[float] | None = None,
@@ -251,6 +246,8 @@ class TumRgbd(FramePairDataset):
         self._K: dict[str, np.ndarray] = {}
         self._distortion: dict[str, np.ndarray] = {}
         self._sizes: dict[str, tuple[int, int]] = {}
+        if sequences is not None:
+            sequences = [sequence_name(name) for name in sequences]
         if (self.root / "rgb.txt").is_file():
             folders = [self.root]
             if sequences is not None and list(sequences) != [self.root.name]:
@@ -294,6 +291,7 @@ class TumRgbd(FramePairDataset):
         if not keep:
             raise ValueError(f"{folder}: no rgb frame has both depth and ground truth")
         self._rgb[name] = [rgb[i][1] for i, _ in keep]
+        self._sizes[name] = check_image_sizes(self._rgb[name])
         self._depth_files[name] = [depth[j][1] for _, j in keep] if self.depth is not None else []
         self.frame_timestamps[name] = np.array([rgb[i][0] for i, _ in keep])
         self._poses[name] = poses[known]

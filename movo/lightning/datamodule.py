@@ -286,17 +286,22 @@ class SyntheticDataModule(VODataModule):
 
 
 class _RealDataModule(VODataModule):
-    """Shared part of the modules over datasets on disk: a root, sequence lists per split, flow source."""
+    """Shared part of the modules over datasets on disk: a root, sequence lists per split, flow source.
+
+    Sequence names given as integers (YAML reads an unquoted ``00`` as 0) are KITTI's two-digit names
+    (:func:`movo.data.pairs.sequence_name`). Reader arguments that are options of a subclass
+    (``camera``, ``depth``, ...) may not be repeated in ``dataset_kwargs``.
+    """
 
     dataset_name = ""
 
     def __init__(
         self,
         root: str | Path | None = None,
-        train_sequences: Sequence[str] = (),
-        val_sequences: Sequence[str] = (),
-        test_sequences: Sequence[str] = (),
-        predict_sequences: Sequence[str] | None = None,
+        train_sequences: Sequence[str | int] = (),
+        val_sequences: Sequence[str | int] = (),
+        test_sequences: Sequence[str | int] = (),
+        predict_sequences: Sequence[str | int] | None = None,
         flow: str | None = None,
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
@@ -313,11 +318,14 @@ class _RealDataModule(VODataModule):
         if not root.is_dir():
             raise FileNotFoundError(f"data.root: the {self.dataset_name} folder {str(root)!r} does not exist")
         self.root = root
+        lists = {
+            "train": train_sequences,
+            "val": val_sequences,
+            "test": test_sequences,
+            "predict": test_sequences if predict_sequences is None else predict_sequences,
+        }
         self.sequences = {
-            "train": [str(s) for s in train_sequences],
-            "val": [str(s) for s in val_sequences],
-            "test": [str(s) for s in test_sequences],
-            "predict": [str(s) for s in (test_sequences if predict_sequences is None else predict_sequences)],
+            split: _sequence_names(f"data.{split}_sequences", names) for split, names in lists.items()
         }
         self.flow = flow
         self.flow_kwargs = dict(flow_kwargs or {})
@@ -326,6 +334,18 @@ class _RealDataModule(VODataModule):
 
             build_flow_estimator(flow, **self.flow_kwargs)  # fail now, naming the estimator, not mid-epoch
         self.dataset_kwargs = dict(dataset_kwargs or {})
+        self.reader_options: dict[str, Any] = {}
+
+    def _set_reader_options(self, **options: Any) -> None:
+        """Reader keyword arguments that are options of this module (``data.camera``, ...)."""
+        repeated = sorted(set(options) & set(self.dataset_kwargs))
+        if repeated:
+            options_text = ", ".join(f"data.{name}" for name in repeated)
+            raise ValueError(
+                f"data.dataset_kwargs sets {repeated}: {type(self).__name__} has an option for "
+                f"{'it' if len(repeated) == 1 else 'them'}, use {options_text} instead"
+            )
+        self.reader_options = options
 
     def _cached(self, dataset: Dataset) -> Dataset:
         """``dataset`` with flow (and depth) read from the ``movo prepare`` cache, when there is one."""
@@ -336,7 +356,7 @@ class _RealDataModule(VODataModule):
         return CachedDataset(dataset, self.cache)
 
     def _kwargs(self, split: str) -> dict[str, Any]:
-        kwargs = dict(self.dataset_kwargs)
+        kwargs = {**self.dataset_kwargs, **self.reader_options}
         if self.image_size is not None:
             kwargs.setdefault("image_size", self.image_size)
         kwargs.setdefault("stride", self.stride)
@@ -365,6 +385,11 @@ class KittiDataModule(_RealDataModule):
         flow_kwargs: keyword arguments of the estimator.
         dataset_kwargs: further keyword arguments of ``KittiOdometry``.
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        camera: 0, 1 (grayscale left / right) or 2, 3 (colour left / right).
+        depth: ``"auto"`` (``depth_<camera>`` files when present, else stereo), ``"stereo"``, ``"files"``
+            or ``None`` (no depth).
+        stereo_kwargs: arguments of the :class:`movo.data.StereoSGBMDepth` matcher (``num_disparities``,
+            ``block_size``, ...); by default ``KittiOdometry``'s matcher for the image width.
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
@@ -373,14 +398,17 @@ class KittiDataModule(_RealDataModule):
     def __init__(
         self,
         root: str | Path | None = None,
-        train_sequences: Sequence[str] = ("00", "01", "02", "08"),
-        val_sequences: Sequence[str] = ("03", "04", "05", "06", "07", "10"),
-        test_sequences: Sequence[str] = ("09",),
-        predict_sequences: Sequence[str] | None = None,
+        train_sequences: Sequence[str | int] = ("00", "01", "02", "08"),
+        val_sequences: Sequence[str | int] = ("03", "04", "05", "06", "07", "10"),
+        test_sequences: Sequence[str | int] = ("09",),
+        predict_sequences: Sequence[str | int] | None = None,
         flow: str | None = "files",
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
+        camera: int = 2,
+        depth: str | None = "auto",
+        stereo_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(
@@ -395,6 +423,16 @@ class KittiDataModule(_RealDataModule):
             cache,
             **kwargs,
         )
+        if camera not in (0, 1, 2, 3) or isinstance(camera, bool):
+            raise ValueError(f"data.camera must be 0, 1 (grayscale) or 2, 3 (colour), got {camera!r}")
+        if depth not in ("auto", "stereo", "files", None):
+            raise ValueError(f"data.depth must be 'auto', 'stereo', 'files' or null, got {depth!r}")
+        options: dict[str, Any] = {"camera": camera, "depth": depth}
+        if stereo_kwargs is not None:
+            from movo.data import StereoSGBMDepth
+
+            options["stereo"] = StereoSGBMDepth(**stereo_kwargs)
+        self._set_reader_options(**options)
 
     def build_dataset(self, split: str) -> Dataset | None:
         from movo.data import KittiOdometry
@@ -412,8 +450,16 @@ class TumDataModule(_RealDataModule):
         train_sequences, val_sequences, test_sequences, predict_sequences: sequence folder names per split.
         flow: the name of a ``movo.data.build_flow_estimator`` estimator (TUM has no flow), or ``None``.
         flow_kwargs: keyword arguments of the estimator.
-        dataset_kwargs: further keyword arguments of ``TumRgbd`` (camera, undistort, ...).
+        dataset_kwargs: further keyword arguments of ``TumRgbd``.
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        camera: ``"freiburg1"|"freiburg2"|"freiburg3"|"ros"`` intrinsics; ``None``: from the folder name.
+        camera_matrix: a 3x3 K overriding ``camera``'s (then no distortion unless ``distortion``).
+        distortion: (k1, k2, p1, p2, k3) overriding the camera's.
+        undistort: undistort the colour images (OpenCV).
+        depth: ``"sensor"`` (the Kinect depth files) or ``None``.
+        max_difference: rgb-depth association window (s).
+        max_gt_gap: largest ground-truth gap (s) to interpolate across.
+        depth_scale: raw depth units per metre.
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
@@ -422,14 +468,22 @@ class TumDataModule(_RealDataModule):
     def __init__(
         self,
         root: str | Path | None = None,
-        train_sequences: Sequence[str] = (),
-        val_sequences: Sequence[str] = (),
-        test_sequences: Sequence[str] = (),
-        predict_sequences: Sequence[str] | None = None,
+        train_sequences: Sequence[str | int] = (),
+        val_sequences: Sequence[str | int] = (),
+        test_sequences: Sequence[str | int] = (),
+        predict_sequences: Sequence[str | int] | None = None,
         flow: str | None = "dis",
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
+        camera: str | None = None,
+        camera_matrix: list[list[float]] | None = None,
+        distortion: list[float] | None = None,
+        undistort: bool = False,
+        depth: str | None = "sensor",
+        max_difference: float = 0.02,
+        max_gt_gap: float = 0.1,
+        depth_scale: float = 5000.0,
         **kwargs: Any,
     ) -> None:
         super().__init__(
@@ -443,6 +497,22 @@ class TumDataModule(_RealDataModule):
             dataset_kwargs,
             cache,
             **kwargs,
+        )
+        from movo.data import TUM_CAMERAS
+
+        if camera is not None and camera not in TUM_CAMERAS:
+            raise ValueError(f"data.camera must be one of {sorted(TUM_CAMERAS)} or null, got {camera!r}")
+        if depth not in ("sensor", None):
+            raise ValueError(f"data.depth must be 'sensor' or null, got {depth!r}")
+        self._set_reader_options(
+            camera=camera,
+            camera_matrix=camera_matrix,
+            distortion=distortion,
+            undistort=undistort,
+            depth=depth,
+            max_difference=max_difference,
+            max_gt_gap=max_gt_gap,
+            depth_scale=depth_scale,
         )
 
     def build_dataset(self, split: str) -> Dataset | None:
@@ -464,6 +534,9 @@ class DiscomanDataModule(_RealDataModule):
         flow_kwargs: keyword arguments of the estimator.
         dataset_kwargs: further keyword arguments of ``Discoman``.
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        frame_step: JSON pose entries per image (5: 150 Hz poses, 30 Hz images).
+        depth: ``"sensor"`` (the depth renders) or ``None``.
+        depth_scale: raw depth units per metre.
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
@@ -473,14 +546,17 @@ class DiscomanDataModule(_RealDataModule):
         self,
         root: str | Path | None = None,
         camera_matrix: list[list[float]] | None = None,
-        train_sequences: Sequence[str] = (),
-        val_sequences: Sequence[str] = (),
-        test_sequences: Sequence[str] = (),
-        predict_sequences: Sequence[str] | None = None,
+        train_sequences: Sequence[str | int] = (),
+        val_sequences: Sequence[str | int] = (),
+        test_sequences: Sequence[str | int] = (),
+        predict_sequences: Sequence[str | int] | None = None,
         flow: str | None = None,
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
+        frame_step: int = 5,
+        depth: str | None = "sensor",
+        depth_scale: float = 1000.0,
         **kwargs: Any,
     ) -> None:
         super().__init__(
@@ -501,6 +577,11 @@ class DiscomanDataModule(_RealDataModule):
         if matrix.shape != (3, 3):
             raise ValueError(f"data.camera_matrix must be 3x3, got shape {tuple(matrix.shape)}")
         self.camera_matrix = matrix
+        if not isinstance(frame_step, int) or isinstance(frame_step, bool) or frame_step < 1:
+            raise ValueError(f"data.frame_step must be a positive integer, got {frame_step!r}")
+        if depth not in ("sensor", None):
+            raise ValueError(f"data.depth must be 'sensor' or null, got {depth!r}")
+        self._set_reader_options(frame_step=frame_step, depth=depth, depth_scale=depth_scale)
 
     def build_dataset(self, split: str) -> Dataset | None:
         from movo.data import Discoman
@@ -522,6 +603,17 @@ def _seed_worker(worker_id: int) -> None:
     seed = torch.initial_seed() % 2**32
     np.random.seed(seed)
     random.seed(seed)
+
+
+def _sequence_names(name: str, names: Sequence[str | int]) -> list[str]:
+    from movo.data.pairs import sequence_name
+
+    if isinstance(names, (str, int)):
+        raise ValueError(f"{name} must be a list of sequence names, got {names!r}")
+    try:
+        return [sequence_name(s) for s in names]
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name}: {error}") from None
 
 
 def _check_pair(name: str, value: Sequence[int]) -> tuple[int, int]:
