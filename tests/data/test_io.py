@@ -10,12 +10,15 @@ import torch
 
 from movo.data.io import (
     atomic_write,
+    check_image_sizes,
     image_to_tensor,
     read_depth_png,
     read_flo,
     read_image,
+    read_image_size,
     read_json,
     read_npy,
+    read_times,
     write_flo,
     write_json,
     write_npy,
@@ -90,6 +93,58 @@ def test_depth_png_scale(tmp_path):
     depth = read_depth_png(tmp_path / "d.png", scale=5000.0)
     assert depth.dtype == np.float32
     np.testing.assert_allclose(depth, [[0.0, 1.0], [2.469, 13.107]], rtol=1e-6)
+
+
+def test_depth_png_must_be_16_bit_single_channel(tmp_path):
+    # An 8-bit PNG decodes fine but holds at most 255 / 5000 = 0.051 m: refused, naming the file.
+    cv2.imwrite(str(tmp_path / "preview.png"), np.full((4, 5), 200, np.uint8))
+    with pytest.raises(OSError, match=r"preview\.png: .*16-bit single-channel.*uint8.*0\.051 m"):
+        read_depth_png(tmp_path / "preview.png", scale=5000.0)
+    cv2.imwrite(str(tmp_path / "colour.png"), np.full((4, 5, 3), 1000, np.uint16))
+    with pytest.raises(OSError, match=r"colour\.png: .*16-bit single-channel.*3 channels"):
+        read_depth_png(tmp_path / "colour.png", scale=5000.0)
+
+
+def test_read_image_size_reads_only_the_header(tmp_path):
+    noise = np.random.default_rng(0).integers(0, 255, (70, 110, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "a.png"), noise)
+    data = (tmp_path / "a.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])  # half of the pixel data is missing
+    assert read_image_size(tmp_path / "a.png") == (70, 110)
+    assert read_image_size(tmp_path / "cut.png") == (70, 110)
+    with pytest.raises(OSError, match="cut.png"):
+        read_image(tmp_path / "cut.png")  # a full decode does see the truncation
+    (tmp_path / "text.png").write_text("not an image")
+    with pytest.raises(OSError, match="text.png"):
+        read_image_size(tmp_path / "text.png")
+    with pytest.raises(FileNotFoundError, match="none.png"):
+        read_image_size(tmp_path / "none.png")
+
+
+def test_check_image_sizes_names_the_odd_frame(tmp_path):
+    paths = [tmp_path / f"{i:06d}.png" for i in range(4)]
+    for i, path in enumerate(paths):
+        cv2.imwrite(str(path), np.zeros((6, 8) if i != 2 else (6, 10), np.uint8))
+    assert check_image_sizes(paths[:2]) == (6, 8)
+    with pytest.raises(ValueError, match=r"000002\.png: frame of 10x6 pixels, but .*000000\.png is 8x6"):
+        check_image_sizes(paths)
+
+
+def test_read_times_and_its_errors_name_file_and_line(tmp_path):
+    path = tmp_path / "times.txt"
+    path.write_text("0.000000e+00\n\n1.036224e-01\n2.072448e-01\n")
+    np.testing.assert_array_equal(read_times(path), [0.0, 0.1036224, 0.2072448])
+    for text, message in (
+        ("0.0\nabc\n", r"times\.txt:2: not a number: 'abc'"),
+        ("0.0\n0.1 0.2\n", r"times\.txt:2: expected one timestamp per line, got 2"),
+        ("0.0\nnan\n", r"times\.txt:2: non-finite"),
+        ("0.0\n0.2\n0.1\n", r"times\.txt:3: timestamp 0\.1 does not follow 0\.2"),
+    ):
+        path.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            read_times(path)
+    with pytest.raises(FileNotFoundError, match="nowhere.txt"):
+        read_times(tmp_path / "nowhere.txt")
 
 
 def test_flo_roundtrip_with_unknown(tmp_path):

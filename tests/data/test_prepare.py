@@ -179,3 +179,75 @@ def test_prepare_synthetic_replaces_the_exact_flow(tmp_path):
         OpenCVDISFlow()(exact["image"], exact["image_next"])[:, cached["valid"][0]],
     )
     assert not (cached["valid"] & ~exact["valid"]).any()  # the occlusion mask is kept
+
+
+def _prepare_tum(copy, out, *extra):
+    return main(
+        [
+            "--dataset",
+            "tum",
+            "--root",
+            str(copy),
+            "--camera",
+            "freiburg1",
+            "--out",
+            str(out),
+            "--quiet",
+            *extra,
+        ]
+    )
+
+
+@pytest.mark.filterwarnings("ignore:.*left out:UserWarning")
+def test_prepare_refuses_8_bit_depth_images(tum_desk_copy, tmp_path, capsys):
+    # An 8-bit PNG in the depth folder would be cached as depths of at most 255 / 5000 = 0.051 m.
+    first = sorted((tum_desk_copy / "depth").iterdir())[0]
+    first.unlink()
+    cv2.imwrite(str(first), np.full((480, 640), 255, np.uint8))
+    out = tmp_path / "cache"
+    with pytest.raises(SystemExit) as info:
+        _prepare_tum(tum_desk_copy, out, "--flow", "none", "--depth", "sensor")
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"movo prepare: error: {first}: a depth image must be 16-bit single-channel" in err
+    assert not list(out.rglob("*.npy"))  # nothing cached
+
+
+@pytest.mark.filterwarnings("ignore:.*left out:UserWarning")
+@pytest.mark.parametrize("damage", ["truncated depth", "3-channel depth", "truncated rgb"])
+def test_prepare_names_a_damaged_file_without_a_traceback(tum_desk_copy, tmp_path, capsys, damage):
+    folder = "rgb" if damage.endswith("rgb") else "depth"
+    victim = sorted((tum_desk_copy / folder).iterdir())[1]
+    data = victim.read_bytes()
+    victim.unlink()
+    if damage.startswith("truncated"):
+        victim.write_bytes(data[: len(data) // 2])
+    else:
+        cv2.imwrite(str(victim), np.full((480, 640, 3), 5000, np.uint16))
+    with pytest.raises(SystemExit) as info:
+        _prepare_tum(tum_desk_copy, tmp_path / "cache", "--flow", "ilk", "--depth", "sensor")
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("movo prepare: error: ") and str(victim) in err
+    assert "Traceback" not in err
+
+
+def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
+    root = _write_kitti(tmp_path / "kitti")
+    out = tmp_path / "cache"
+    main(_args(root, out, "--depth", "sensor", "--limit", "1"))
+    # What a run killed by SIGKILL leaves: atomic_write's hidden names, with 8 random characters.
+    stale = [
+        out / ".metadata.json.k2j3h4g5.tmp",
+        out / "00" / "flow" / ".000001_000002.npy.ab_d12z9.tmp",
+        out / "00" / "depth" / ".000002.npy.0a1b2c3d.tmp",
+    ]
+    kept = [out / ".notes.tmp", out / "00" / "flow" / "mine.tmp", out / "00" / ".000001.npy.abcdefgh.tmp"]
+    for path in stale + kept:
+        path.write_bytes(b"partial")
+    capsys.readouterr()
+    assert main(_args(root, out, "--depth", "sensor")) == {"pairs": 3, "computed": 2, "skipped": 1}
+    assert not any(path.exists() for path in stale)
+    assert all(path.read_bytes() == b"partial" for path in kept)  # not movo's, or not where it writes
+    assert "removed 3 unfinished temporary file(s)" in capsys.readouterr().err
+    assert CacheLayout(out).remove_temporary_files() == []

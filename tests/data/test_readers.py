@@ -346,3 +346,155 @@ def test_readers_accept_a_depth_module(tmp_path):
     sample = ds[0]
     assert sample["depth"].shape == (1, 24, 40) and torch.all(sample["depth_next"] == 3.0)
     assert sample["valid"].sum() == 24 * 40 - 1  # the NaN flow pixel
+
+
+# -- bad data is refused, naming the file (and line) ------------------------------------------------------
+
+
+def _replace_line(path, number, text):
+    lines = path.read_text().splitlines()
+    lines[number - 1] = text
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_kitti_poses_with_nan_or_non_rigid_rows_are_refused(kitti_01_copy, tmp_path):
+    poses = kitti_01_copy / "poses.txt"
+    good = poses.read_text()
+    values = good.splitlines()[6].split()
+    values[3] = "nan"  # tx of frame 6
+    _replace_line(poses, 7, " ".join(values))
+    with pytest.raises(ValueError, match=r"poses\.txt:7: non-finite value"):
+        KittiOdometry(kitti_01_copy, "01", camera=0, depth=None)
+    # A rotation scaled by 1.01 is no rotation: T_rel would stretch the scene.
+    row = np.array(good.splitlines()[9].split(), dtype=np.float64).reshape(3, 4)
+    row[:, :3] *= 1.01
+    poses.write_text(good)
+    _replace_line(poses, 10, " ".join(f"{v:.12e}" for v in row.ravel()))
+    with pytest.raises(ValueError, match=r"poses\.txt:10: rotation is not orthonormal"):
+        KittiOdometry(kitti_01_copy, "01", camera=0, depth=None)
+    # The multi-sequence layout reads poses/NN.txt the same way.
+    _write_kitti(tmp_path / "kitti")
+    _replace_line(tmp_path / "kitti" / "poses" / "00.txt", 2, " ".join(["0"] * 12))  # R = 0
+    with pytest.raises(ValueError, match=r"00\.txt:2: rotation is not orthonormal"):
+        KittiOdometry(tmp_path / "kitti", camera=0, depth=None)
+
+
+def test_tum_ground_truth_with_nan_or_a_zero_quaternion_is_refused(tum_desk_copy):
+    gt = tum_desk_copy / "groundtruth.txt"
+    good = gt.read_text()
+    t0 = min(float(p.stem) for p in (tum_desk_copy / "rgb").iterdir())
+    # The first mocap line after frame 0: frame 0's pose is interpolated from it.
+    number = next(
+        n
+        for n, line in enumerate(good.splitlines(), start=1)
+        if not line.startswith("#") and float(line.split()[0]) >= t0
+    )
+    fields = good.splitlines()[number - 1].split()
+    _replace_line(gt, number, " ".join([fields[0], "nan", *fields[2:]]))
+    with pytest.raises(ValueError, match=rf"groundtruth\.txt:{number}: non-finite value"):
+        TumRgbd(tum_desk_copy, camera="freiburg1")
+    gt.write_text(good)
+    _replace_line(gt, number, " ".join([*fields[:4], "0", "0", "0", "0"]))
+    with pytest.raises(ValueError, match=rf"groundtruth\.txt:{number}: quaternion norm 0 is far from 1"):
+        TumRgbd(tum_desk_copy, camera="freiburg1")
+
+
+def test_discoman_poses_that_are_not_numbers_or_not_rotations_are_refused(data_root, tmp_path):
+    copy = _discoman_copy(data_root, tmp_path)
+    good = json.loads((copy / "0_traj.json").read_text())
+    data = json.loads(json.dumps(good))
+    state = data["trajectory"]["frames"][5]["state"]["global"]
+    state["orientation"] = [1.05 * q for q in state["orientation"]]  # norm 1.05: not a rotation
+    (copy / "0_traj.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"0_traj\.json: frame 5 \(id 000005\): .*not a unit quaternion"):
+        Discoman(copy, DISCOMAN_K)
+    data = json.loads(json.dumps(good))
+    data["trajectory"]["frames"][10]["state"]["global"]["position"][1] = "0.5 m"
+    (copy / "0_traj.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"0_traj\.json: frame 10: orientation/position are not numbers"):
+        Discoman(copy, DISCOMAN_K)
+
+
+def test_kitti_frames_of_mixed_sizes_are_refused(tmp_path):
+    # Frame 2 at 30x50 in a 24x40 sequence would be resized with the 24x40 intrinsics.
+    seq = _write_kitti(tmp_path)
+    cv2.imwrite(str(seq / "image_2" / "000002.png"), np.zeros((30, 50, 3), np.uint8))
+    with pytest.raises(
+        ValueError, match=r"image_2/000002\.png: frame of 50x30 pixels, but .*000000\.png is 40x24"
+    ):
+        KittiOdometry(tmp_path, camera=2, depth=None)
+    # The stereo partner must have the size of the chosen camera's frames.
+    for i in range(4):
+        cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), np.zeros((12, 20), np.uint8))
+    with pytest.raises(ValueError, match=r"image_1: stereo partner frames of 20x12 pixels, but .*40x24"):
+        KittiOdometry(tmp_path, camera=0, depth="stereo")
+    assert KittiOdometry(tmp_path, camera=0, depth=None).native_size("00") == (24, 40)
+
+
+def test_kitti_calib_missing_its_first_line_is_refused(kitti_01_copy):
+    # The excerpt's calib.txt is unlabelled (P0, P1): without line 1, P1 (t = -fx * 0.54 m) reads as P0.
+    calib = kitti_01_copy / "calib.txt"
+    calib.write_text(calib.read_text().splitlines()[1] + "\n")
+    with pytest.raises(ValueError, match=r"calib\.txt:1: P0 must be K \[I \| 0\].*-386\.1448.*first line"):
+        KittiOdometry(kitti_01_copy, "01", camera=0, depth=None)
+
+
+def test_kitti_calib_values_are_checked(tmp_path):
+    good = np.hstack([K, np.zeros((3, 1))]).ravel()
+    calib = tmp_path / "calib.txt"
+    for P0, message in (
+        (np.zeros(12), r"calib\.txt:1: P0 is not a rectified projection"),  # singular
+        (good * np.r_[-1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], r"calib\.txt:1: P0 is not a rectified"),  # fx < 0
+        (np.r_[good[:8], 0.3, good[9:]], r"calib\.txt:1: P0 is not a rectified"),  # K[2, 0] != 0
+        (np.r_[good[:2], np.nan, good[3:]], r"calib\.txt:1: P0 has non-finite values"),
+    ):
+        calib.write_text(" ".join(map(str, P0)) + "\n" + " ".join(map(str, good)) + "\n")
+        with pytest.raises(ValueError, match=message):
+            read_kitti_calib(calib)
+    calib.write_text(f"P0: {' '.join(map(str, good))}\nP2: {' '.join(map(str, np.zeros(12)))}\n")
+    with pytest.raises(ValueError, match=r"calib\.txt:2: P2 is not a rectified projection"):
+        read_kitti_calib(calib)
+
+
+def test_kitti_times_with_text_are_refused(tmp_path):
+    seq = _write_kitti(tmp_path)
+    _replace_line(seq / "times.txt", 2, "1.036224e-01s")
+    with pytest.raises(ValueError, match=r"times\.txt:2: not a number"):
+        KittiOdometry(tmp_path, camera=0, depth=None)
+
+
+# -- integer sequence names (YAML's unquoted 00, 02) ------------------------------------------------------
+
+
+def test_convention_integer_sequence_names_are_kittis_two_digit_names(tmp_path, tum_desk_copy, data_root):
+    from movo.data import sequence_name
+
+    assert [sequence_name(n) for n in (0, 2, 10, "08", "rgbd_dataset_freiburg1_desk")] == [
+        "00",
+        "02",
+        "10",
+        "08",
+        "rgbd_dataset_freiburg1_desk",
+    ]
+    with pytest.raises(TypeError, match="1.5"):
+        sequence_name(1.5)
+    with pytest.raises(ValueError, match="-1"):
+        sequence_name(-1)
+    _write_kitti(tmp_path / "kitti", name="00")
+    _write_kitti(tmp_path / "kitti", name="02")
+    ds = KittiOdometry(tmp_path / "kitti", sequences=[0, 2], camera=0, depth=None, split={"val": [2]})
+    assert ds.sequences == ["00", "02"]
+    assert KittiOdometry(
+        tmp_path / "kitti", sequences="val", camera=0, depth=None, split={"val": [2]}
+    ).sequences == ["02"]
+    tum_root = tmp_path / "tum"
+    tum_root.mkdir()
+    tum_desk_copy.rename(tum_root / "01")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert TumRgbd(tum_root, sequences=[1], camera="freiburg1").sequences == ["01"]
+    discoman_root = tmp_path / "discoman"
+    shutil.copytree(data_root / "real/discoman_sample_000001", discoman_root / "03")
+    assert Discoman(discoman_root, DISCOMAN_K, sequences=[3]).sequences == ["03"]
+    with pytest.raises(FileNotFoundError, match=r"\['04'\].*quote the names"):
+        Discoman(discoman_root, DISCOMAN_K, sequences=[4])

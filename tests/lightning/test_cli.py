@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
 
@@ -138,3 +141,116 @@ def test_convention_least_squares_cannot_be_fit_but_validates(make_config):
     assert float(cli.trainer.callback_metrics["val/ate_none"]) < 1e-3
     with pytest.raises(RuntimeError, match="no parameters to fit"):
         lightning_main(["fit", "--config", str(config), "--trainer.fast_dev_run=true"])
+
+
+# -- real-data modules: sequence names and reader options from the command line ---------------------------
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def test_documented_kitti_split_command_line_parses(tmp_path):
+    # kitti.yaml documents the authors' split as this command line; YAML reads 00 and 02 as integers.
+    config = EXAMPLES / "configs" / "kitti.yaml"
+    assert '--data.train_sequences "[00, 02, 08, 09]"' in config.read_text()
+    argv = ["--config", str(config), f"--data.root={tmp_path}", f"--trainer.default_root_dir={tmp_path}"]
+    cli = lightning_main([*argv, "--data.train_sequences", "[00, 02, 08, 09]"], run=False)
+    assert cli.datamodule.sequences["train"] == ["00", "02", "08", "09"]
+    cli = lightning_main([*argv, "--data.val_sequences=[3, 10]", "--data.test_sequences=['09']"], run=False)
+    assert cli.datamodule.sequences["val"] == ["03", "10"] and cli.datamodule.sequences["predict"] == ["09"]
+
+
+def test_kitti_camera_and_depth_options_reach_the_reader(data_root, tmp_path):
+    pytest.importorskip("cv2")
+    argv = [
+        "--config", str(EXAMPLES / "configs" / "kitti.yaml"),
+        f"--data.root={data_root / 'real' / 'kitti_odom_01_000000-000050'}",
+        "--data.train_sequences=[01]", "--data.val_sequences=[]", "--data.test_sequences=[]",
+        "--data.camera=1", "--data.depth=stereo", "--data.stereo_kwargs={num_disparities: 64}",
+        f"--trainer.default_root_dir={tmp_path}",
+    ]  # fmt: skip
+    cli = lightning_main(argv, run=False)
+    dataset = cli.datamodule.dataset("train")
+    assert dataset.sequences == ["01"] and dataset.camera == 1 and dataset.depth_mode("01") == "stereo"
+    assert dataset.stereo_matcher((96, 320)).num_disparities == 64  # the default would be 32 at width 320
+    image = dataset.image("01", 0)
+    assert torch.equal(image[0], image[2])  # camera 1 is grayscale
+    with pytest.raises(ValueError, match=r"data\.camera must be 0, 1 .* got 4"):
+        lightning_main([*argv, "--data.camera=4"], run=False)
+    with pytest.raises(ValueError, match=r"data\.dataset_kwargs sets \['camera'\].*use data\.camera instead"):
+        lightning_main([*argv, "--data.dataset_kwargs={camera: 0}"], run=False)
+
+
+def test_tum_options_reach_the_reader(data_root, make_config):
+    pytest.importorskip("cv2")
+    name = "rgbd_dataset_freiburg1_desk_9frames"
+    data = {
+        "root": str(data_root / "real" / "tum_rgbd"),
+        "train_sequences": [name],
+        "flow": None,
+        "image_size": None,
+    }
+    config = make_config(data_class="movo.lightning.TumDataModule", data=data)
+    argv = [
+        "--config",
+        str(config),
+        "--data.camera=ros",
+        "--data.max_difference=0.012",
+        "--data.depth_scale=2500",
+    ]
+    cli = lightning_main(argv, run=False)
+    with pytest.warns(UserWarning, match="rgb frames without depth within 0.012 s"):
+        dataset = cli.datamodule.dataset("train")
+    np.testing.assert_allclose(
+        dataset.camera_matrix(name).numpy(), [[525, 0, 319.5], [0, 525, 239.5], [0, 0, 1]]
+    )
+    from movo.data import TumRgbd
+
+    with pytest.warns(UserWarning, match="left out"):
+        reference = TumRgbd(data_root / "real" / "tum_rgbd" / name, camera="ros", max_difference=0.012)
+    size = dataset.native_size(name)
+    assert dataset.num_frames(name) == reference.num_frames(name) == 1  # depth lags rgb by 9-15 ms
+    depth = dataset.load_depth(name, 0, size)
+    torch.testing.assert_close(depth, 2.0 * reference.load_depth(name, 0, size))  # 2500 units per metre
+    assert float(depth.max()) > 0
+
+
+def test_discoman_options_reach_the_reader(data_root, make_config):
+    pytest.importorskip("cv2")
+    import cv2
+
+    root = data_root / "real" / "discoman_sample_000001"
+    K = [[460.0, 0.0, 319.5], [0.0, 460.0, 179.5], [0.0, 0.0, 1.0]]
+    data = {"root": str(root), "camera_matrix": K, "train_sequences": ["."], "image_size": None}
+    config = make_config(data_class="movo.lightning.DiscomanDataModule", data=data)
+    cli = lightning_main(
+        ["--config", str(config), "--data.depth_scale=500", "--data.frame_step=5"], run=False
+    )
+    sample = cli.datamodule.dataset("train")[0]
+    raw = cv2.imread(str(root / "000000_depth.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_allclose(sample["depth"][0].numpy(), raw / 500.0, rtol=1e-6)
+    cli = lightning_main(["--config", str(config), "--data.depth=null"], run=False)
+    assert "depth" not in cli.datamodule.dataset("train")[0]
+
+
+@pytest.mark.parametrize(
+    ("module", "reader"),
+    [("KittiDataModule", "KittiOdometry"), ("TumDataModule", "TumRgbd"), ("DiscomanDataModule", "Discoman")],
+)
+def test_every_reader_option_is_a_data_module_option(module, reader):
+    import inspect
+
+    import movo.data
+    import movo.lightning
+
+    # Set by the module from its own arguments: the root, the split lists, the flow source, VODataModule's.
+    derived = {"root", "sequences", "split", "flow", "image_size", "stride", "step"}
+    renamed = {"stereo": "stereo_kwargs"}  # an object: built from its arguments
+    module_parameters = inspect.signature(getattr(movo.lightning, module)).parameters
+    for name, parameter in inspect.signature(getattr(movo.data, reader)).parameters.items():
+        if name in derived:
+            continue
+        assert renamed.get(name, name) in module_parameters, (
+            f"{reader}({name}=...) is not an option of {module}"
+        )
+        if name not in renamed and parameter.default is not inspect.Parameter.empty:
+            assert module_parameters[name].default == parameter.default, name
