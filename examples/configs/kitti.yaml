@@ -7,6 +7,7 @@
 # (needs the opencv extra), or precompute both once with `movo prepare` and add --data.cache <folder>.
 # Split: the paper's (train 00, 01, 02, 08; validate 03-07, 10); the authors' code trained on 00, 02, 08,
 # 09: --data.train_sequences "[00, 02, 08, 09]". Metrics: t_rel, r_rel (KITTI devkit), RMSE variant, ATE.
+# Grayscale cameras: --data.camera 0 (or 1; stereo depth then pairs 0 with 1).
 seed_everything: 0
 model:
   class_path: movo.lightning.VisualOdometryTask
@@ -22,6 +23,7 @@ data:
     train_sequences: ["00", "01", "02", "08"]
     val_sequences: ["03", "04", "05", "06", "07", "10"]
     test_sequences: ["09"]
+    camera: 2                # 0, 1 grayscale; 2, 3 colour (left, right)
     flow: dis
     image_size: [96, 320]
     batch_size: 128

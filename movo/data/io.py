@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -48,6 +49,7 @@ __all__ = [
 FLO_MAGIC = 202021.25
 #: Middlebury marks unknown flow with values above this threshold.
 FLO_UNKNOWN = 1e9
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def write_npy(path: str | os.PathLike, array: np.ndarray | torch.Tensor) -> Path:
@@ -189,6 +191,10 @@ def read_depth_png(path: str | os.PathLike, scale: float) -> np.ndarray:
 def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
     """``(H, W)`` of an image from its header, without decoding the pixels.
 
+    PNG headers are read directly (the IHDR chunk, bytes 16-24: about ten times faster than a lazy
+    Pillow open, which matters for the thousands of frames of a KITTI sequence); other formats through
+    Pillow's lazy open.
+
     Raises:
         FileNotFoundError: the file does not exist.
         OSError: the header cannot be read (not an image Pillow knows).
@@ -196,6 +202,11 @@ def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"image not found: {path}")
+    with path.open("rb") as handle:
+        head = handle.read(24)
+    if head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":
+        width, height = struct.unpack(">II", head[16:24])
+        return int(height), int(width)
     try:
         with Image.open(path) as image:  # lazy: reads the header only
             width, height = image.size

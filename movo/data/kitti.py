@@ -169,6 +169,8 @@ class KittiOdometry(FramePairDataset):
     Grayscale cameras (0, 1) repeat their channel. Stereo depth is the z-depth of the chosen camera:
     fx·baseline/disparity against its partner (0↔1, 2↔3), computed at the output size (for the right
     cameras 1 and 3, on horizontally mirrored images so that the chosen camera is the reference).
+    Every frame of a sequence (and of its stereo partner) has one size, checked on the PNG headers when
+    the reader is built: the calibration's intrinsics are for that size.
 
     Args:
         root: the dataset root (``sequences/``, ``poses/``) or one sequence folder (with ``poses.txt``).

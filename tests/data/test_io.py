@@ -112,6 +112,8 @@ def test_read_image_size_reads_only_the_header(tmp_path):
     (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])  # half of the pixel data is missing
     assert read_image_size(tmp_path / "a.png") == (70, 110)
     assert read_image_size(tmp_path / "cut.png") == (70, 110)
+    cv2.imwrite(str(tmp_path / "a.jpg"), noise[:50])
+    assert read_image_size(tmp_path / "a.jpg") == (50, 110)  # other formats: Pillow's lazy open
     with pytest.raises(OSError, match="cut.png"):
         read_image(tmp_path / "cut.png")  # a full decode does see the truncation
     (tmp_path / "text.png").write_text("not an image")
