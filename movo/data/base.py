@@ -9,16 +9,13 @@ without ``T_rel`` / ``pose``, and ``trajectory`` raises :class:`MissingGroundTru
 
 from __future__ import annotations
 
-import math
-import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from movo.data.io import image_to_tensor
+from movo.data.io import image_to_tensor, read_times
 from movo.data.pairs import Pair, make_pairs
 from movo.data.sample import resize_flow, resize_image
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
@@ -64,51 +61,6 @@ def resolve_flow_estimator(flow: Any, argument: str = "flow") -> Any:
     if not callable(flow):
         raise TypeError(f"{argument} must be a name, a flow estimator or None, got {type(flow).__name__}")
     return flow
-
-
-def read_times(path: str | os.PathLike) -> np.ndarray:
-    """Read a ``times.txt``: one timestamp (seconds) per line, ``(N,)`` float64.
-
-    Blank lines and lines starting with ``#`` are skipped; every other line holds one finite number,
-    and the times increase strictly.
-
-    Raises:
-        FileNotFoundError / ValueError naming the file and line.
-
-    Example:
-        >>> import tempfile, pathlib
-        >>> path = pathlib.Path(tempfile.mkdtemp()) / "times.txt"
-        >>> _ = path.write_text("0.0\\n0.1\\n")
-        >>> read_times(path).tolist()
-        [0.0, 0.1]
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"times file not found: {path}")
-    times: list[float] = []
-    previous = None
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = line.split()
-        if len(parts) != 1:
-            raise ValueError(f"{path}:{number}: expected one timestamp per line, got {len(parts)} values")
-        try:
-            value = float(parts[0])
-        except ValueError:
-            raise ValueError(f"{path}:{number}: not a number: {parts[0]!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"{path}:{number}: timestamp {parts[0]!r} is not finite")
-        if previous is not None and value <= previous:
-            raise ValueError(
-                f"{path}:{number}: timestamp {value!r} does not increase (previous {previous!r})"
-            )
-        previous = value
-        times.append(value)
-    if not times:
-        raise ValueError(f"{path}: no timestamps")
-    return np.asarray(times, dtype=np.float64)
 
 
 class FramePairDataset(Dataset):
