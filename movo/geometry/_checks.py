@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
 
 import torch
@@ -82,14 +84,115 @@ def upcast(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
     return x.to(dtype)
 
 
-def check_intrinsics(camera_matrix: torch.Tensor, name: str = "camera_matrix") -> None:
-    """Raise ``ValueError`` unless the focal lengths ``fx, fy`` are finite and positive.
+#: Smallest focal length ``fx``, ``fy`` accepted, in pixels. A pinhole image 1 px wide would need a field of
+#: view of 179.9 degrees to come below it; smaller values are focal lengths in other units (metres) or broken
+#: intrinsics, and their ``1 / f`` would let gradients overflow float32.
+MIN_FOCAL_LENGTH = 1e-3
 
-    Skipped while ``torch.compile`` or ``torch.jit.trace`` traces the caller: a value check is data-dependent
-    and would break the graph, so compiled and traced calls do not catch bad focal lengths.
+#: Largest normalized coordinate ``|x| = |u - cx| / fx`` (and ``|y|``) of a usable point: a ray within 1e-6
+#: rad of 90 degrees off the optical axis. Pixels of the image must lie within it (the intrinsics are
+#: checked), and a flow or a projection that lands beyond it is invalid. It keeps every product of the motion
+#: maps (and of their derivatives) inside float32's range.
+MAX_NORMALIZED_COORDINATE = 1e6
+
+#: Largest depth (metres) counted as a measurement; larger ones, like 0, negative, NaN and inf, mean unknown.
+MAX_DEPTH = 1e10
+
+#: Smallest singularity threshold ``eps`` of the motion maps (normalized coordinates); below it the
+#: derivatives of ``t_z|x``, ``t_z|y`` next to the singular row and column (``~ d / eps^2``) overflow float32.
+MIN_EPS = 1e-6
+
+#: Tolerance of the zero entries and of ``K[2, 2] = 1`` (relative to the focal length for the skew entries).
+_STRUCTURE_TOLERANCE = 1e-5
+
+
+def check_intrinsics(
+    camera_matrix: torch.Tensor, name: str = "camera_matrix", image_size: tuple[int, int] | None = None
+) -> None:
+    """Raise ``ValueError`` unless ``camera_matrix`` is a pinhole K that the geometry ops can use.
+
+    The policy, per batch element (tolerance 1e-5, relative to ``fx`` / ``fy`` for the skew entries):
+
+    - every entry is finite;
+    - ``fx, fy >= MIN_FOCAL_LENGTH`` (1e-3 px);
+    - zero skew: ``K[0, 1] = K[1, 0] = 0`` (the ops use ``x = (u - cx) / fx``, ``y = (v - cy) / fy`` and would
+      otherwise ignore the entries silently);
+    - last row ``(0, 0, 1)``;
+    - with ``image_size = (H, W)``: every pixel lies within ``MAX_NORMALIZED_COORDINATE`` (1e6) focal lengths
+      of the principal point, ``max(|cx|, |W - 1 - cx|) <= 1e6 fx`` and likewise for ``y``.
+
+    One device synchronization per call. Skipped while ``torch.compile`` or ``torch.jit.trace`` traces the
+    caller: a value check is data-dependent and would break the graph, so compiled and traced calls do not
+    catch bad intrinsics.
     """
     if torch.compiler.is_compiling() or torch.jit.is_tracing():
         return
-    focal = torch.stack((camera_matrix[..., 0, 0], camera_matrix[..., 1, 1]), dim=-1)
-    if not bool((torch.isfinite(focal) & (focal > 0)).all()):
-        raise ValueError(f"{name} must have finite, positive fx and fy (K[..., 0, 0], K[..., 1, 1])")
+    K = camera_matrix.detach()
+    K = K.to(compute_dtype(K))  # float16's range would overflow the products below
+    fx, fy, cx, cy = K[..., 0, 0], K[..., 1, 1], K[..., 0, 2], K[..., 1, 2]
+    tol = _STRUCTURE_TOLERANCE
+    checks = [
+        torch.isfinite(K).flatten(-2).all(-1),
+        (fx >= MIN_FOCAL_LENGTH) & (fy >= MIN_FOCAL_LENGTH),
+        (K[..., 0, 1].abs() <= tol * fx) & (K[..., 1, 0].abs() <= tol * fy),
+        (K[..., 2, 0].abs() <= tol) & (K[..., 2, 1].abs() <= tol) & ((K[..., 2, 2] - 1).abs() <= tol),
+    ]
+    if image_size is not None:
+        height, width = image_size
+        limit = MAX_NORMALIZED_COORDINATE
+        reach_x = torch.maximum(cx.abs(), (width - 1 - cx).abs())
+        reach_y = torch.maximum(cy.abs(), (height - 1 - cy).abs())
+        checks.append((reach_x <= limit * fx) & (reach_y <= limit * fy))
+    passed = torch.stack([c.reshape(-1).all() for c in checks]).tolist()  # the one synchronization
+    if all(passed):
+        return
+    failed = passed.index(False)
+    where = f"{name}[{_first_false(checks[failed])}]"
+    if failed == 0:
+        raise ValueError(f"{name} must be finite, but {where} is {_entries(camera_matrix, checks[0])}")
+    if failed == 1:
+        raise ValueError(
+            f"{name} must have fx and fy (K[..., 0, 0], K[..., 1, 1]) >= {MIN_FOCAL_LENGTH:g} px, "
+            f"but {where} has fx = {_value(fx, checks[1])}, fy = {_value(fy, checks[1])}"
+        )
+    if failed == 2:
+        raise ValueError(
+            f"{name} must have zero skew, K[..., 0, 1] = K[..., 1, 0] = 0 (movo's pinhole model has "
+            f"none), but {where} has K[0, 1] = {_value(K[..., 0, 1], checks[2])}, "
+            f"K[1, 0] = {_value(K[..., 1, 0], checks[2])}"
+        )
+    if failed == 3:
+        raise ValueError(f"{name} must have the last row (0, 0, 1), but {where} is {_entries(K, checks[3])}")
+    raise ValueError(
+        f"{name} puts pixels of the {image_size[0]} x {image_size[1]} image more than "
+        f"{MAX_NORMALIZED_COORDINATE:g} focal lengths from the principal point: {where} has "
+        f"fx = {_value(fx, checks[4])}, fy = {_value(fy, checks[4])}, cx = {_value(cx, checks[4])}, "
+        f"cy = {_value(cy, checks[4])}"
+    )
+
+
+def _first_false(ok: torch.Tensor) -> str:
+    index = torch.nonzero(~ok.reshape(ok.shape or (1,)))[0].tolist()
+    return ", ".join(str(i) for i in index)
+
+
+def _value(x: torch.Tensor, ok: torch.Tensor) -> float:
+    return x.reshape(ok.shape or (1,))[~ok.reshape(ok.shape or (1,))][0].item()
+
+
+def _entries(K: torch.Tensor, ok: torch.Tensor) -> list:
+    return K.reshape(*(ok.shape or (1,)), 3, 3)[~ok.reshape(ok.shape or (1,))][0].tolist()
+
+
+def check_eps(eps: float) -> None:
+    """Raise ``ValueError`` unless the motion maps' ``eps`` is a finite number ``>= MIN_EPS``."""
+    if not (isinstance(eps, numbers.Real) and not isinstance(eps, bool) and MIN_EPS <= eps < math.inf):
+        raise ValueError(f"eps must be a finite number >= {MIN_EPS:g} (normalized coordinates), got {eps!r}")
+
+
+def check_min_depth(min_depth: float) -> None:
+    """Raise ``ValueError`` unless ``min_depth`` is a finite number > 0 (metres)."""
+    if not (
+        isinstance(min_depth, numbers.Real) and not isinstance(min_depth, bool) and 0 < min_depth < math.inf
+    ):
+        raise ValueError(f"min_depth must be a finite number > 0 (metres), got {min_depth!r}")

@@ -9,16 +9,19 @@ from __future__ import annotations
 
 import torch
 from kornia.geometry import create_meshgrid
-from kornia.geometry.camera import project_points as _kornia_project_points
 from kornia.geometry.depth import depth_to_3d_v2
 
 from movo.geometry._checks import (
+    MAX_DEPTH,
+    MAX_NORMALIZED_COORDINATE,
     check_batch,
     check_intrinsics,
+    check_min_depth,
     check_same_device,
     check_shape,
     check_tensor,
     compute_dtype,
+    upcast,
 )
 
 __all__ = [
@@ -94,7 +97,7 @@ def normalized_grid(
     """
     check_tensor(camera_matrix, "camera_matrix")
     check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
-    check_intrinsics(camera_matrix)
+    check_intrinsics(camera_matrix, image_size=(int(height), int(width)))
     dtype = dtype or compute_dtype(camera_matrix)
     grid = pixel_grid(height, width, device=camera_matrix.device, dtype=compute_dtype(camera_matrix))
     fx, fy, cx, cy = (p[:, None, None] for p in _intrinsics(camera_matrix.to(grid.dtype)))  # B x 1 x 1
@@ -212,7 +215,10 @@ def _image_size(image_size: tuple[int, int]) -> tuple[int, int]:
 
 
 def valid_depth(depth: torch.Tensor) -> torch.Tensor:
-    """Where ``depth`` is a measurement: finite and > 0 (DESIGN.md: 0, negative, NaN, inf = unknown).
+    """Where ``depth`` is a measurement: ``0 < depth <= 1e10`` m (DESIGN.md: 0, negative, NaN, inf = unknown).
+
+    Depths beyond ``MAX_DEPTH = 1e10`` m count as unknown like inf (a common code for "far" or "no return");
+    the bound keeps the products of the geometry ops and their gradients finite in float32.
 
     Args:
         depth: any shape.
@@ -221,10 +227,10 @@ def valid_depth(depth: torch.Tensor) -> torch.Tensor:
         bool tensor of ``depth``'s shape.
 
     Example:
-        >>> valid_depth(torch.tensor([1.0, 0.0, -1.0, float("nan"), float("inf")]))
-        tensor([ True, False, False, False, False])
+        >>> valid_depth(torch.tensor([1.0, 0.0, -1.0, float("nan"), float("inf"), 1e30]))
+        tensor([ True, False, False, False, False, False])
     """
-    return torch.isfinite(depth) & (depth > 0)
+    return (depth > 0) & (depth <= MAX_DEPTH)  # NaN fails both
 
 
 def _check_depth_and_camera(depth: torch.Tensor, camera_matrix: torch.Tensor) -> None:
@@ -234,7 +240,7 @@ def _check_depth_and_camera(depth: torch.Tensor, camera_matrix: torch.Tensor) ->
     check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
     check_batch("camera_matrix", camera_matrix, depth.shape[0], "depth")
     check_same_device(depth=depth, camera_matrix=camera_matrix)
-    check_intrinsics(camera_matrix)
+    check_intrinsics(camera_matrix, image_size=tuple(depth.shape[-2:]))
 
 
 def unproject_depth(depth: torch.Tensor, camera_matrix: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -266,27 +272,31 @@ def unproject_depth(depth: torch.Tensor, camera_matrix: torch.Tensor) -> tuple[t
     out_dtype = torch.promote_types(depth.dtype, camera_matrix.dtype)
     dtype = compute_dtype(depth, camera_matrix)
     valid = valid_depth(depth)
-    depth_safe = torch.where(valid, depth.to(dtype), torch.zeros((), dtype=dtype, device=depth.device))
-    points = depth_to_3d_v2(depth_safe[:, 0], camera_matrix.to(dtype))  # B x H x W x 3
+    depth_safe = torch.where(valid, upcast(depth, dtype), torch.zeros((), dtype=dtype, device=depth.device))
+    points = depth_to_3d_v2(depth_safe[:, 0], upcast(camera_matrix, dtype))  # B x H x W x 3
     return points.permute(0, 3, 1, 2).to(out_dtype), valid  # B x 3 x H x W
 
 
 def project_points(
     points: torch.Tensor, camera_matrix: torch.Tensor, min_depth: float = 1e-6
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Pixels of camera-frame 3D points (Kornia's ``project_points``), with a validity mask.
+    """Pixels of camera-frame 3D points (the pinhole projection of Kornia's ``project_points``), with a mask.
 
     .. math::
         (u, v) = (f_x X / Z + c_x, f_y Y / Z + c_y)
 
     Convention:
-        - valid where the point is finite and in front of the camera, ``Z > min_depth``; invalid points
-          get the pixel ``(0, 0)`` and a zero gradient (their ``Z`` is replaced before the division).
+        - valid where the point is finite, in front of the camera, ``Z > min_depth``, and inside the frustum
+          ``|X|, |Y| <= 1e6 Z`` (``MAX_NORMALIZED_COORDINATE``: a ray within 1e-6 rad of 90 degrees off the
+          axis); invalid points get the pixel ``(0, 0)`` and a zero gradient (they are replaced before the
+          division).
+        - pixels beyond the dtype's finite range (a focal length beyond ~1e32 px) saturate at its largest
+          value.
 
     Args:
         points: ``(B, 3, H, W)`` camera-frame points (metres).
         camera_matrix: ``(B, 3, 3)`` pixel intrinsics K.
-        min_depth: smallest ``Z`` counted as in front of the camera.
+        min_depth: smallest ``Z`` counted as in front of the camera, a finite number > 0.
 
     Returns:
         pixels ``(B, 2, H, W)`` ``(u, v)`` and valid ``(B, 1, H, W)`` bool.
@@ -304,16 +314,23 @@ def project_points(
     check_batch("camera_matrix", camera_matrix, points.shape[0], "points")
     check_same_device(points=points, camera_matrix=camera_matrix)
     check_intrinsics(camera_matrix)
+    check_min_depth(min_depth)
     out_dtype = torch.promote_types(points.dtype, camera_matrix.dtype)
     dtype = compute_dtype(points, camera_matrix)
-    points = points.to(dtype)
-    valid = torch.isfinite(points).all(dim=1, keepdim=True) & (points[:, 2:3] > min_depth)
+    points = upcast(points, dtype)
+    Z = points[:, 2:3]
+    inside = (points[:, :2].abs() <= MAX_NORMALIZED_COORDINATE * Z).all(dim=1, keepdim=True)
+    valid = torch.isfinite(points).all(dim=1, keepdim=True) & (Z > min_depth) & inside
     # Double where: invalid points are replaced by (0, 0, 1) before the division, so that neither the value
-    # nor the gradient of the division sees Z <= 0 or a non-finite coordinate.
+    # nor the gradient of the division sees Z <= 0 or a non-finite coordinate. The division comes first, so
+    # that the backward pass only ever multiplies by X / Z (at most 1e6) and 1 / Z, never by X / Z^2.
     safe = torch.tensor([0.0, 0.0, 1.0], dtype=dtype, device=points.device).view(1, 3, 1, 1)
     points_safe = torch.where(valid, points, safe)
-    pixels = _kornia_project_points(points_safe.permute(0, 2, 3, 1), camera_matrix.to(dtype)[:, None, None])
+    fx, fy, cx, cy = (p.view(-1, 1, 1, 1) for p in _intrinsics(upcast(camera_matrix, dtype)))
+    normalized = points_safe[:, :2] / points_safe[:, 2:3]  # B x 2 x H x W
+    pixels = torch.cat((fx * normalized[:, :1] + cx, fy * normalized[:, 1:] + cy), dim=1)
+    limit = torch.finfo(out_dtype).max
     pixels = torch.where(
-        valid, pixels.permute(0, 3, 1, 2), torch.zeros((), dtype=dtype, device=points.device)
+        valid, pixels.clamp(-limit, limit), torch.zeros((), dtype=dtype, device=points.device)
     )
     return pixels.to(out_dtype), valid  # B x 2 x H x W

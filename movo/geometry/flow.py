@@ -10,10 +10,21 @@ from __future__ import annotations
 import torch
 from kornia.geometry import remap
 
-from movo.geometry._checks import check_batch, check_same_device, check_shape, check_tensor, compute_dtype
+from movo.geometry._checks import (
+    check_batch,
+    check_min_depth,
+    check_same_device,
+    check_shape,
+    check_tensor,
+    compute_dtype,
+    upcast,
+)
 from movo.geometry.camera import pixel_grid, project_points, unproject_depth
 
 __all__ = ["rigid_flow", "warp_by_flow"]
+
+#: Sample positions of warp_by_flow are clamped to this many pixels around the image.
+_SAMPLE_BAND = 1e6
 
 
 def rigid_flow(
@@ -28,16 +39,19 @@ def rigid_flow(
     Convention:
         - ``T_rel = [[R, t], [0, 1]]`` is the pose of camera t+1 in camera t (DESIGN.md); both frames share
           ``camera_matrix``.
-        - valid where the depth is finite and > 0 and the moved point is in front of camera t+1
-          (``Z > min_depth``); invalid pixels get flow 0 and zero gradients.
+        - valid where the depth is a measurement (``0 < d <= 1e10``, :func:`valid_depth`) and the moved point
+          is in front of camera t+1 (``Z > min_depth``) and inside its frustum (``|X|, |Y| <= 1e6 Z``, see
+          :func:`project_points`); invalid pixels get flow 0 and zero gradients. Every output is finite for
+          finite inputs: flows beyond the output dtype's range saturate at its largest value.
         - differentiable with respect to ``depth``, ``T_rel`` and ``camera_matrix``; half-precision inputs are
-          computed in float32 and the flow cast back to the promotion of the input dtypes.
+          computed in float32, the flow cast back to the promotion of the input dtypes, and the gradients
+          that flow back to half-precision inputs saturate at that dtype's range (like the motion maps).
 
     Args:
         depth: ``(B, 1, H, W)`` metric z-depth of frame t.
         T_rel: ``(B, 4, 4)`` pose of camera t+1 in camera t.
         camera_matrix: ``(B, 3, 3)`` pixel intrinsics K.
-        min_depth: smallest z (metres) in camera t+1 counted as in front of it.
+        min_depth: smallest z (metres) in camera t+1 counted as in front of it, a finite number > 0.
 
     Returns:
         flow ``(B, 2, H, W)`` in pixels and valid ``(B, 1, H, W)`` bool.
@@ -59,10 +73,12 @@ def rigid_flow(
     check_batch("T_rel", T_rel, depth.shape[0], "depth")
     check_batch("camera_matrix", camera_matrix, depth.shape[0], "depth")
     check_same_device(depth=depth, T_rel=T_rel, camera_matrix=camera_matrix)
+    check_min_depth(min_depth)
     out_dtype = torch.promote_types(torch.promote_types(depth.dtype, T_rel.dtype), camera_matrix.dtype)
     dtype = compute_dtype(depth, T_rel, camera_matrix)
     batch, _, height, width = depth.shape
-    depth, T_rel, camera_matrix = depth.to(dtype), T_rel.to(dtype), camera_matrix.to(dtype)
+    # Half-precision inputs: computed in float32; their gradients saturate at the input dtype's range.
+    depth, T_rel, camera_matrix = upcast(depth, dtype), upcast(T_rel, dtype), upcast(camera_matrix, dtype)
 
     points, valid_t = unproject_depth(depth, camera_matrix)  # B x 3 x H x W
     rotation, translation = T_rel[:, :3, :3], T_rel[:, :3, 3:]
@@ -71,7 +87,10 @@ def rigid_flow(
     pixels, valid_next = project_points(moved.reshape(batch, 3, height, width), camera_matrix, min_depth)
     valid = valid_t & valid_next
     grid = pixel_grid(height, width, device=depth.device, dtype=dtype).permute(0, 3, 1, 2)  # 1 x 2 x H x W
-    flow = torch.where(valid, pixels - grid, torch.zeros((), dtype=dtype, device=depth.device))
+    limit = torch.finfo(out_dtype).max  # flows beyond the output dtype's range saturate (float16: 65504 px)
+    flow = torch.where(
+        valid, (pixels - grid).clamp(-limit, limit), torch.zeros((), dtype=dtype, device=depth.device)
+    )
     return flow.to(out_dtype), valid
 
 
@@ -87,8 +106,11 @@ def warp_by_flow(
         - ``flow`` is the forward flow t -> t+1 in pixels; where the flow is exact and nothing is occluded,
           ``warp_by_flow(image_next, flow) == image``.
         - samples outside the image follow ``padding_mode`` (Kornia / ``grid_sample``: "zeros", "border",
-          "reflection"); non-finite flow samples far
-          outside the image (a zero sample with the default padding).
+          "reflection"); non-finite flow samples far outside the image (a zero sample with the default
+          padding), and sample positions are clamped to 1e6 px around the image, so that any finite flow
+          gives finite values and gradients (with "reflection", a flow beyond the band samples where the
+          band's edge reflects to).
+        - half-precision inputs are computed in float32; their gradients saturate at the input dtype's range.
 
     Args:
         image: ``(B, C, H, W)`` frame t+1.
@@ -119,9 +141,18 @@ def warp_by_flow(
     height, width = image.shape[-2:]
     finite = torch.isfinite(flow).all(dim=1)  # B x H x W
     grid = pixel_grid(height, width, device=image.device, dtype=dtype)[..., 0, :, :, :]  # H x W x 2
-    # Non-finite flow samples far outside the image (a zero sample with padding "zeros").
+    # Non-finite flow samples far outside the image (a zero sample with padding "zeros"); finite samples are
+    # clamped to a band of _SAMPLE_BAND px around the image: further out, the normalization of remap overflows
+    # (and grid_sample's backward pass crashed on the inf coordinates, with reflection padding).
     outside = torch.tensor(-2.0 * (height + width), dtype=dtype, device=image.device)
-    map_x = torch.where(finite, grid[..., 0] + flow[:, 0].to(dtype), outside)  # B x H x W
-    map_y = torch.where(finite, grid[..., 1] + flow[:, 1].to(dtype), outside)
-    warped = remap(image.to(dtype), map_x, map_y, mode=mode, padding_mode=padding_mode, align_corners=True)
+    flow = upcast(flow, dtype)
+    map_x = torch.where(finite, grid[..., 0] + flow[:, 0], outside).clamp(
+        -_SAMPLE_BAND, width - 1 + _SAMPLE_BAND
+    )
+    map_y = torch.where(finite, grid[..., 1] + flow[:, 1], outside).clamp(
+        -_SAMPLE_BAND, height - 1 + _SAMPLE_BAND
+    )
+    warped = remap(
+        upcast(image, dtype), map_x, map_y, mode=mode, padding_mode=padding_mode, align_corners=True
+    )
     return warped.to(image.dtype)

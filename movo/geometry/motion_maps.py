@@ -13,7 +13,10 @@ import torch
 from torch import nn
 
 from movo.geometry._checks import (
+    MAX_DEPTH,
+    MAX_NORMALIZED_COORDINATE,
     check_batch,
+    check_eps,
     check_intrinsics,
     check_same_device,
     check_shape,
@@ -84,6 +87,7 @@ def motion_maps(
     eps: float = 1e-3,
     fill_value: float = 0.0,
     grid: torch.Tensor | None = None,
+    _check_grid: bool = True,
 ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
     r"""Decompose a flow field with depth into one motion map per degree of freedom.
 
@@ -155,7 +159,7 @@ def motion_maps(
     if depth.shape[-2:] != flow.shape[-2:]:
         raise ValueError(f"depth is {tuple(depth.shape[-2:])} (H, W) but flow is {tuple(flow.shape[-2:])}")
     check_same_device(flow=flow, depth=depth, camera_matrix=camera_matrix)
-    check_intrinsics(camera_matrix)
+    check_intrinsics(camera_matrix, image_size=tuple(flow.shape[-2:]))
     if grid is not None:
         check_tensor(grid, "grid")
         check_shape(grid, "grid", ["B", 2, "H", "W"])
@@ -164,8 +168,12 @@ def motion_maps(
                 f"grid must be (B or 1, 2, H, W) like flow {tuple(flow.shape)}, got {tuple(grid.shape)}"
             )
         check_same_device(flow=flow, grid=grid)
-    if not eps > 0:
-        raise ValueError(f"eps must be positive, got {eps}")
+        if _check_grid and not (torch.compiler.is_compiling() or torch.jit.is_tracing()):
+            if not bool((grid.detach().abs() <= MAX_NORMALIZED_COORDINATE).all()):  # NaN fails too
+                raise ValueError(
+                    f"grid must hold finite normalized coordinates within +-{MAX_NORMALIZED_COORDINATE:g}"
+                )
+    check_eps(eps)
     indices = resolve_channels(channels)
 
     out_dtype = torch.promote_types(flow.dtype, depth.dtype)
@@ -194,7 +202,8 @@ def motion_maps(
     if not hand_written_backward:
         # No gradient needed, learned intrinsics (autograd differentiates the expressions, K included), or a
         # TorchScript / ONNX trace (which would record the Python autograd.Function as an opaque node).
-        values, masks = _maps_forward(flow, depth, x, y, fx, fy, indices, eps, need_mask)
+        sanitize_first = K.requires_grad or x.requires_grad or y.requires_grad
+        values, masks = _maps_forward(flow, depth, x, y, fx, fy, indices, eps, need_mask, sanitize_first)
         result = torch.cat(values, dim=1)  # B x C x H x W
         mask = torch.cat(masks, dim=1) if need_mask else None
     else:
@@ -210,13 +219,35 @@ def motion_maps(
     return result
 
 
-def _validity(flow: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """``flow_ok, depth_ok`` and the inputs with invalid entries replaced by 0 (``dx, dy`` normalized)."""
-    flow_ok = torch.isfinite(flow).all(dim=1, keepdim=True)  # B x 1 x H x W
-    depth_ok = torch.isfinite(depth) & (depth > 0)
+def _validity(
+    flow: torch.Tensor,
+    depth: torch.Tensor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    fx: torch.Tensor,
+    fy: torch.Tensor,
+    sanitize_first: bool = False,
+) -> tuple[torch.Tensor, ...]:
+    """``flow_ok, depth_ok`` and the safe inputs ``dx, dy`` (normalized flow) and ``d``, 0 where invalid.
+
+    The flow is usable where the pixel lands within ``MAX_NORMALIZED_COORDINATE`` of the principal point
+    (NaN, inf and overflowing flows fail the comparison), the depth where ``0 < d <= MAX_DEPTH``. With the
+    coordinates of the pixels within the same bound (``check_intrinsics``), every product of the maps and of
+    their derivatives stays inside float32's range. ``sanitize_first`` replaces the invalid flow before the
+    division by the focal length, for autograd with respect to K (whose derivative ``-du / f^2`` would be
+    NaN or inf there); otherwise the quotient is replaced, one operation less.
+    """
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
-    flow_safe = torch.where(flow_ok, flow, zero)
-    return flow_ok, depth_ok, flow_safe[:, 0:1], flow_safe[:, 1:2], torch.where(depth_ok, depth, zero)
+    limit = MAX_NORMALIZED_COORDINATE
+    du, dv = flow[:, 0:1], flow[:, 1:2]
+    dx, dy = du / fx, dv / fy
+    flow_ok = ((x + dx).abs() <= limit) & ((y + dy).abs() <= limit)  # B x 1 x H x W
+    if sanitize_first:
+        dx, dy = torch.where(flow_ok, du, zero) / fx, torch.where(flow_ok, dv, zero) / fy
+    else:
+        dx, dy = torch.where(flow_ok, dx, zero), torch.where(flow_ok, dy, zero)
+    depth_ok = (depth > 0) & (depth <= MAX_DEPTH)  # NaN fails both
+    return flow_ok, depth_ok, dx, dy, torch.where(depth_ok, depth, zero)
 
 
 def _maps_forward(
@@ -229,6 +260,7 @@ def _maps_forward(
     indices: tuple[int, ...],
     eps: float,
     need_mask: bool,
+    sanitize_first: bool = False,
 ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """The maps of ``indices`` (each B x 1 x H x W) and, with ``need_mask``, their validity masks.
 
@@ -237,10 +269,9 @@ def _maps_forward(
     are zeroed here, so the masks are only built when they are asked for or the fill is not 0.
     """
     batch, _, height, width = flow.shape
-    flow_ok, depth_ok, du, dv, d = _validity(flow, depth)
+    flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, x, y, fx, fy, sanitize_first)
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
     one = torch.ones((), dtype=flow.dtype, device=flow.device)
-    dx, dy = du / fx, dv / fy
     xp, yp = x + dx, y + dy
     translation_ok = flow_ok & depth_ok if need_mask else None
 
@@ -304,10 +335,9 @@ class _MotionMaps(torch.autograd.Function):
     def backward(ctx, grad_maps, grad_mask):
         flow, depth, x, y, fx, fy = ctx.saved_tensors
         eps = ctx.eps
-        flow_ok, depth_ok, du, dv, d = _validity(flow, depth)
+        flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, x, y, fx, fy)
         zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
         one = torch.ones((), dtype=flow.dtype, device=flow.device)
-        dx, dy = du / fx, dv / fy
         xp, yp = x + dx, y + dy
         grad_dx, grad_dy, grad_d = [], [], []  # gradients with respect to dx, dy and d
         for k, index in enumerate(ctx.indices):
@@ -336,8 +366,8 @@ class _MotionMaps(torch.autograd.Function):
                 grad_dy.append(-g * xp)
         grad_flow = grad_depth = None
         if ctx.needs_input_grad[0]:
-            g_du = sum(grad_dx) / fx if grad_dx else torch.zeros_like(du)
-            g_dv = sum(grad_dy) / fy if grad_dy else torch.zeros_like(dv)
+            g_du = sum(grad_dx) / fx if grad_dx else torch.zeros_like(dx)
+            g_dv = sum(grad_dy) / fy if grad_dy else torch.zeros_like(dy)
             grad_flow = torch.where(flow_ok, torch.cat(torch.broadcast_tensors(g_du, g_dv), dim=1), zero)
         if ctx.needs_input_grad[1]:
             grad_depth = torch.where(depth_ok, sum(grad_d), zero) if grad_d else torch.zeros_like(depth)
@@ -379,8 +409,7 @@ class MotionMapLayer(nn.Module):
         super().__init__()
         self.channels = resolve_channels(channels)
         self.return_mask = return_mask
-        if not eps > 0:
-            raise ValueError(f"eps must be positive, got {eps}")
+        check_eps(eps)
         self.eps = eps
         self.fill_value = fill_value
         self._grid_key: tuple | None = None
@@ -443,6 +472,7 @@ class MotionMapLayer(nn.Module):
             eps=self.eps,
             fill_value=self.fill_value,
             grid=grid,
+            _check_grid=False,  # built from the camera matrix that motion_maps checks
         )
 
 

@@ -1,0 +1,241 @@
+"""Fuzz tests of the geometry ops at extreme but finite inputs.
+
+Every batch draws flow, depth, intrinsics, poses and dtypes over magnitudes from 1e-30 to the largest finite
+value of the dtype (with some NaN / inf and invalid depth mixed in) and checks what DESIGN.md promises for
+every input: either a ``ValueError`` naming the argument (intrinsics outside the documented domain), or
+finite outputs, ``fill_value`` exactly wherever the mask is false, and finite gradients with respect to flow
+and depth, zero where nothing is valid. A sample runs in CI; ``test_fuzz_many_batches`` (marked slow) runs
+10,000 batches of each op.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import pytest
+import torch
+
+from movo.geometry import motion_maps, pose_from_vector, rigid_flow, warp_by_flow
+from movo.geometry._checks import MAX_NORMALIZED_COORDINATE, MIN_FOCAL_LENGTH
+
+DTYPES = (torch.float32, torch.float64, torch.float16, torch.bfloat16)
+
+
+def _log_uniform(generator: torch.Generator, shape, low: float, high: float) -> torch.Tensor:
+    """float64 magnitudes spread evenly over the decades ``low .. high``."""
+    exponent = math.log10(low) + (math.log10(high) - math.log10(low)) * torch.rand(
+        shape, generator=generator, dtype=torch.float64
+    )
+    return 10.0**exponent
+
+
+def _uniform(generator: torch.Generator, low: float, high: float) -> float:
+    return low + (high - low) * torch.rand((), generator=generator, dtype=torch.float64).item()
+
+
+def _to(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """Cast keeping finite values finite: magnitudes beyond the dtype's range saturate (NaN / inf stay)."""
+    limit = torch.finfo(dtype).max
+    x = x.double()
+    return torch.where(torch.isfinite(x), x.clamp(-limit, limit), x).to(dtype)
+
+
+def _sprinkle(generator: torch.Generator, x: torch.Tensor, values: list[float], rate: float) -> torch.Tensor:
+    """``x`` with a fraction ``rate`` of its entries replaced by values drawn from ``values``."""
+    hit = torch.rand(x.shape, generator=generator) < rate
+    choice = torch.randint(len(values), x.shape, generator=generator)
+    return torch.where(hit, torch.tensor(values, dtype=x.dtype)[choice], x)
+
+
+def _extreme_field(generator: torch.Generator, shape, low: float, high: float) -> torch.Tensor:
+    """Signed float64 values: a decade of magnitude per batch element, a spread around it, some extremes."""
+    scale = _log_uniform(generator, (shape[0],) + (1,) * (len(shape) - 1), low, high)
+    values = scale * torch.randn(shape, generator=generator, dtype=torch.float64)
+    return _sprinkle(generator, values, [1e38, -1e38, 1e300, -1e300, 1e-30, -1e-30, 0.0], 0.05)
+
+
+def _camera(generator: torch.Generator, batch: int, height: int, width: int, dtype: torch.dtype):
+    """Intrinsics: half of the batches realistic, the others with focal lengths of 1e-14 .. 1e14 px and
+    principal points up to 1e14 px away; ``dtype`` float32 or float64 (sometimes the data's dtype)."""
+    cameras = []
+    for _ in range(batch):
+        if torch.rand((), generator=generator) < 0.5:
+            fx = width / 2 / math.tan(math.radians(_uniform(generator, 30.0, 120.0)) / 2)
+            fy = fx * _uniform(generator, 0.9, 1.1)
+            cx = (width - 1) / 2 + _uniform(generator, -0.1, 0.1) * width
+            cy = (height - 1) / 2 + _uniform(generator, -0.1, 0.1) * height
+        else:
+            fx = _log_uniform(generator, (), 1e-14, 1e14).item()
+            fy = fx * _log_uniform(generator, (), 1e-3, 1e3).item()
+            cx = _uniform(generator, -1, 1) * _log_uniform(generator, (), 1e-2, 1e14).item()
+            cy = _uniform(generator, -1, 1) * _log_uniform(generator, (), 1e-2, 1e14).item()
+        cameras.append(torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=torch.float64))
+    return torch.stack(cameras).to(dtype)
+
+
+def _camera_in_domain(K: torch.Tensor, height: int, width: int) -> bool:
+    """The documented domain of ``camera_matrix`` (see ``movo.geometry._checks.check_intrinsics``)."""
+    K = K.double()
+    fx, fy, cx, cy = K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2]
+    reach_x = torch.maximum(cx.abs(), (width - 1 - cx).abs()) / fx
+    reach_y = torch.maximum(cy.abs(), (height - 1 - cy).abs()) / fy
+    return bool(
+        (fx >= MIN_FOCAL_LENGTH).all()
+        and (fy >= MIN_FOCAL_LENGTH).all()
+        and (reach_x <= MAX_NORMALIZED_COORDINATE).all()
+        and (reach_y <= MAX_NORMALIZED_COORDINATE).all()
+    )
+
+
+def _shape(generator: torch.Generator) -> tuple[int, int, int]:
+    return tuple(int(torch.randint(1, n, (), generator=generator)) for n in (4, 9, 9))
+
+
+def _dtype(generator: torch.Generator) -> torch.dtype:
+    return DTYPES[int(torch.randint(len(DTYPES), (), generator=generator))]
+
+
+def _finite(name: str, x: torch.Tensor | None, problems: list[str]) -> None:
+    if x is None:
+        problems.append(f"{name} is None")
+    elif not bool(torch.isfinite(x).all()):
+        problems.append(f"{name}: {int((~torch.isfinite(x)).sum())} non-finite")
+
+
+def fuzz_motion_maps(seed: int) -> list[str]:
+    """One fuzzed batch of motion_maps; returns what went wrong (empty: nothing)."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, height, width = _shape(generator)
+    dtype = _dtype(generator)
+    K = _camera(generator, batch, height, width, torch.float64 if seed % 3 == 0 else torch.float32)
+    if seed % 5 == 0:
+        K = _to(K, dtype) if dtype != torch.float16 else K
+    flow = _extreme_field(generator, (batch, 2, height, width), 1e-6, 1e300)
+    flow = _sprinkle(generator, flow, [float("nan"), float("inf"), -float("inf")], 0.02)
+    depth = _log_uniform(generator, (batch, 1, 1, 1), 1e-30, 1e300) * torch.rand(
+        batch, 1, height, width, generator=generator, dtype=torch.float64
+    )
+    depth = _sprinkle(generator, depth, [0.0, -1.0, 1e38, 1e300, float("nan"), float("inf")], 0.05)
+    flow, depth = _to(flow, dtype), _to(depth, dtype)
+    fill = [0.0, -7.0, 1e4][seed % 3]
+    k_grad = seed % 4 == 0  # learned intrinsics: autograd of the expressions instead of the hand-written pass
+    flow.requires_grad_(True)
+    depth.requires_grad_(True)
+    K.requires_grad_(k_grad)
+    problems: list[str] = []
+    if not _camera_in_domain(K.detach(), height, width):
+        try:
+            motion_maps(flow, depth, K, return_mask=True, fill_value=fill)
+        except ValueError as error:
+            if "camera_matrix" not in str(error):
+                problems.append(f"error does not name camera_matrix: {error}")
+        else:
+            problems.append("camera_matrix outside the domain accepted")
+        return problems
+    maps, mask = motion_maps(flow, depth, K, return_mask=True, fill_value=fill)
+    _finite("maps", maps, problems)
+    if bool((maps[~mask] != fill).any()):
+        problems.append(f"{int((maps[~mask] != fill).sum())} invalid entries differ from fill_value")
+    weights = torch.randn(1, 7, 1, 1, generator=generator, dtype=torch.float64).to(maps.dtype)
+    (maps * weights).float().sum().backward()
+    _finite("flow.grad", flow.grad, problems)
+    _finite("depth.grad", depth.grad, problems)
+    nothing_valid = ~mask.any(dim=1, keepdim=True)
+    if flow.grad is not None and bool((flow.grad * nothing_valid != 0).any()):
+        problems.append("flow.grad non-zero where no map is valid")
+    no_translation = ~mask[:, :4].any(dim=1, keepdim=True)
+    if depth.grad is not None and bool((depth.grad * no_translation != 0).any()):
+        problems.append("depth.grad non-zero where no translation map is valid")
+    return [f"seed {seed} ({dtype}, k_grad={k_grad}): {p}" for p in problems]
+
+
+def fuzz_rigid_flow(seed: int) -> list[str]:
+    """One fuzzed batch of rigid_flow."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, height, width = _shape(generator)
+    dtype = _dtype(generator)
+    K = _camera(generator, batch, height, width, torch.float32 if seed % 2 else torch.float64)
+    depth = _log_uniform(generator, (batch, 1, 1, 1), 1e-30, 1e300) * torch.rand(
+        batch, 1, height, width, generator=generator, dtype=torch.float64
+    )
+    depth = _sprinkle(generator, depth, [0.0, -1.0, 1e38, 1e300, float("nan"), float("inf")], 0.05)
+    vector = torch.randn(batch, 6, generator=generator, dtype=torch.float64)
+    vector[:, :3] *= _log_uniform(generator, (batch, 1), 1e-6, 1e300)
+    vector[:, 3:] *= _log_uniform(generator, (batch, 1), 1e-6, 3.0)
+    T_rel = _to(pose_from_vector(_to(vector, torch.float64)), dtype)
+    depth = _to(depth, dtype).requires_grad_(True)
+    min_depth = [1e-6, 1e-3, 0.5][seed % 3]
+    problems: list[str] = []
+    if not _camera_in_domain(K, height, width):
+        try:
+            rigid_flow(depth, T_rel, K, min_depth=min_depth)
+        except ValueError as error:
+            if "camera_matrix" not in str(error):
+                problems.append(f"error does not name camera_matrix: {error}")
+        else:
+            problems.append("camera_matrix outside the domain accepted")
+        return problems
+    flow, valid = rigid_flow(depth, T_rel, K, min_depth=min_depth)
+    _finite("flow", flow, problems)
+    if bool((flow * ~valid != 0).any()):
+        problems.append("invalid pixels with non-zero flow")
+    weights = torch.randn(1, 2, 1, 1, generator=generator, dtype=torch.float64).to(flow.dtype)
+    (flow * weights).float().sum().backward()
+    _finite("depth.grad", depth.grad, problems)
+    if depth.grad is not None and bool((depth.grad * ~valid != 0).any()):
+        problems.append("depth.grad non-zero at invalid pixels")
+    return [f"seed {seed} ({dtype}): {p}" for p in problems]
+
+
+def fuzz_warp_by_flow(seed: int) -> list[str]:
+    """One fuzzed batch of warp_by_flow."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, height, width = _shape(generator)
+    dtype = _dtype(generator)
+    image = _to(torch.rand(batch, 2, height, width, generator=generator, dtype=torch.float64), dtype)
+    flow = _extreme_field(generator, (batch, 2, height, width), 1e-6, 1e300)
+    flow = _to(_sprinkle(generator, flow, [float("nan"), float("inf"), -float("inf")], 0.02), dtype)
+    image.requires_grad_(True)
+    flow.requires_grad_(True)
+    mode = ["bilinear", "nearest"][seed % 2]
+    padding = ["zeros", "border", "reflection"][seed % 3]
+    problems: list[str] = []
+    warped = warp_by_flow(image, flow, mode=mode, padding_mode=padding)
+    _finite("warped", warped, problems)
+    if bool(((warped < -1e-3) | (warped > 1 + 1e-2)).any()):
+        problems.append("warped values outside the image's range [0, 1]")
+    warped.float().sum().backward()
+    _finite("image.grad", image.grad, problems)
+    _finite("flow.grad", flow.grad, problems)
+    return [f"seed {seed} ({dtype}, {mode}, {padding}): {p}" for p in problems]
+
+
+FUZZERS = {"motion_maps": fuzz_motion_maps, "rigid_flow": fuzz_rigid_flow, "warp_by_flow": fuzz_warp_by_flow}
+
+
+def _run(fuzzer, seeds) -> list[str]:
+    problems = []
+    for seed in seeds:
+        problems += fuzzer(seed)
+    return problems
+
+
+@pytest.mark.parametrize("name", list(FUZZERS))
+def test_fuzz_sample(name):
+    """A few hundred fuzzed batches per op (a few seconds)."""
+    problems = _run(FUZZERS[name], range(150))
+    assert not problems, f"{len(problems)} problems, first: " + "; ".join(problems[:5])
+
+
+@pytest.mark.slow
+def test_fuzz_many_batches():
+    """10,000 fuzzed batches of each op (``MOVO_SLOW=1``; about a minute per op on one core)."""
+    count = int(os.environ.get("MOVO_FUZZ_BATCHES", "10000"))
+    for name, fuzzer in FUZZERS.items():
+        start = time.perf_counter()
+        problems = _run(fuzzer, range(1000, 1000 + count))
+        seconds = time.perf_counter() - start
+        print(f"{name}: {count} batches in {seconds:.1f} s, {len(problems)} problems")
+        assert not problems, f"{name}: {len(problems)} problems, first: " + "; ".join(problems[:5])
