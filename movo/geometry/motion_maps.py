@@ -109,14 +109,19 @@ def motion_maps(
 
     Convention:
         - flow is forward t -> t+1 in pixels (channel 0 = du, 1 = dv), depth the metric z-depth of frame t,
-          ``camera_matrix`` the pixel K (skew ignored); maps are in metres (t_*) and radians (r_*), with the
-          sign of the camera motion ``T_rel`` (the pose of camera t+1 in camera t).
-        - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow is
-          not finite; the translation maps where the depth is not finite and > 0; ``t_z|x`` where
+          ``camera_matrix`` the pixel K with zero skew (the policy of ``docs/geometry.md``, "Bad input");
+          maps are in metres (t_*) and radians (r_*), with the sign of the camera motion ``T_rel`` (the pose
+          of camera t+1 in camera t).
+        - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow does
+          not land within 1e6 focal lengths of the principal point (:math:`|x'|, |y'| \le 10^6`; NaN, inf and
+          overflowing flows included); the translation maps where the depth is not a measurement
+          (:math:`0 < d \le 10^{10}`, :func:`~movo.geometry.camera.valid_depth`); ``t_z|x`` where
           :math:`|x'| < \epsilon`; ``t_z|y`` where :math:`|y'| < \epsilon`; ``r_z`` where
           :math:`x^2 + y^2 < \epsilon^2` or :math:`x'^2 + y'^2 < \epsilon^2` (the principal point).
-        - values and gradients are finite everywhere: degenerate entries are replaced before any division or
-          ``atan2`` (the double-``where`` rule), so NaN / inf inputs and singular pixels get zero gradient.
+        - values and gradients (with respect to flow and depth) are finite for every input: degenerate
+          entries are replaced before any division or ``atan2`` (the double-``where`` rule), so NaN / inf
+          inputs and singular pixels get zero gradient, and the bounds above keep every finite product in
+          float32's range.
         - computed in at least float32; the result has the promoted dtype of ``flow`` and ``depth`` and, for
           float16 / bfloat16, is clamped to that dtype's finite range (and so are the gradients that flow
           back to half-precision inputs).
@@ -131,10 +136,11 @@ def motion_maps(
             order), e.g. :data:`PAPER_4_CHANNELS`.
         return_mask: also return the per-channel validity mask.
         eps: threshold of the singular row / column and of the principal point, in normalized coordinates
-            (1e-3 is 0.7 px at KITTI's f = 718 px).
+            (1e-3 is 0.7 px at KITTI's f = 718 px); a finite number >= 1e-6.
         fill_value: value of degenerate entries.
         grid: optional ``(B, 2, H, W)`` (or ``(1, 2, H, W)``) normalized coordinates ``(x, y)`` of the pixels,
-            to reuse across calls (:class:`MotionMapLayer` caches it); must match ``camera_matrix``.
+            to reuse across calls (:class:`MotionMapLayer` caches it); must match ``camera_matrix`` and hold
+            finite values within +-1e6 (checked).
 
     Returns:
         maps ``(B, C, H, W)`` with C = ``len(channels)``, and with ``return_mask`` a bool mask of the same

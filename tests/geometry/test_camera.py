@@ -7,12 +7,15 @@ import torch
 
 from movo.geometry import (
     from_paper_intrinsics,
+    motion_maps,
     normalized_grid,
     pixel_grid,
     project_points,
     resize_camera_matrix,
+    rigid_flow,
     to_paper_intrinsics,
     unproject_depth,
+    valid_depth,
 )
 from movo.testing import assert_close, gradcheck
 
@@ -147,3 +150,60 @@ def test_exception_bad_inputs_name_the_argument():
         to_paper_intrinsics(K, (376,))
     with pytest.raises(ValueError, match="height"):
         pixel_grid(0, 3)
+
+
+def _K(fx=100.0, fy=90.0, cx=2.0, cy=1.5, skew=0.0, lower=0.0, last=(0.0, 0.0, 1.0)):
+    return torch.tensor([[[fx, skew, cx], [lower, fy, cy], list(last)]], dtype=torch.float64)
+
+
+@pytest.mark.parametrize(
+    ("K", "message"),
+    [
+        (_K(cx=float("nan")), "finite"),  # a NaN principal point used to invalidate every pixel silently
+        (_K(fy=float("inf")), "finite"),
+        (_K(last=(0.0, float("nan"), 1.0)), "finite"),
+        (_K(fx=0.0), "fx and fy"),
+        (_K(fy=-90.0), "fx and fy"),
+        (_K(fx=9e-4, cx=0.0, cy=0.0), "fx and fy"),  # below the 1e-3 px bound
+        (_K(skew=0.5), "zero skew"),
+        (_K(lower=1.0), "zero skew"),
+        (_K(last=(0.0, 0.0, 2.0)), "last row"),
+        (_K(last=(1e-3, 0.0, 1.0)), "last row"),
+        (_K(fx=1.0, cx=2e6), "focal lengths from the principal point"),
+        (_K(fy=1e-3, cy=1e3 + 1.0), "focal lengths from the principal point"),
+    ],
+)
+def test_exception_camera_matrix_outside_the_policy(K, message):
+    """Every op that uses K rejects matrices outside the documented policy, naming ``camera_matrix``."""
+    depth = torch.ones(1, 1, 4, 5, dtype=torch.float64)
+    calls = [
+        lambda: unproject_depth(depth, K),
+        lambda: normalized_grid(4, 5, K),
+        lambda: rigid_flow(depth, torch.eye(4, dtype=torch.float64)[None], K),
+        lambda: motion_maps(torch.zeros(1, 2, 4, 5, dtype=torch.float64), depth, K),
+    ]
+    if "principal point" not in message:  # project_points has no image to check the reach of
+        calls.append(lambda: project_points(torch.ones(1, 3, 4, 5, dtype=torch.float64), K))
+    for call in calls:
+        with pytest.raises(ValueError, match=f"camera_matrix.*{message}"):
+            call()
+
+
+def test_camera_matrix_policy_boundaries_are_accepted():
+    depth = torch.ones(1, 1, 4, 5, dtype=torch.float64)
+    for K in (
+        _K(fx=1e-3, fy=1e-3, cx=2.0, cy=1.5),  # the smallest focal length, pixels 2e3 focal lengths out
+        _K(skew=100.0 * 1e-6, lower=90.0 * 1e-6),  # zero skew up to rounding (1e-5 of the focal length)
+        _K(last=(1e-6, -1e-6, 1.0 + 1e-6)),
+        _K(fx=1.0, cx=1e6),  # the principal point 1e6 focal lengths from pixel 0
+    ):
+        points, valid = unproject_depth(depth, K)
+        assert valid.all() and torch.isfinite(points).all()
+        assert torch.isfinite(motion_maps(torch.ones(1, 2, 4, 5, dtype=torch.float64), depth, K)).all()
+
+
+def test_valid_depth_bounds():
+    depth = torch.tensor([1e-30, 1.0, 1e10, 1.000001e10, 1e30, 0.0, -1.0, float("nan"), float("inf")])
+    expected = torch.tensor([True, True, True, False, False, False, False, False, False])
+    assert (valid_depth(depth) == expected).all()
+    assert (valid_depth(depth.float()) == expected).all()

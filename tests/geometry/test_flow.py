@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from movo.geometry import pose_from_vector, rigid_flow, unproject_depth, warp_by_flow
+from movo.geometry import pose_from_vector, project_points, rigid_flow, unproject_depth, warp_by_flow
 from movo.testing import assert_close, gradcheck
 
 
@@ -161,6 +161,20 @@ def test_exception_bad_inputs_name_the_argument():
     if torch.cuda.is_available():
         with pytest.raises(ValueError, match="T_rel"):
             rigid_flow(depth, eye.cuda(), K)
+
+
+def test_exception_min_depth_must_be_finite_and_positive():
+    K = _camera()
+    depth = torch.ones(1, 1, 3, 4, dtype=torch.float64)
+    eye = torch.eye(4, dtype=torch.float64)[None]
+    for min_depth in (0.0, -1.0, float("nan"), float("inf"), True, "0.1", None):
+        with pytest.raises(ValueError, match="min_depth"):
+            rigid_flow(depth, eye, K, min_depth=min_depth)
+        with pytest.raises(ValueError, match="min_depth"):
+            project_points(torch.ones(1, 3, 3, 4, dtype=torch.float64), K, min_depth=min_depth)
+    flow, valid = rigid_flow(depth, eye, K, min_depth=np.float32(0.5))  # any real number > 0
+    assert valid.all() and (flow == 0).all()
+    assert not rigid_flow(depth, eye, K, min_depth=1.0)[1].any()  # Z = 1 is not > 1
 
 
 def test_exception_mismatched_devices_name_the_argument():

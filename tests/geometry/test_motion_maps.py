@@ -321,6 +321,9 @@ def test_compiled_equals_eager():
     flow = torch.randn(2, 2, 12, 20, generator=generator)
     flow[0, 0, 0, 0] = float("nan")
     depth[1, 0, 1, 1] = 0.0
+    # Finite but extreme: flows far beyond 1e6 focal lengths and depths beyond 1e10 m are invalid in both.
+    flow[1, 0, 2, 3], flow[0, 1, 5, 5], flow[1, :, 6, 7] = 3e38, -1e30, 1e5
+    depth[0, 0, 3, 3], depth[1, 0, 4, 4], depth[0, 0, 7, 8] = 1e30, 3e38, 1e10
     layer = MotionMapLayer(return_mask=True)
     compiled = torch.compile(layer, fullgraph=True)
     results = []
@@ -330,6 +333,8 @@ def test_compiled_equals_eager():
         (maps * torch.linspace(-1, 1, 7).view(1, 7, 1, 1)).sum().backward()
         results.append((maps.detach(), mask, f.grad, d.grad))
     (maps, mask, grad_flow, grad_depth), expected = results
+    assert not mask[1, :, 2, 3].any() and not mask[0, :4, 3, 3].any() and mask[0, :2, 7, 8].all()
+    assert torch.isfinite(maps).all() and torch.isfinite(grad_flow).all() and torch.isfinite(grad_depth).all()
     assert (mask == expected[1]).all()
     assert_close(maps, expected[0])
     assert_close(grad_flow, expected[2])
@@ -387,10 +392,18 @@ def test_exception_bad_inputs_name_the_argument():
         MotionMapLayer(channels=[7])
     with pytest.raises(ValueError, match="channels"):
         motion_maps(flow, depth, K, channels=[])
-    with pytest.raises(ValueError, match="eps"):
-        motion_maps(flow, depth, K, eps=0.0)
+    for eps in (0.0, 9e-7, float("nan"), float("inf"), "0.1"):  # eps >= 1e-6 keeps d t_z / d du finite
+        with pytest.raises(ValueError, match="eps"):
+            motion_maps(flow, depth, K, eps=eps)
+        with pytest.raises(ValueError, match="eps"):
+            MotionMapLayer(eps=eps)
     with pytest.raises(ValueError, match="grid"):
         motion_maps(flow, depth, K, grid=torch.zeros(2, 2, 4, 4))
+    for bad in (float("nan"), 2e6):  # a grid must hold finite coordinates within +-1e6, like K's pixels
+        grid = torch.zeros(2, 2, 4, 5)
+        grid[1, 0, 2, 3] = bad
+        with pytest.raises(ValueError, match="grid"):
+            motion_maps(flow, depth, K, grid=grid)
 
 
 _specials = st.sampled_from([0.0, -0.0, 1e-8, -1e-3, float("nan"), float("inf"), float("-inf"), 1e4])
