@@ -95,6 +95,10 @@ MIN_FOCAL_LENGTH = 1e-3
 #: maps (and of their derivatives) inside float32's range.
 MAX_NORMALIZED_COORDINATE = 1e6
 
+#: Largest normalized flow ``|du| / fx`` (and ``|dv| / fy``) the motion maps use: the largest displacement
+#: between two points within ``MAX_NORMALIZED_COORDINATE``, so that every valid rigid flow is usable.
+MAX_NORMALIZED_FLOW = 2 * MAX_NORMALIZED_COORDINATE
+
 #: Largest depth (metres) counted as a measurement; larger ones, like 0, negative, NaN and inf, mean unknown.
 MAX_DEPTH = 1e10
 

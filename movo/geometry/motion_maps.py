@@ -15,6 +15,7 @@ from torch import nn
 from movo.geometry._checks import (
     MAX_DEPTH,
     MAX_NORMALIZED_COORDINATE,
+    MAX_NORMALIZED_FLOW,
     check_batch,
     check_eps,
     check_intrinsics,
@@ -112,8 +113,8 @@ def motion_maps(
           ``camera_matrix`` the pixel K with zero skew (the policy of ``docs/geometry.md``, "Bad input");
           maps are in metres (t_*) and radians (r_*), with the sign of the camera motion ``T_rel`` (the pose
           of camera t+1 in camera t).
-        - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow does
-          not land within 1e6 focal lengths of the principal point (:math:`|x'|, |y'| \le 10^6`; NaN, inf and
+        - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow is
+          not within 2e6 focal lengths (:math:`|\Delta x|, |\Delta y| \le 2 \cdot 10^6`; NaN, inf and
           overflowing flows included); the translation maps where the depth is not a measurement
           (:math:`0 < d \le 10^{10}`, :func:`~movo.geometry.camera.valid_depth`); ``t_z|x`` where
           :math:`|x'| < \epsilon`; ``t_z|y`` where :math:`|y'| < \epsilon`; ``r_z`` where
@@ -236,18 +237,18 @@ def _validity(
 ) -> tuple[torch.Tensor, ...]:
     """``flow_ok, depth_ok`` and the safe inputs ``dx, dy`` (normalized flow) and ``d``, 0 where invalid.
 
-    The flow is usable where the pixel lands within ``MAX_NORMALIZED_COORDINATE`` of the principal point
-    (NaN, inf and overflowing flows fail the comparison), the depth where ``0 < d <= MAX_DEPTH``. With the
-    coordinates of the pixels within the same bound (``check_intrinsics``), every product of the maps and of
-    their derivatives stays inside float32's range. ``sanitize_first`` replaces the invalid flow before the
-    division by the focal length, for autograd with respect to K (whose derivative ``-du / f^2`` would be
-    NaN or inf there); otherwise the quotient is replaced, one operation less.
+    The flow is usable where the normalized flow is within ``MAX_NORMALIZED_FLOW`` (2e6, the largest
+    displacement between two points within the frustum ``|x| <= 1e6``; NaN, inf and overflowing flows fail
+    the comparison), the depth where ``0 < d <= MAX_DEPTH``. With the pixels' coordinates within 1e6
+    (``check_intrinsics``), every product of the maps and of their derivatives stays inside float32's range.
+    ``sanitize_first`` replaces the invalid flow before the division by the focal length, for autograd with
+    respect to K (whose derivative ``-du / f^2`` would be NaN or inf there); otherwise the quotient is
+    replaced, which is cheaper.
     """
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
-    limit = MAX_NORMALIZED_COORDINATE
     du, dv = flow[:, 0:1], flow[:, 1:2]
     dx, dy = du / fx, dv / fy
-    flow_ok = ((x + dx).abs() <= limit) & ((y + dy).abs() <= limit)  # B x 1 x H x W
+    flow_ok = (dx.abs() <= MAX_NORMALIZED_FLOW) & (dy.abs() <= MAX_NORMALIZED_FLOW)  # B x 1 x H x W
     if sanitize_first:
         dx, dy = torch.where(flow_ok, du, zero) / fx, torch.where(flow_ok, dv, zero) / fy
     else:
