@@ -229,8 +229,6 @@ def motion_maps(
 def _validity(
     flow: torch.Tensor,
     depth: torch.Tensor,
-    x: torch.Tensor,
-    y: torch.Tensor,
     fx: torch.Tensor,
     fy: torch.Tensor,
     sanitize_first: bool = False,
@@ -276,7 +274,7 @@ def _maps_forward(
     are zeroed here, so the masks are only built when they are asked for or the fill is not 0.
     """
     batch, _, height, width = flow.shape
-    flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, x, y, fx, fy, sanitize_first)
+    flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, fx, fy, sanitize_first)
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
     one = torch.ones((), dtype=flow.dtype, device=flow.device)
     xp, yp = x + dx, y + dy
@@ -342,7 +340,7 @@ class _MotionMaps(torch.autograd.Function):
     def backward(ctx, grad_maps, grad_mask):
         flow, depth, x, y, fx, fy = ctx.saved_tensors
         eps = ctx.eps
-        flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, x, y, fx, fy)
+        flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, fx, fy)
         zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
         one = torch.ones((), dtype=flow.dtype, device=flow.device)
         xp, yp = x + dx, y + dy
