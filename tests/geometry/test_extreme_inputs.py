@@ -317,8 +317,8 @@ def _run(fuzzer, seeds) -> list[str]:
 
 @pytest.mark.parametrize("name", list(FUZZERS))
 def test_fuzz_sample(name):
-    """A few hundred fuzzed batches per op (a few seconds)."""
-    problems = _run(FUZZERS[name], range(150))
+    """300 fuzzed batches per op (about a second each)."""
+    problems = _run(FUZZERS[name], range(300))
     assert not problems, f"{len(problems)} problems, first: " + "; ".join(problems[:5])
 
 
