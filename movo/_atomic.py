@@ -2,23 +2,52 @@
 
 A file is written under a temporary name in its own folder, flushed, then renamed over the target
 (``os.replace``), so an interrupted run never leaves a truncated file and never damages the previous one.
+
+The file gets the permissions a plain ``open(path, "w")`` would give it: ``0o666`` less the process's umask
+for a new file, the previous file's mode when one is replaced (``tempfile.mkstemp`` alone would make every
+file private, ``0o600``).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
+import stat
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 
+def _create_temporary(path: Path, suffix: str) -> tuple[int, str]:
+    """Create and open a new, empty file next to ``path``, with the mode ``open(path, "w")`` would give.
+
+    Returns:
+        The open descriptor (write-only) and the file's name.
+    """
+    try:
+        previous_mode = stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        previous_mode = None
+    while True:
+        tmp = str(path.parent / f".{path.stem}.{secrets.token_hex(4)}{suffix}")
+        try:
+            # ``0o666`` through ``os.open``: the kernel applies the umask (and any default ACL), exactly as
+            # for ``open()``; reading the umask with ``os.umask`` would change it for every other thread.
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        except FileExistsError:
+            continue
+        break
+    if previous_mode is not None:
+        os.chmod(tmp, previous_mode)
+    return fd, tmp
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> Path:
     """Write a file through ``write(file_object)`` under a temporary name, then rename it to ``path``.
 
     The temporary file lives in the target folder (a rename across file systems would not be atomic) and
-    is removed when ``write`` raises.
+    is removed when ``write`` raises. The file's mode is the one ``open(path, "w")`` would give it.
 
     Args:
         path: the final file name; its folder is created when missing.
@@ -37,7 +66,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _create_temporary(path, suffix=f"{path.suffix}.tmp")
     try:
         with os.fdopen(fd, mode) as handle:
             write(handle)
@@ -62,7 +91,9 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
     For writers that take a file name rather than a file object (``torch.save``, ``savefig``,
     ``torch.onnx.export``). The name keeps ``path``'s suffix (or ``suffix``), so writers that pick a
-    format from it still do; the temporary file is removed when the block raises.
+    format from it still do; the temporary file is removed when the block raises. The file's mode is the
+    one ``open(path, "w")`` would give it, as long as the writer writes into the file rather than
+    replacing it.
 
     Example:
         >>> import tempfile, pathlib
@@ -74,9 +105,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.stem}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent
-    )
+    fd, tmp = _create_temporary(path, suffix=path.suffix if suffix is None else suffix)
     os.close(fd)
     try:
         yield Path(tmp)
