@@ -124,10 +124,8 @@ def plot_representative(
     With ``subfolder`` (e.g. ``"real_kitti"``) the trajectories are read from ``<run>/<subfolder>/`` and
     the plots go to ``<out>/<subfolder>/plots/``; ``title`` replaces the table's title.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from movo.metrics import read_trajectory
 
@@ -148,7 +146,10 @@ def plot_representative(
     paths = []
     for gt_file in sorted((first / "ground_truth").glob("*.txt")):
         sequence = gt_file.stem
-        figure, axis = plt.subplots(figsize=(6, 6), dpi=100)
+        # The object API on an Agg canvas: no pyplot state, the user's backend is left as it is.
+        figure = Figure(figsize=(6, 6), dpi=100)
+        FigureCanvasAgg(figure)
+        axis = figure.add_subplot()
         gt = read_trajectory(gt_file, format="kitti").poses
         axis.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", linewidth=2.5, label="ground truth")
         for label, folder in list(chosen.values())[:max_methods]:
@@ -166,7 +167,6 @@ def plot_representative(
         target = (out if subfolder is None else out / subfolder) / "plots" / f"{sequence}.png"
         with atomic_path(target, suffix=".png") as tmp:
             figure.savefig(tmp, format="png")
-        plt.close(figure)
         paths.append(target)
     return paths
 

@@ -335,19 +335,20 @@ class TrajectoryPlots(_TrajectoryCollector):
                 experiment.add_figure(
                     f"{stage}/trajectory/{sequence}", figure, global_step=trainer.global_step
                 )
-            import matplotlib.pyplot as plt
-
-            plt.close(figure)
 
 
 def plot_trajectory(trajectory: Trajectory, title: str = "") -> Any:
-    """A matplotlib figure of a trajectory's camera centres in the x-z plane (prediction, ground truth)."""
-    import matplotlib
+    """A matplotlib figure of a trajectory's camera centres in the x-z plane (prediction, ground truth).
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    Drawn with the object API on an Agg canvas: no pyplot state, and the user's matplotlib backend is
+    left as it is.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    figure, axis = plt.subplots(figsize=(5, 5), dpi=100)
+    figure = Figure(figsize=(5, 5), dpi=100)
+    FigureCanvasAgg(figure)
+    axis = figure.add_subplot()
     if trajectory.gt is not None:
         axis.plot(trajectory.gt[:, 0, 3], trajectory.gt[:, 2, 3], "k-", label="ground truth")
     axis.plot(trajectory.pred[:, 0, 3], trajectory.pred[:, 2, 3], "r-", label="prediction")

@@ -55,3 +55,31 @@ def test_format_cell():
     assert format_cell(0.123456, 0.0123, 5) == "0.1235 ± 0.012"
     assert format_cell(1.0, float("nan"), 1) == "1"
     assert format_cell(float("nan"), float("nan"), 0) == "—"
+
+
+def test_plot_representative_leaves_the_users_backend(tmp_path):
+    import matplotlib
+    import matplotlib.image
+    import numpy as np
+
+    from movo.experiments.aggregate import plot_representative
+    from movo.metrics import write_trajectory
+
+    table = load_table(TABLE)
+    run = next(iter(table.runs()))
+    folder = run.folder(tmp_path) / "trajectories"
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    poses[:, 2, 3] = [0.0, 1.0, 2.0]
+    write_trajectory(folder / "ground_truth" / "00.txt", poses)
+    poses[:, 0, 3] = 0.1
+    write_trajectory(folder / "00.txt", poses)
+    write_json_atomic(run.folder(tmp_path) / "done.json", {})
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        (path,) = plot_representative(table, tmp_path)
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(previous)
+    assert path == tmp_path / "plots" / "00.png"
+    assert matplotlib.image.imread(path).shape == (600, 600, 4)

@@ -175,3 +175,28 @@ def test_stop_on_low_lr_stops_after_the_epoch(make_config):
 def test_convention_stop_on_low_lr_rejects_bad_threshold():
     with pytest.raises(ValueError, match="min_lr"):
         StopOnLowLR(min_lr=-1.0)
+
+
+@pytest.fixture
+def svg_backend():
+    """A non-Agg backend selected by the user (``svg`` needs no display); restored afterwards."""
+    import matplotlib
+
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    yield "svg"
+    matplotlib.use(previous)
+
+
+def test_plot_trajectory_leaves_the_users_backend(svg_backend, tmp_path):
+    import matplotlib
+    import matplotlib.image
+
+    from movo.lightning.callbacks import _save_figure_atomic, plot_trajectory
+
+    steps = [_translation(0, 0, 1.0), _yaw(0.1, (0.1, 0.0, 1.0))]
+    (trajectory,) = chain_predictions([("a", k, step, step) for k, step in enumerate(steps)]).values()
+    figure = plot_trajectory(trajectory, title="a")
+    _save_figure_atomic(figure, tmp_path / "a.png")
+    assert matplotlib.get_backend() == svg_backend
+    assert matplotlib.image.imread(tmp_path / "a.png").shape == (500, 500, 4)  # 5 x 5 in at 100 dpi
