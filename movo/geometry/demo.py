@@ -2,9 +2,11 @@
 
 A random tilted plane in front of a KITTI-like camera (the paper's 96 x 320 input, its normalized
 intrinsics fx/W = 0.5792, fy/H = 1.9119), a camera motion given on the command line, the rigid flow it
-produces, and the seven motion maps: for each map the median over its valid pixels next to the true value
-of its DoF. Pure rotations and pure translations reproduce their DoF exactly; in a mixed motion the other
-DoFs leak into every map, which is what the network learns to undo.
+produces, and the seven motion maps: for each map the median and the largest deviation over its valid
+pixels next to the true value of its DoF. A motion with one non-zero DoF reads back exactly in that DoF's
+map(s), at every valid pixel; the other maps are not zero: the motion leaks into them (forward motion t_z
+gives t_x and t_y maps of -d * du / fx and -d * dv / fy, a yaw r_y a t_x map), and in a mixed motion every
+DoF leaks into every other map. That leak is what the network learns to undo.
 """
 
 from __future__ import annotations
@@ -85,16 +87,44 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"max {magnitude.max():.2f} px"
     )
     print()
-    print(f"{'map':<7} {'median':>12} {'true DoF':>12} {'difference':>12} {'valid px':>9}")
+    print(
+        f"{'map':<7} {'median':>12} {'true DoF':>12} {'difference':>12} {'max |map-DoF|':>14} {'valid px':>9}"
+    )
+    exact = []
     for c, name in enumerate(MOTION_MAP_CHANNELS):
         values = maps[0, c][mask[0, c]]
         truth = motion[0, _MAP_DOF[c]].item()
         median = values.median().item() if values.numel() else float("nan")
-        print(f"{name:<7} {median:>12.6f} {truth:>12.6f} {median - truth:>12.2e} {values.numel():>9d}")
+        deviation = (values - truth).abs().max().item() if values.numel() else float("nan")
+        if deviation <= _ROUNDING * max(1.0, abs(truth)):
+            exact.append(name)
+        print(
+            f"{name:<7} {median:>12.6f} {truth:>12.6f} {median - truth:>12.2e} {deviation:>14.2e} "
+            f"{values.numel():>9d}"
+        )
     print()
-    print("One non-zero DoF gives difference 0 (to rounding) at every valid pixel; with several, the other")
-    print("DoFs leak into each map (e.g. r_y into t_x): the network learns to undo that.")
+    print(_conclusion(motion[0].tolist(), exact))
     return 0
+
+
+#: the largest deviation (relative to the DoF, at least 1) still called exact: float64 rounding.
+_ROUNDING = 1e-9
+
+
+def _conclusion(motion: list[float], exact: list[str]) -> str:
+    """The closing lines, read off the printed deviations (``exact``: maps within rounding of their DoF)."""
+    moving = [name for name, value in zip(_DOF_NAMES, motion) if value != 0]
+    inexact = [name for name in MOTION_MAP_CHANNELS if name not in exact]
+    lines = [
+        f"Non-zero DoF(s): {', '.join(moving) or 'none'}.",
+        f"Maps equal to their DoF at every valid pixel (max |map-DoF| at rounding level): "
+        f"{', '.join(exact) or 'none'}.",
+    ]
+    if inexact:
+        lines.append(f"Maps that the motion leaks into (not equal to their DoF): {', '.join(inexact)}.")
+    if inexact:
+        lines.append("The network learns to undo the leak.")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
