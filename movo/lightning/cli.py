@@ -5,24 +5,92 @@ Model and data are chosen in subclass mode (``model.class_path`` / ``data.class_
 :class:`~movo.lightning.datamodule.SyntheticDataModule`. Four callbacks are always present and configured
 under their own keys: ``trajectory_metrics``, ``trajectory_plots``, ``prediction_writer`` and
 ``stop_on_low_lr`` (e.g. ``--stop_on_low_lr.min_lr 1e-6``).
+
+``--ckpt_path last`` means the newest ``last.ckpt`` of the configured run, across its ``version_N`` folders
+(Lightning alone would look only in the new run's empty ``version_N`` and silently start from scratch):
+``movo fit`` resumes it and logs into the same ``version_N`` folder; without such a checkpoint the command
+stops with an error naming the checkpoints there are.
 """
 
 from __future__ import annotations
 
+import os
+import re
+import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
+from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from lightning.pytorch.utilities import rank_zero_only
 
 from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
 from movo.lightning.datamodule import VODataModule
 from movo.lightning.task import VisualOdometryTask
 
-__all__ = ["MovoCLI", "lightning_main"]
+__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main"]
+
+_VERSION = re.compile(r"version_(\d+)")
+_LAST = re.compile(rf"^{ModelCheckpoint.CHECKPOINT_NAME_LAST}(-v?\d+)?$")
+
+
+def _last_in(folder: Path) -> Path | None:
+    """The most recently written ``last*.ckpt`` of a checkpoint folder (as Lightning chooses among them)."""
+    found = [p for p in folder.glob("*.ckpt") if _LAST.match(p.stem)] if folder.is_dir() else []
+    return max(found, key=lambda p: p.stat().st_mtime) if found else None
+
+
+def find_last_checkpoint(root: str | os.PathLike) -> tuple[Path, str]:
+    """The newest ``<root>/version_N/checkpoints/last.ckpt`` (highest N that has one) and its ``version_N``.
+
+    Args:
+        root: a logger's run folder, e.g. ``<default_root_dir>/lightning_logs``.
+
+    Returns:
+        The checkpoint and the name of its version folder.
+
+    Raises:
+        FileNotFoundError: no ``version_N`` has a ``last.ckpt``; the message names the checkpoints there
+            are (to pass as ``--ckpt_path``) or says that there are none.
+
+    Example:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> for n in (0, 2, 10):
+        ...     (root / f"version_{n}" / "checkpoints").mkdir(parents=True)
+        ...     (root / f"version_{n}" / "checkpoints" / "last.ckpt").touch()
+        >>> path, version = find_last_checkpoint(root)
+        >>> version, path.relative_to(root).as_posix()
+        ('version_10', 'version_10/checkpoints/last.ckpt')
+    """
+    root = Path(root)
+    versions = sorted(
+        (int(m.group(1)), p)
+        for p in (root.iterdir() if root.is_dir() else ())
+        if (m := _VERSION.fullmatch(p.name))
+    )
+    for _, folder in reversed(versions):
+        last = _last_in(folder / "checkpoints")
+        if last is not None:
+            return last, folder.name
+    others = sorted(root.glob("version_*/checkpoints/*.ckpt"), key=lambda p: p.stat().st_mtime)
+    hint = (
+        f"the newest checkpoint there is {others[-1]} (pass it as --ckpt_path {others[-1]}; save a last.ckpt "
+        "with a ModelCheckpoint callback with save_last: true)"
+        if others
+        else "there is no checkpoint there at all (leave out --ckpt_path to train from scratch)"
+    )
+    raise FileNotFoundError(f"--ckpt_path last: no version_N/checkpoints/last.ckpt under {root}; {hint}")
 
 
 class MovoCLI(LightningCLI):
-    """``LightningCLI`` with movo's callbacks and defaults (synthetic data, seed 0, configs overwritten)."""
+    """``LightningCLI`` with movo's callbacks and defaults (synthetic data, seed 0, configs overwritten).
+
+    ``--ckpt_path last`` is resolved to the run's newest ``last.ckpt`` before the subcommand runs (see the
+    module docstring); ``fit`` then logs into that checkpoint's ``version_N`` folder.
+    """
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.add_lightning_class_args(TrajectoryMetrics, "trajectory_metrics")
@@ -35,6 +103,81 @@ class MovoCLI(LightningCLI):
                 "data": {"class_path": "movo.lightning.SyntheticDataModule"},
             }
         )
+
+    def before_fit(self) -> None:
+        self._resolve_last_checkpoint("fit")
+
+    def before_validate(self) -> None:
+        self._resolve_last_checkpoint("validate")
+
+    def before_test(self) -> None:
+        self._resolve_last_checkpoint("test")
+
+    def before_predict(self) -> None:
+        self._resolve_last_checkpoint("predict")
+
+    def _resolve_last_checkpoint(self, subcommand: str) -> None:
+        config = self.config_init[subcommand]
+        if config.get("ckpt_path") != "last":
+            return
+        trainer = self.trainer
+        explicit = [
+            Path(cb.dirpath)
+            for cb in trainer.checkpoint_callbacks
+            if isinstance(cb, ModelCheckpoint) and cb.dirpath
+        ]
+        logger = trainer.loggers[0] if trainer.loggers else None
+        if explicit:
+            # Checkpoints go to a fixed folder: every run writes its last.ckpt there.
+            found = [p for p in map(_last_in, explicit) if p is not None]
+            if not found:
+                folders = ", ".join(str(p) for p in explicit)
+                raise FileNotFoundError(
+                    f"--ckpt_path last: no last.ckpt in the checkpoint folder(s) {folders}"
+                )
+            config["ckpt_path"] = str(max(found, key=lambda p: p.stat().st_mtime))
+            return
+        if logger is None:
+            folder = Path(trainer.default_root_dir) / "checkpoints"
+            last = _last_in(folder)
+            if last is None:
+                raise FileNotFoundError(f"--ckpt_path last: no last.ckpt in {folder}")
+            config["ckpt_path"] = str(last)
+            return
+        if not isinstance(logger, CSVLogger | TensorBoardLogger):
+            raise ValueError(
+                f"--ckpt_path last: cannot find the last checkpoint of a {type(logger).__name__}; pass the "
+                "checkpoint's path as --ckpt_path"
+            )
+        # The folder ModelCheckpoint writes into: <save_dir>/<name>/<version>/checkpoints.
+        root = Path(logger.save_dir or trainer.default_root_dir) / str(logger.name)
+        if logger._version is not None:  # a version given in the config: its folder only
+            version = logger._version if isinstance(logger._version, str) else f"version_{logger._version}"
+            last = _last_in(root / version / "checkpoints")
+            if last is None:
+                raise FileNotFoundError(f"--ckpt_path last: no last.ckpt in {root / version / 'checkpoints'}")
+            config["ckpt_path"] = str(last)
+            return
+        last, version = find_last_checkpoint(root)
+        config["ckpt_path"] = str(last)
+        if subcommand != "fit":
+            return
+        # Continue the run in its own folder (the checkpoint callback's state, e.g. best_model_path, is only
+        # restored when the folder is the same). The loggers read ``_version`` when they first need it.
+        logger._version = int(version.removeprefix("version_"))
+        metrics = root / version / "metrics.csv"
+        if isinstance(logger, CSVLogger) and metrics.is_file() and rank_zero_only.rank == 0:
+            # Lightning's CSV writer deletes the metrics.csv of a folder it reopens: keep the earlier part.
+            index = 1
+            while (kept := metrics.with_name(f"metrics-{index}.csv")).exists():
+                index += 1
+            metrics.rename(kept)
+            print(
+                f"movo {subcommand}: resuming {last}; the earlier {metrics.name} is kept as {kept}",
+                file=sys.stderr,
+            )
+        elif rank_zero_only.rank == 0:
+            print(f"movo {subcommand}: resuming {last}", file=sys.stderr)
 
 
 def lightning_main(argv: Sequence[str] | None = None, run: bool = True) -> MovoCLI:

@@ -5,7 +5,12 @@ import importlib
 
 import pytest
 
-MODULES = ["movo.lightning.task", "movo.lightning.datamodule", "movo.lightning.callbacks"]
+MODULES = [
+    "movo.lightning.task",
+    "movo.lightning.datamodule",
+    "movo.lightning.callbacks",
+    "movo.lightning.cli",
+]
 
 
 @pytest.mark.parametrize("name", MODULES)
