@@ -22,7 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "prepare": ("movo.data.prepare", "main", "precompute flow and depth for a dataset into a cache"),
     "export": ("movo.lightning.export", "main", "export a trained network to ONNX / TorchScript"),
     "experiment": ("movo.experiments.cli", "main", "run, resume and tabulate the paper's experiments"),
-    "demo": ("movo.geometry.demo", "main", "motion maps of a synthetic camera motion, printed per DoF"),
+    "demo": ("movo.demo", "main", "motion maps of a synthetic camera motion, printed per DoF"),
 }
 
 

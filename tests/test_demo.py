@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from movo.cli import main as movo_main
-from movo.geometry.demo import main
+from movo.demo import main
 
 
 def _rows(output: str) -> dict[str, list[float]]:

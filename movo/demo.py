@@ -6,20 +6,20 @@ produces, and the seven motion maps: for each map the median and the largest dev
 pixels next to the true value of its DoF. A motion with one non-zero DoF reads back exactly in that DoF's
 map(s), at every valid pixel; the other maps are not zero: the motion leaks into them (forward motion t_z
 gives t_x and t_y maps of -d * du / fx and -d * dv / fy, a yaw r_y a t_x map), and in a mixed motion every
-DoF leaks into every other map. That leak is what the network learns to undo.
+DoF leaks into every other map. That leak is what the network learns to undo. ``--plot FILE`` draws the
+flow, the depth and the seven maps (:func:`movo.viz.plot_motion_maps`).
+
+torch and the geometry are imported after the command line is parsed, so ``movo demo --help`` is instant.
 """
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import torch
-
-from movo.geometry.camera import from_paper_intrinsics, normalized_grid
-from movo.geometry.flow import rigid_flow
-from movo.geometry.motion_maps import MOTION_MAP_CHANNELS, motion_maps
-from movo.geometry.pose import pose_from_vector
+if TYPE_CHECKING:
+    import torch
 
 #: A forward-driving mix: 0.9 m forward, a little sideways and vertical motion, yaw, pitch and roll.
 DEFAULT_MOTION = (0.05, -0.02, 0.9, 0.004, 0.02, -0.003)
@@ -43,13 +43,24 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--size", nargs=2, type=int, default=(96, 320), metavar=("H", "W"), help="image size")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random plane")
+    parser.add_argument(
+        "--plot", metavar="FILE", help="also draw the flow, the depth and the seven maps into this PNG"
+    )
     return parser
 
 
 def synthetic_scene(
-    height: int, width: int, seed: int = 0, dtype: torch.dtype = torch.float64
+    height: int, width: int, seed: int = 0, dtype: torch.dtype | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A random tilted plane 8-30 m ahead of a KITTI-like camera: ``(depth (1, 1, H, W), K (1, 3, 3))``."""
+    """A random tilted plane 8-30 m ahead of a KITTI-like camera: ``(depth (1, 1, H, W), K (1, 3, 3))``.
+
+    ``dtype`` defaults to float64.
+    """
+    import torch
+
+    from movo.geometry.camera import from_paper_intrinsics, normalized_grid
+
+    dtype = torch.float64 if dtype is None else dtype
     generator = torch.Generator().manual_seed(seed)
     camera_matrix = from_paper_intrinsics(
         torch.tensor([[0.5792, 1.9119, 0.4893, 0.4926]], dtype=dtype), (height, width)
@@ -70,6 +81,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     height, width = args.size
     if height < 2 or width < 2:
         _parser().error(f"--size must be at least 2 x 2, got {height} x {width}")
+    import torch
+
+    from movo.geometry.flow import rigid_flow
+    from movo.geometry.motion_maps import MOTION_MAP_CHANNELS, motion_maps
+    from movo.geometry.pose import pose_from_vector
+
     motion = torch.tensor([args.motion or DEFAULT_MOTION], dtype=torch.float64)
 
     depth, camera_matrix = synthetic_scene(height, width, args.seed)
@@ -103,7 +120,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{values.numel():>9d}"
         )
     print()
-    print(_conclusion(motion[0].tolist(), exact))
+    print(_conclusion(motion[0].tolist(), exact, MOTION_MAP_CHANNELS))
+    if args.plot:
+        from movo.viz import plot_motion_maps
+
+        path = plot_motion_maps(
+            args.plot,
+            flow[0],
+            depth[0],
+            maps[0],
+            mask[0],
+            motion=motion[0].tolist(),
+            title="movo demo: " + vector,
+        )
+        print(f"figure: {path}")
     return 0
 
 
@@ -111,10 +141,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 _ROUNDING = 1e-9
 
 
-def _conclusion(motion: list[float], exact: list[str]) -> str:
+def _conclusion(motion: list[float], exact: list[str], channels: Sequence[str]) -> str:
     """The closing lines, read off the printed deviations (``exact``: maps within rounding of their DoF)."""
     moving = [name for name, value in zip(_DOF_NAMES, motion) if value != 0]
-    inexact = [name for name in MOTION_MAP_CHANNELS if name not in exact]
+    inexact = [name for name in channels if name not in exact]
     lines = [
         f"Non-zero DoF(s): {', '.join(moving) or 'none'}.",
         f"Maps equal to their DoF at every valid pixel (max |map-DoF| at rounding level): "
