@@ -59,3 +59,41 @@ def test_closed_output_pipe_exits_quietly():
     stderr = process.stderr.read().decode()
     assert process.wait(timeout=60) == 1
     assert "Traceback" not in stderr and "BrokenPipeError" not in stderr
+
+
+#: ``movo <command> --help`` imports none of these (what takes seconds to import): command -> modules.
+LIGHT_HELP = {
+    None: ("lightning", "torch"),  # movo --help
+    "eval": ("lightning", "torch"),
+    "experiment": ("lightning", "torch"),
+    "demo": ("lightning", "torch"),
+}
+_HELP_PROBE = """
+import json, sys
+from movo.cli import main
+try:
+    main(sys.argv[1:])
+except SystemExit as exit:
+    assert exit.code in (0, None), exit.code
+print(json.dumps(sorted({name.split(".")[0] for name in sys.modules})))
+"""
+
+
+@pytest.mark.parametrize("command", list(LIGHT_HELP), ids=lambda c: f"movo {c or ''} --help")
+def test_help_does_not_import_lightning(command):
+    import json
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    argv = ["--help"] if command is None else [command, "--help"]
+    result = subprocess.run(
+        [sys.executable, "-c", _HELP_PROBE, *argv], capture_output=True, text=True, env=env, check=False
+    )
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert "usage" in result.stdout.lower()
+    imported = set(json.loads(lines[-1]))
+    assert "movo" in imported
+    assert not imported & set(LIGHT_HELP[command]), sorted(imported & set(LIGHT_HELP[command]))

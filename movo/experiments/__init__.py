@@ -3,19 +3,46 @@
 See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what they found.
 """
 
-from movo.experiments.aggregate import collect_results, format_cell, format_table, summarize, write_table
-from movo.experiments.data import PackedDataset, prepare_benchmark, realistic_valid
-from movo.experiments.real import evaluate_real, prepare_real
-from movo.experiments.runner import (
-    ExperimentDataModule,
-    build_task,
-    path_length,
-    run_single,
-    run_status,
-    run_table,
-    success_rate,
-)
-from movo.experiments.spec import Configuration, RunSpec, TableSpec, load_table
+from typing import Any
+
+#: public name -> the module defining it; imported on first use (PEP 562), so that ``movo experiment
+#: --help`` and ``import movo.experiments.spec`` do not import Lightning and torch.
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(
+        ["collect_results", "format_cell", "format_table", "summarize", "write_table"],
+        "movo.experiments.aggregate",
+    ),
+    **dict.fromkeys(["PackedDataset", "prepare_benchmark", "realistic_valid"], "movo.experiments.data"),
+    **dict.fromkeys(["evaluate_real", "prepare_real"], "movo.experiments.real"),
+    **dict.fromkeys(
+        [
+            "ExperimentDataModule",
+            "build_task",
+            "path_length",
+            "run_single",
+            "run_status",
+            "run_table",
+            "success_rate",
+        ],
+        "movo.experiments.runner",
+    ),
+    **dict.fromkeys(["Configuration", "RunSpec", "TableSpec", "load_table"], "movo.experiments.spec"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'movo.experiments' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
 
 __all__ = [
     "Configuration",
