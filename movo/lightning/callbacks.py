@@ -45,27 +45,45 @@ class Trajectory:
         frames: (N + 1,) frame indices of the poses (the first pair's frame t, then every frame t + stride).
         pred: (N + 1, 4, 4) float64 predicted ``T_w_c`` (``T_w_0 = I``).
         gt: (N + 1, 4, 4) float64 ground-truth ``T_w_c`` chained from the batches' ``T_rel``, or ``None``.
+        timestamps: (N + 1,) float64 seconds of the rows' frames, from the batches' ``timestamp`` (the time
+            of frame t of each pair); the last row's frame is no pair's frame t, so its time is NaN here
+            (:class:`PredictionWriter` takes it from the dataset). ``None`` when a pair has no time.
     """
 
     sequence: str
     frames: np.ndarray
     pred: np.ndarray
     gt: np.ndarray | None
+    timestamps: np.ndarray | None = None
 
 
-def _records_from_output(output: Mapping[str, Any]) -> list[tuple[str, int, np.ndarray, np.ndarray | None]]:
-    """(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None) per pair of a step's output dict."""
+def _records_from_output(output: Mapping[str, Any]) -> list[tuple[Any, ...]]:
+    """(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None, timestamp or None) per pair of an output."""
     sequences = list(output["sequence"])
     frames = torch.as_tensor(output["frame"]).reshape(-1).tolist()
     t_rel = output["T_rel"].detach().to("cpu", torch.float64).numpy()
     gt = output.get("T_rel_gt")
     gt = None if gt is None else gt.detach().to("cpu", torch.float64).numpy()
-    if not (len(sequences) == len(frames) == len(t_rel)):
+    times = output.get("timestamp")
+    times = (
+        None
+        if times is None
+        else torch.as_tensor(times).detach().to("cpu", torch.float64).reshape(-1).tolist()
+    )
+    if not (len(sequences) == len(frames) == len(t_rel)) or (times is not None and len(times) != len(t_rel)):
         raise ValueError(
-            f"prediction output has {len(sequences)} sequences, {len(frames)} frames and {len(t_rel)} poses"
+            f"prediction output has {len(sequences)} sequences, {len(frames)} frames, {len(t_rel)} poses and "
+            f"{'no' if times is None else len(times)} timestamps"
         )
     return [
-        (sequences[i], int(frames[i]), t_rel[i], None if gt is None else gt[i]) for i in range(len(t_rel))
+        (
+            sequences[i],
+            int(frames[i]),
+            t_rel[i],
+            None if gt is None else gt[i],
+            None if times is None else times[i],
+        )
+        for i in range(len(t_rel))
     ]
 
 
@@ -79,28 +97,30 @@ def gather_records(records: list[Any], trainer: Trainer | None) -> list[Any]:
     return [record for part in gathered for record in (part or [])]
 
 
-def chain_predictions(
-    records: Iterable[tuple[str, int, np.ndarray, np.ndarray | None]],
-) -> dict[str, Trajectory]:
+def chain_predictions(records: Iterable[tuple[Any, ...]]) -> dict[str, Trajectory]:
     """Chain per-pair relative poses into one trajectory per sequence.
 
     **Convention:** pairs are deduplicated by ``(sequence, frame)`` (a distributed sampler repeats samples
     to even out the processes; the first copy is kept, all copies are equal) and sorted by frame; the
     trajectory is ``T_0 = I``, ``T_k+1 = T_k @ T_rel,k`` (:func:`movo.geometry.accumulate_poses`). The
     ground truth is chained the same way from the batches' ``T_rel``, so both trajectories sample the same
-    frames whatever the stride. A gap in the frames (a pair missing) is chained over with a warning.
+    frames whatever the stride. A gap in the frames (a pair missing) is chained over with a warning. Row k
+    of a trajectory is the pose of its frame k, so it carries the time of that frame: the timestamp of the
+    pair starting there (the last row, the end of the last pair, gets NaN: see :class:`Trajectory`).
 
     Args:
-        records: ``(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None)`` per pair.
+        records: ``(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None[, timestamp or None])`` per
+            pair, the timestamp being the time of frame t in seconds.
 
     Returns:
         ``{sequence: Trajectory}`` in sorted sequence order.
     """
     from movo.geometry import accumulate_poses
 
-    by_sequence: dict[str, dict[int, tuple[np.ndarray, np.ndarray | None]]] = {}
-    for sequence, frame, t_rel, t_rel_gt in records:
-        by_sequence.setdefault(str(sequence), {}).setdefault(int(frame), (t_rel, t_rel_gt))
+    by_sequence: dict[str, dict[int, tuple[np.ndarray, np.ndarray | None, float | None]]] = {}
+    for sequence, frame, t_rel, t_rel_gt, *time in records:
+        entry = (t_rel, t_rel_gt, time[0] if time else None)
+        by_sequence.setdefault(str(sequence), {}).setdefault(int(frame), entry)
     trajectories: dict[str, Trajectory] = {}
     for sequence in sorted(by_sequence):
         pairs = by_sequence[sequence]
@@ -117,7 +137,10 @@ def chain_predictions(
         if all(pairs[f][1] is not None for f in frames):
             gt = accumulate_poses(torch.from_numpy(np.stack([pairs[f][1] for f in frames]))).numpy()
         trajectory_frames = np.asarray([*frames, frames[-1] + stride], dtype=np.int64)
-        trajectories[sequence] = Trajectory(sequence, trajectory_frames, pred, gt)
+        times = None
+        if all(pairs[f][2] is not None for f in frames):
+            times = np.asarray([*(pairs[f][2] for f in frames), math.nan], dtype=np.float64)
+        trajectories[sequence] = Trajectory(sequence, trajectory_frames, pred, gt, times)
     return trajectories
 
 
@@ -372,13 +395,16 @@ class PredictionWriter(BasePredictionWriter):
     batches, ``<output_dir>/ground_truth/<sequence>.txt`` is written too, on the same frames, so
     ``movo eval --gt <output_dir>/ground_truth --pred <output_dir>`` compares them directly. KITTI files
     have the usual 12 columns, one row per chained pose: with ``stride`` s, row k is frame
-    ``first + k * s``. TUM files carry the frames as timestamps: the frame index times ``frame_period``
-    seconds. Predictions of all DDP processes are gathered; rank 0 writes.
+    ``first + k * s``. TUM files carry the times of the rows' frames: the batches' ``timestamp`` (time of
+    frame t of each pair) and, for the last row (frame t + s of the last pair), the dataset's
+    ``timestamps(sequence)``; without the dataset's times the last row's time is extrapolated by the
+    previous step, with a warning. Without times in the batches, row k's time is its frame index times
+    ``frame_period``, with a warning. Predictions of all DDP processes are gathered; rank 0 writes.
 
     Args:
         output_dir: folder of the files (default ``<log_dir>/predictions``).
         format: "kitti" or "tum".
-        frame_period: seconds between frames, for TUM timestamps.
+        frame_period: seconds between frames, for TUM files of data without times.
         write_ground_truth: also write the chained ground truth when the batches have it.
     """
 
@@ -413,7 +439,7 @@ class PredictionWriter(BasePredictionWriter):
         for sequence, trajectory in chain_predictions(records).items():
             options: dict[str, Any] = {"format": self.format}
             if self.format == "tum":
-                options["timestamps"] = trajectory.frames.astype(np.float64) * self.frame_period
+                options["timestamps"] = self.row_times(trajectory, _dataset_timestamps(trainer, sequence))
             path = folder / f"{_safe_name(sequence)}.txt"
             write_trajectory(path, trajectory.pred, **options)
             self.paths.append(path)
@@ -422,6 +448,38 @@ class PredictionWriter(BasePredictionWriter):
                 gt_path.parent.mkdir(parents=True, exist_ok=True)
                 write_trajectory(gt_path, trajectory.gt, **options)
         rank_zero_info(f"predicted trajectories written to {folder}")
+
+    def row_times(self, trajectory: Trajectory, dataset_times: np.ndarray | None = None) -> np.ndarray:
+        """The (N + 1,) times (s) of a trajectory's rows for its TUM file (see the class's convention).
+
+        Args:
+            trajectory: the chained trajectory, with the batches' times or without.
+            dataset_times: the dataset's per-frame times of the sequence (indexed by frame), if known.
+        """
+        frames = trajectory.frames
+        if trajectory.timestamps is None:
+            rank_zero_warn(
+                f"sequence {trajectory.sequence!r}: the batches carry no 'timestamp'; the TUM file's times "
+                f"are frame x frame_period ({self.frame_period:g} s)"
+            )
+            return frames.astype(np.float64) * self.frame_period
+        times = trajectory.timestamps.copy()
+        last = int(frames[-1])
+        if dataset_times is not None and 0 <= last < len(dataset_times):
+            times[-1] = float(dataset_times[last])
+        elif len(times) >= 3:
+            times[-1] = times[-2] + (times[-2] - times[-3])
+            rank_zero_warn(
+                f"sequence {trajectory.sequence!r}: the dataset gives no time for frame {last}, the last row "
+                "of the TUM file; its time is extrapolated from the previous step"
+            )
+        else:
+            times[-1] = times[-2] + (frames[-1] - frames[-2]) * self.frame_period
+            rank_zero_warn(
+                f"sequence {trajectory.sequence!r}: the dataset gives no time for frame {last}, the last row "
+                f"of the TUM file; its time is the previous row's + frame_period ({self.frame_period:g} s)"
+            )
+        return times
 
 
 class StopOnLowLR(Callback):
@@ -461,6 +519,24 @@ def _flatten_predictions(predictions: Any) -> list[Mapping[str, Any]]:
     for item in predictions or []:
         outputs.extend(_flatten_predictions(item))
     return outputs
+
+
+def _dataset_timestamps(trainer: Trainer, sequence: str) -> np.ndarray | None:
+    """The predict dataset's per-frame times of ``sequence`` (``FramePairDataset.timestamps``), if any."""
+    loaders = getattr(trainer, "predict_dataloaders", None)
+    loaders = loaders if isinstance(loaders, Sequence) else [loaders]
+    for loader in loaders:
+        dataset = getattr(loader, "dataset", None)
+        timestamps = getattr(dataset, "timestamps", None)  # InMemoryDataset forwards attributes
+        if not callable(timestamps):
+            continue
+        try:
+            times = timestamps(sequence)
+        except (KeyError, ValueError):
+            continue
+        if times is not None:
+            return np.asarray(times, dtype=np.float64)
+    return None
 
 
 def _output_dir(trainer: Trainer, name: str) -> Path:

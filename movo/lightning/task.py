@@ -281,6 +281,8 @@ def _prediction_record(batch: Mapping[str, Any], pose: torch.Tensor) -> dict[str
     }
     if "T_rel" in batch:
         record["T_rel_gt"] = batch["T_rel"].detach().to(pose.dtype)
+    if "timestamp" in batch:  # the time of frame t of each pair (float64 seconds), for TUM files
+        record["timestamp"] = torch.as_tensor(batch["timestamp"]).detach().to(torch.float64).reshape(-1)
     return record
 
 

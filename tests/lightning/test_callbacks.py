@@ -200,3 +200,89 @@ def test_plot_trajectory_leaves_the_users_backend(svg_backend, tmp_path):
     _save_figure_atomic(figure, tmp_path / "a.png")
     assert matplotlib.get_backend() == svg_backend
     assert matplotlib.image.imread(tmp_path / "a.png").shape == (500, 500, 4)  # 5 x 5 in at 100 dpi
+
+
+def _fake_predict(tmp_path, records_output, dataset=None):
+    """Run PredictionWriter.write_on_epoch_end on one step output, as `movo predict` does; TUM format."""
+    from types import SimpleNamespace
+
+    from movo.lightning.callbacks import PredictionWriter
+
+    trainer = SimpleNamespace(
+        is_global_zero=True,
+        world_size=1,
+        log_dir=str(tmp_path),
+        default_root_dir=str(tmp_path),
+        predict_dataloaders=SimpleNamespace(dataset=dataset),
+    )
+    writer = PredictionWriter(output_dir=str(tmp_path / "out"), format="tum", frame_period=0.5)
+    writer.write_on_epoch_end(trainer, None, [[records_output]], None)
+    return writer.paths
+
+
+def _step_output(frames, times=None, sequence="desk"):
+    from movo.geometry import pose_from_vector
+
+    pose = torch.zeros(len(frames), 6, dtype=torch.float64)
+    pose[:, 2] = 0.1  # 10 cm forward per pair
+    output = {
+        "sequence": [sequence] * len(frames),
+        "frame": torch.tensor(frames),
+        "pose": pose,
+        "T_rel": pose_from_vector(pose),
+        "T_rel_gt": pose_from_vector(pose),
+    }
+    if times is not None:
+        output["timestamp"] = torch.tensor(times, dtype=torch.float64)
+    return output
+
+
+#: real TUM times (fr1/desk): unix seconds, needing float64, unevenly spaced
+TIMES = [1305031102.175304, 1305031102.211214, 1305031102.243211, 1305031102.275326, 1305031102.311267]
+
+
+def test_prediction_record_carries_the_batch_timestamps():
+    from movo.lightning.task import _prediction_record
+
+    batch = {
+        "sequence": ["desk", "desk"],
+        "frame": torch.tensor([0, 1]),
+        "timestamp": torch.tensor(TIMES[:2], dtype=torch.float64),
+    }
+    record = _prediction_record(batch, torch.zeros(2, 6))
+    assert record["timestamp"].dtype == torch.float64
+    assert record["timestamp"].tolist() == TIMES[:2]  # to the microsecond: no float32 on the way
+
+
+def test_predict_tum_rows_carry_the_frames_real_times(tmp_path):
+    from movo.metrics import read_trajectory
+
+    class Dataset:
+        def timestamps(self, sequence):
+            assert sequence == "desk"
+            return np.asarray(TIMES)
+
+    # stride 2: pairs (0, 2), (2, 4); rows are frames 0, 2, 4, the last one's time from the dataset
+    (path,) = _fake_predict(tmp_path, _step_output([0, 2], [TIMES[0], TIMES[2]]), Dataset())
+    trajectory = read_trajectory(path, format="tum")
+    np.testing.assert_allclose(trajectory.timestamps, [TIMES[0], TIMES[2], TIMES[4]], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(trajectory.poses[:, 2, 3], [0.0, 0.1, 0.2], atol=1e-12)
+    gt = read_trajectory(tmp_path / "out" / "ground_truth" / "desk.txt", format="tum")
+    np.testing.assert_allclose(gt.timestamps, trajectory.timestamps, rtol=0, atol=0)
+
+
+def test_predict_tum_last_row_time_is_extrapolated_without_the_dataset(tmp_path):
+    from movo.metrics import read_trajectory
+
+    with pytest.warns(UserWarning, match="no time for frame 3.*extrapolated"):
+        (path,) = _fake_predict(tmp_path, _step_output([0, 1, 2], TIMES[:3]))
+    expected = [*TIMES[:3], TIMES[2] + (TIMES[2] - TIMES[1])]
+    np.testing.assert_allclose(read_trajectory(path, format="tum").timestamps, expected, rtol=0, atol=1e-6)
+
+
+def test_predict_tum_without_times_falls_back_to_frame_period_with_a_warning(tmp_path):
+    from movo.metrics import read_trajectory
+
+    with pytest.warns(UserWarning, match="no 'timestamp'.*frame x frame_period"):
+        (path,) = _fake_predict(tmp_path, _step_output([3, 4]))
+    np.testing.assert_allclose(read_trajectory(path, format="tum").timestamps, [1.5, 2.0, 2.5])
