@@ -1,13 +1,15 @@
 """Data of movo: frame-pair datasets in DESIGN.md's sample schema, flow and depth front ends, caches.
 
-Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN), the synthetic scene generator, the flow
+Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN) and of a user's own frame folders
+(:class:`FrameFolder`), with or without ground truth, the synthetic scene generator, the flow
 estimators and depth sources that fill ``flow``/``depth``, and the ``movo prepare`` cache. See
 docs/data.md.
 """
 
-from movo.data.base import FramePairDataset
+from movo.data.base import FramePairDataset, MissingGroundTruthError
 from movo.data.cache import CachedDataset, open_cache
 from movo.data.discoman import Discoman
+from movo.data.folder import FrameFolder
 from movo.data.frontends import (
     DepthSource,
     FlowEstimator,
@@ -22,7 +24,7 @@ from movo.data.frontends import (
     build_flow_estimator,
 )
 from movo.data.kitti import KITTI_TRAIN_SEQUENCES, KITTI_VAL_SEQUENCES, KittiOdometry
-from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs
+from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs, sequence_name
 from movo.data.sample import validate_sample
 from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, write_kitti
 from movo.data.tum import TUM_CAMERAS, TumRgbd
@@ -37,8 +39,10 @@ __all__ = [
     "DepthSource",
     "Discoman",
     "FlowEstimator",
+    "FrameFolder",
     "FramePairDataset",
     "KittiOdometry",
+    "MissingGroundTruthError",
     "OpenCVDISFlow",
     "OpenCVFarnebackFlow",
     "SkimageILKFlow",
@@ -52,6 +56,7 @@ __all__ = [
     "build_flow_estimator",
     "make_pairs",
     "open_cache",
+    "sequence_name",
     "validate_sample",
     "write_kitti",
 ]
