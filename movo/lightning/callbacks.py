@@ -398,7 +398,8 @@ class PredictionWriter(BasePredictionWriter):
     ``first + k * s``. TUM files carry the times of the rows' frames: the batches' ``timestamp`` (time of
     frame t of each pair) and, for the last row (frame t + s of the last pair), the dataset's
     ``timestamps(sequence)``; without the dataset's times the last row's time is extrapolated by the
-    previous step, with a warning. Without times in the batches, row k's time is its frame index times
+    previous step, with a warning. Without times in the batches, the rows' times are the dataset's
+    ``timestamps(sequence)`` of their frames, or, where the dataset has none either, the frame index times
     ``frame_period``, with a warning. Predictions of all DDP processes are gathered; rank 0 writes.
 
     Args:
@@ -457,6 +458,9 @@ class PredictionWriter(BasePredictionWriter):
             dataset_times: the dataset's per-frame times of the sequence (indexed by frame), if known.
         """
         frames = trajectory.frames
+        known = dataset_times is not None and 0 <= frames.min() and frames.max() < len(dataset_times)
+        if trajectory.timestamps is None and known:
+            return np.asarray(dataset_times, dtype=np.float64)[frames]
         if trajectory.timestamps is None:
             rank_zero_warn(
                 f"sequence {trajectory.sequence!r}: the batches carry no 'timestamp'; the TUM file's times "

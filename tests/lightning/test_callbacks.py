@@ -153,10 +153,14 @@ def test_predict_tum_format(make_config, tmp_path):
     out = tmp_path / "tum"
     config = make_config()
     argv = ["predict", "--config", str(config), f"--prediction_writer.output_dir={out}"]
-    lightning_main([*argv, "--prediction_writer.format=tum", "--prediction_writer.frame_period=0.5"])
+    cli = lightning_main([*argv, "--prediction_writer.format=tum", "--prediction_writer.frame_period=0.5"])
     (path,) = out.glob("*.txt")
     trajectory = read_trajectory(path, format="tum")
-    np.testing.assert_allclose(trajectory.timestamps, 0.5 * np.arange(len(trajectory.poses)))
+    # the synthetic frames have times (the dataset's timestamps): those, not frame x frame_period
+    dataset = cli.datamodule.dataset("test")
+    expected = dataset.timestamps(path.stem)[: len(trajectory.poses)]
+    assert len(trajectory.poses) == 5 and not np.allclose(expected, 0.5 * np.arange(5))
+    np.testing.assert_allclose(trajectory.timestamps, expected)
 
 
 def test_stop_on_low_lr_stops_after_the_epoch(make_config):
@@ -286,3 +290,34 @@ def test_predict_tum_without_times_falls_back_to_frame_period_with_a_warning(tmp
     with pytest.warns(UserWarning, match="no 'timestamp'.*frame x frame_period"):
         (path,) = _fake_predict(tmp_path, _step_output([3, 4]))
     np.testing.assert_allclose(read_trajectory(path, format="tum").timestamps, [1.5, 2.0, 2.5])
+
+
+def test_predict_tum_real_frames_carry_the_rgb_times_and_movo_eval_associates_them(data_root, tmp_path):
+    pytest.importorskip("cv2")
+    import json
+    from pathlib import Path
+
+    from movo.cli import main as movo_main
+    from movo.metrics import read_trajectory
+
+    root = data_root / "real" / "tum_rgbd"
+    sequence = "rgbd_dataset_freiburg1_desk_9frames"
+    out = tmp_path / "predictions"
+    config = Path(__file__).resolve().parents[2] / "examples" / "configs" / "tum.yaml"
+    argv = [
+        "predict", "--config", str(config), f"--data.root={root}", f"--data.test_sequences=[{sequence}]",
+        "--data.batch_size=4", "--data.num_workers=0", f"--trainer.default_root_dir={tmp_path}",
+        "--trainer.enable_progress_bar=false", "--trainer.logger=false",
+        "--prediction_writer.format=tum", f"--prediction_writer.output_dir={out}",
+    ]  # fmt: skip
+    lightning_main(argv)
+    written = read_trajectory(out / f"{sequence}.txt", format="tum")
+    rgb = sorted(float(p.stem) for p in (root / sequence / "rgb").glob("*.png"))  # the frames' own times
+    assert len(written.poses) == len(rgb) == 9  # 8 pairs: every frame is a row, the last one included
+    np.testing.assert_allclose(written.timestamps, rgb, rtol=0, atol=1e-6)
+    report = tmp_path / "report.json"
+    gt = root / sequence / "groundtruth.txt"
+    movo_main(["eval", "--gt", str(gt), "--pred", str(out / f"{sequence}.txt"), "--format", "tum",
+               "--json", str(report)])  # fmt: skip
+    result = json.loads(report.read_text())["sequences"][sequence]
+    assert result["poses_pred"] == result["poses_matched"] == 9  # every row found its ground truth
