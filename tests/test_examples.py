@@ -101,13 +101,3 @@ def test_convention_real_configs_need_a_root(name, tmp_path):
     argv = ["fit", "--config", str(EXAMPLES / "configs" / name), f"--trainer.default_root_dir={tmp_path}"]
     with pytest.raises((ValueError, FileNotFoundError), match=r"data\.root"):
         lightning_main(argv)
-
-
-def test_motion_maps_figure_of_a_real_tum_pair(data_root, tmp_path, monkeypatch):
-    import matplotlib.image
-
-    monkeypatch.setenv("MOVO_TEST_DATA", str(data_root))
-    example = _load(EXAMPLES / "motion_maps_figure.py")
-    path = example.main(["--out", str(tmp_path / "tum.png"), "--image-size", "60", "80"])
-    image = matplotlib.image.imread(path)
-    assert image.ndim == 3 and image.shape[0] > 300

@@ -123,3 +123,19 @@ def test_movo_demo_plot_writes_the_figure(tmp_path, capsys):
 def test_docstring_examples():
     result = doctest.testmod(movo.viz)
     assert result.failed == 0 and result.attempted >= 1
+
+
+def test_example_figure_of_a_real_tum_pair(data_root, tmp_path, monkeypatch):
+    """examples/motion_maps_figure.py, which makes the README's figure, runs on the real TUM excerpt."""
+    import importlib.util
+    from pathlib import Path
+
+    pytest.importorskip("cv2")
+    monkeypatch.setenv("MOVO_TEST_DATA", str(data_root))
+    script = Path(__file__).resolve().parents[1] / "examples" / "motion_maps_figure.py"
+    spec = importlib.util.spec_from_file_location("motion_maps_figure", script)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    path = example.main(["--out", str(tmp_path / "tum.png"), "--image-size", "60", "80"])
+    image = matplotlib.image.imread(path)
+    assert image.ndim == 3 and image.shape[0] > 300
