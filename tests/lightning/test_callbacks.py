@@ -153,10 +153,14 @@ def test_predict_tum_format(make_config, tmp_path):
     out = tmp_path / "tum"
     config = make_config()
     argv = ["predict", "--config", str(config), f"--prediction_writer.output_dir={out}"]
-    lightning_main([*argv, "--prediction_writer.format=tum", "--prediction_writer.frame_period=0.5"])
+    cli = lightning_main([*argv, "--prediction_writer.format=tum", "--prediction_writer.frame_period=0.5"])
     (path,) = out.glob("*.txt")
     trajectory = read_trajectory(path, format="tum")
-    np.testing.assert_allclose(trajectory.timestamps, 0.5 * np.arange(len(trajectory.poses)))
+    # the synthetic frames have times (the dataset's timestamps): those, not frame x frame_period
+    dataset = cli.datamodule.dataset("test")
+    expected = dataset.timestamps(path.stem)[: len(trajectory.poses)]
+    assert len(trajectory.poses) == 5 and not np.allclose(expected, 0.5 * np.arange(5))
+    np.testing.assert_allclose(trajectory.timestamps, expected)
 
 
 def test_stop_on_low_lr_stops_after_the_epoch(make_config):
@@ -175,3 +179,145 @@ def test_stop_on_low_lr_stops_after_the_epoch(make_config):
 def test_convention_stop_on_low_lr_rejects_bad_threshold():
     with pytest.raises(ValueError, match="min_lr"):
         StopOnLowLR(min_lr=-1.0)
+
+
+@pytest.fixture
+def svg_backend():
+    """A non-Agg backend selected by the user (``svg`` needs no display); restored afterwards."""
+    import matplotlib
+
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    yield "svg"
+    matplotlib.use(previous)
+
+
+def test_plot_trajectory_leaves_the_users_backend(svg_backend, tmp_path):
+    import matplotlib
+    import matplotlib.image
+
+    from movo.lightning.callbacks import _save_figure_atomic, plot_trajectory
+
+    steps = [_translation(0, 0, 1.0), _yaw(0.1, (0.1, 0.0, 1.0))]
+    (trajectory,) = chain_predictions([("a", k, step, step) for k, step in enumerate(steps)]).values()
+    figure = plot_trajectory(trajectory, title="a")
+    _save_figure_atomic(figure, tmp_path / "a.png")
+    assert matplotlib.get_backend() == svg_backend
+    assert matplotlib.image.imread(tmp_path / "a.png").shape == (500, 500, 4)  # 5 x 5 in at 100 dpi
+
+
+def _fake_predict(tmp_path, records_output, dataset=None):
+    """Run PredictionWriter.write_on_epoch_end on one step output, as `movo predict` does; TUM format."""
+    from types import SimpleNamespace
+
+    from movo.lightning.callbacks import PredictionWriter
+
+    trainer = SimpleNamespace(
+        is_global_zero=True,
+        world_size=1,
+        log_dir=str(tmp_path),
+        default_root_dir=str(tmp_path),
+        predict_dataloaders=SimpleNamespace(dataset=dataset),
+    )
+    writer = PredictionWriter(output_dir=str(tmp_path / "out"), format="tum", frame_period=0.5)
+    writer.write_on_epoch_end(trainer, None, [[records_output]], None)
+    return writer.paths
+
+
+def _step_output(frames, times=None, sequence="desk"):
+    from movo.geometry import pose_from_vector
+
+    pose = torch.zeros(len(frames), 6, dtype=torch.float64)
+    pose[:, 2] = 0.1  # 10 cm forward per pair
+    output = {
+        "sequence": [sequence] * len(frames),
+        "frame": torch.tensor(frames),
+        "pose": pose,
+        "T_rel": pose_from_vector(pose),
+        "T_rel_gt": pose_from_vector(pose),
+    }
+    if times is not None:
+        output["timestamp"] = torch.tensor(times, dtype=torch.float64)
+    return output
+
+
+#: real TUM times (fr1/desk): unix seconds, needing float64, unevenly spaced
+TIMES = [1305031102.175304, 1305031102.211214, 1305031102.243211, 1305031102.275326, 1305031102.311267]
+
+
+def test_prediction_record_carries_the_batch_timestamps():
+    from movo.lightning.task import _prediction_record
+
+    batch = {
+        "sequence": ["desk", "desk"],
+        "frame": torch.tensor([0, 1]),
+        "timestamp": torch.tensor(TIMES[:2], dtype=torch.float64),
+    }
+    record = _prediction_record(batch, torch.zeros(2, 6))
+    assert record["timestamp"].dtype == torch.float64
+    assert record["timestamp"].tolist() == TIMES[:2]  # to the microsecond: no float32 on the way
+
+
+def test_predict_tum_rows_carry_the_frames_real_times(tmp_path):
+    from movo.metrics import read_trajectory
+
+    class Dataset:
+        def timestamps(self, sequence):
+            assert sequence == "desk"
+            return np.asarray(TIMES)
+
+    # stride 2: pairs (0, 2), (2, 4); rows are frames 0, 2, 4, the last one's time from the dataset
+    (path,) = _fake_predict(tmp_path, _step_output([0, 2], [TIMES[0], TIMES[2]]), Dataset())
+    trajectory = read_trajectory(path, format="tum")
+    np.testing.assert_allclose(trajectory.timestamps, [TIMES[0], TIMES[2], TIMES[4]], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(trajectory.poses[:, 2, 3], [0.0, 0.1, 0.2], atol=1e-12)
+    gt = read_trajectory(tmp_path / "out" / "ground_truth" / "desk.txt", format="tum")
+    np.testing.assert_allclose(gt.timestamps, trajectory.timestamps, rtol=0, atol=0)
+
+
+def test_predict_tum_last_row_time_is_extrapolated_without_the_dataset(tmp_path):
+    from movo.metrics import read_trajectory
+
+    with pytest.warns(UserWarning, match="no time for frame 3.*extrapolated"):
+        (path,) = _fake_predict(tmp_path, _step_output([0, 1, 2], TIMES[:3]))
+    expected = [*TIMES[:3], TIMES[2] + (TIMES[2] - TIMES[1])]
+    np.testing.assert_allclose(read_trajectory(path, format="tum").timestamps, expected, rtol=0, atol=1e-6)
+
+
+def test_predict_tum_without_times_falls_back_to_frame_period_with_a_warning(tmp_path):
+    from movo.metrics import read_trajectory
+
+    with pytest.warns(UserWarning, match="no 'timestamp'.*frame x frame_period"):
+        (path,) = _fake_predict(tmp_path, _step_output([3, 4]))
+    np.testing.assert_allclose(read_trajectory(path, format="tum").timestamps, [1.5, 2.0, 2.5])
+
+
+def test_predict_tum_real_frames_carry_the_rgb_times_and_movo_eval_associates_them(data_root, tmp_path):
+    pytest.importorskip("cv2")
+    import json
+    from pathlib import Path
+
+    from movo.cli import main as movo_main
+    from movo.metrics import read_trajectory
+
+    root = data_root / "real" / "tum_rgbd"
+    sequence = "rgbd_dataset_freiburg1_desk_9frames"
+    out = tmp_path / "predictions"
+    config = Path(__file__).resolve().parents[2] / "examples" / "configs" / "tum.yaml"
+    argv = [
+        "predict", "--config", str(config), f"--data.root={root}", f"--data.test_sequences=[{sequence}]",
+        "--data.batch_size=4", "--data.num_workers=0", f"--trainer.default_root_dir={tmp_path}",
+        "--trainer.enable_progress_bar=false", "--trainer.logger=false",
+        "--prediction_writer.format=tum", f"--prediction_writer.output_dir={out}",
+    ]  # fmt: skip
+    lightning_main(argv)
+    written = read_trajectory(out / f"{sequence}.txt", format="tum")
+    rgb = sorted(float(p.stem) for p in (root / sequence / "rgb").glob("*.png"))  # the frames' own times
+    assert len(written.poses) == len(rgb) == 9  # 8 pairs: every frame is a row, the last one included
+    np.testing.assert_allclose(written.timestamps, rgb, rtol=0, atol=1e-6)
+    report = tmp_path / "report.json"
+    gt = root / sequence / "groundtruth.txt"
+    movo_main(["eval", "--gt", str(gt), "--pred", str(out / f"{sequence}.txt"), "--format", "tum",
+               "--json", str(report)])  # fmt: skip
+    result = json.loads(report.read_text())["sequences"][sequence]
+    assert result["poses_pred"] == result["poses_matched"] == 9  # every row found its ground truth
