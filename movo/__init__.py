@@ -7,6 +7,19 @@ Sub-packages:
 - :mod:`movo.metrics`: trajectory I/O and the KITTI / RPE / ATE metrics.
 - :mod:`movo.data`: the synthetic scene generator, dataset readers, flow and depth front ends.
 - :mod:`movo.lightning`: LightningModule, LightningDataModule, callbacks and the ``movo`` CLI.
+- :mod:`movo.vo`: visual odometry of whole sequences (:func:`movo.odometry`, ``movo odometry``).
 """
 
+from typing import Any
+
 __version__ = "0.1.0"
+__all__ = ["__version__", "odometry"]
+
+
+def __getattr__(name: str) -> Any:
+    # ``movo.odometry`` is imported on first use, so that ``import movo`` stays light.
+    if name == "odometry":
+        from movo.vo.pipeline import odometry
+
+        return odometry
+    raise AttributeError(f"module 'movo' has no attribute {name!r}")

@@ -1,7 +1,9 @@
 """Classical relative pose from flow and depth: robust Gauss-Newton (IRLS, Huber) on reprojection residuals.
 
 A training-free reference for the learnt networks: with exact flow and depth it recovers the motion to
-numerical precision, and it bounds what any regressor of the same inputs can reach.
+numerical precision, and it bounds what any regressor of the same inputs can reach. An optional Gaussian
+prior on the pose (:func:`pose_prior_residual`) adds a learnt network's estimate to the same normal
+equations (the ``hybrid`` method of :mod:`movo.vo`).
 """
 
 from __future__ import annotations
@@ -9,9 +11,10 @@ from __future__ import annotations
 import math
 
 import torch
+from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 from kornia.geometry.liegroup import Se3
 
-__all__ = ["solve_pose", "reprojection_residuals"]
+__all__ = ["pose_prior_residual", "reprojection_residuals", "solve_pose"]
 
 
 def _check_inputs(
@@ -47,14 +50,26 @@ def _rigid_inverse(T: torch.Tensor) -> torch.Tensor:
 
 
 def _points_and_targets(
-    flow: torch.Tensor, depth: torch.Tensor, camera_matrix: torch.Tensor, valid: torch.Tensor | None
+    flow: torch.Tensor,
+    depth: torch.Tensor,
+    camera_matrix: torch.Tensor,
+    valid: torch.Tensor | None,
+    sample_stride: int = 1,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Points of frame t (B, N, 3), their observed pixels in frame t+1 (B, N, 2) and a mask (B, N)."""
-    batch, _, height, width = flow.shape
+    """Points of frame t (B, N, 3), their observed pixels in frame t+1 (B, N, 2) and a mask (B, N).
+
+    With ``sample_stride`` s > 1 only the pixels (s//2 + i·s, s//2 + j·s) are used (in full-image pixel
+    coordinates, so residuals and the Huber threshold keep their meaning).
+    """
+    batch = flow.shape[0]
     dtype, device = flow.dtype, flow.device
+    first = sample_stride // 2
+    flow = flow[:, :, first::sample_stride, first::sample_stride]
+    depth = depth[:, :, first::sample_stride, first::sample_stride]
+    height, width = flow.shape[-2:]
     v, u = torch.meshgrid(
-        torch.arange(height, dtype=dtype, device=device),
-        torch.arange(width, dtype=dtype, device=device),
+        torch.arange(height, dtype=dtype, device=device) * sample_stride + first,
+        torch.arange(width, dtype=dtype, device=device) * sample_stride + first,
         indexing="ij",
     )
     pixels = torch.stack([u, v], dim=-1).reshape(1, -1, 2)  # 1 x N x 2
@@ -62,6 +77,7 @@ def _points_and_targets(
     f = flow.reshape(batch, 2, -1).transpose(1, 2)  # B x N x 2
     mask = torch.isfinite(d) & (d > 0) & torch.isfinite(f).all(dim=-1)
     if valid is not None:
+        valid = valid[:, :, first::sample_stride, first::sample_stride]
         mask = mask & valid.reshape(batch, -1).bool()
     d = torch.where(mask, d, torch.ones_like(d))
     f = torch.where(mask[..., None], f, torch.zeros_like(f))
@@ -124,6 +140,97 @@ def reprojection_residuals(
     return residual.transpose(1, 2).reshape(batch, 2, height, width), mask.reshape(batch, 1, height, width)
 
 
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    """(B, 3) -> (B, 3, 3) cross-product matrices [v]_x."""
+    x, y, z = v.unbind(-1)
+    zero = torch.zeros_like(x)
+    return torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(*v.shape[:-1], 3, 3)
+
+
+def pose_prior_residual(T_rel: torch.Tensor, prior_T_rel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Residual of a pose against a prior pose, and its Jacobian for the solver's update.
+
+    With :math:`T = [R \,|\, t]` (``T_rel``) and the prior :math:`T_0 = [R_0 \,|\, t_0]`,
+
+    .. math::
+
+        r = \begin{pmatrix} t - t_0 \\ \log(R_0^\top R) \end{pmatrix} \in \mathbb{R}^6,
+        \qquad
+        \frac{\partial r}{\partial \xi} = \begin{pmatrix} -R & 0 \\ 0 & -J_r^{-1}(\phi) \end{pmatrix},
+
+    where :math:`\phi = \log(R_0^\top R)` (axis-angle), :math:`\xi = (\upsilon, \omega)` is the left se(3)
+    increment of :func:`solve_pose`'s unknown :math:`G = T^{-1}` (:math:`G \leftarrow \exp(\hat\xi) G`,
+    i.e. :math:`T \leftarrow T \exp(-\hat\xi)`), and
+    :math:`J_r^{-1}(\phi) = I + \tfrac12 [\phi]_\times + \big(\tfrac{1}{\theta^2} -
+    \tfrac{1 + \cos\theta}{2\theta\sin\theta}\big)[\phi]_\times^2` with :math:`\theta = \lVert\phi\rVert`
+    (the coefficient tends to 1/12 as :math:`\theta \to 0`).
+
+    **Convention:** the residual is in the units of the 6-DoF vector (metres, radians), translation
+    first, in the frame of camera t (the translation part) and of the prior's camera t+1 (the rotation
+    part), so that a prior information matrix can be the inverse covariance of a network's (t, r) errors.
+
+    Args:
+        T_rel: (B, 4, 4) current pose of camera t+1 in camera t.
+        prior_T_rel: (B, 4, 4) prior pose.
+
+    Returns:
+        residual (B, 6) and Jacobian (B, 6, 6) with respect to :math:`\xi`.
+
+    Example:
+        >>> T = torch.eye(4, dtype=torch.float64)[None]
+        >>> r, J = pose_prior_residual(T, T)
+        >>> r.abs().max().item(), J[0].diagonal().tolist()
+        (0.0, [-1.0, -1.0, -1.0, -1.0, -1.0, -1.0])
+    """
+    if T_rel.shape != prior_T_rel.shape or T_rel.shape[-2:] != (4, 4) or T_rel.ndim != 3:
+        raise ValueError(
+            f"T_rel and prior_T_rel must both have shape (B, 4, 4), got {tuple(T_rel.shape)} and "
+            f"{tuple(prior_T_rel.shape)}"
+        )
+    prior_T_rel = prior_T_rel.to(T_rel.dtype)
+    R, t = T_rel[:, :3, :3], T_rel[:, :3, 3]
+    R0, t0 = prior_T_rel[:, :3, :3], prior_T_rel[:, :3, 3]
+    phi = rotation_matrix_to_axis_angle(R0.transpose(-1, -2) @ R)  # B x 3
+    theta = phi.norm(dim=-1, keepdim=True)[..., None]  # B x 1 x 1
+    small = theta < 1e-4
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    coefficient = torch.where(
+        small,
+        torch.full_like(theta, 1.0 / 12.0),
+        1.0 / safe**2 - (1.0 + torch.cos(safe)) / (2.0 * safe * torch.sin(safe)),
+    )
+    skew = _skew(phi)
+    eye = torch.eye(3, dtype=T_rel.dtype, device=T_rel.device).expand_as(skew)
+    inverse_right_jacobian = eye + 0.5 * skew + coefficient * (skew @ skew)
+    jacobian = torch.zeros(T_rel.shape[0], 6, 6, dtype=T_rel.dtype, device=T_rel.device)
+    jacobian[:, :3, :3] = -R
+    jacobian[:, 3:, 3:] = -inverse_right_jacobian
+    return torch.cat([t - t0, phi], dim=-1), jacobian
+
+
+def _check_prior(
+    prior_T_rel: torch.Tensor | None, prior_information: torch.Tensor | None, batch: int
+) -> torch.Tensor | None:
+    if prior_T_rel is None:
+        if prior_information is not None:
+            raise ValueError("prior_information is given without prior_T_rel")
+        return None
+    if prior_information is None:
+        raise ValueError("prior_T_rel needs prior_information, a (6, 6) or (B, 6, 6) information matrix")
+    if prior_T_rel.shape != (batch, 4, 4):
+        raise ValueError(f"prior_T_rel must have shape {(batch, 4, 4)}, got {tuple(prior_T_rel.shape)}")
+    information = torch.as_tensor(prior_information)
+    if information.shape == (6, 6):
+        information = information.expand(batch, 6, 6)
+    if information.shape != (batch, 6, 6):
+        raise ValueError(
+            f"prior_information must have shape (6, 6) or {(batch, 6, 6)}, got {tuple(information.shape)}"
+        )
+    if not torch.isfinite(information).all():
+        raise ValueError("prior_information must be finite")
+    return information
+
+
 def solve_pose(
     flow: torch.Tensor,
     depth: torch.Tensor,
@@ -135,6 +242,9 @@ def solve_pose(
     tolerance: float = 1e-10,
     damping: float = 1e-6,
     min_depth: float = 1e-6,
+    prior_T_rel: torch.Tensor | None = None,
+    prior_information: torch.Tensor | None = None,
+    sample_stride: int = 1,
 ) -> torch.Tensor:
     r"""Relative pose from flow and depth by robust least squares (batched Gauss-Newton / IRLS).
 
@@ -142,25 +252,37 @@ def solve_pose(
 
     .. math::
 
-        \sum_p \rho_\delta\big(\lVert \pi(K, R^\top (P_p - t)) - (p + f(p)) \rVert\big),
+        \frac{1}{N} \sum_p \rho_\delta\big(\lVert \pi(K, R^\top (P_p - t)) - (p + f(p)) \rVert\big)
+        \;+\; \tfrac12\, r_0^\top \Lambda\, r_0,
         \qquad P_p = d(p)\, K^{-1} (u, v, 1)^\top,
 
-    with the Huber function :math:`\rho_\delta` through iteratively reweighted least squares: each
-    Gauss-Newton step weights a pixel's residual norm :math:`e` by 1 if :math:`e \le \delta`, else
-    :math:`\delta / e`. The unknown is :math:`G = T_{rel}^{-1}` (maps points of camera t into camera t+1),
-    updated on the left in se(3): :math:`G \leftarrow \exp(\hat\xi) G` with :math:`\xi = (\upsilon, \omega)`
-    (Kornia's ``Se3.exp``) and the Levenberg-damped normal equations
-    :math:`(H + \lambda\,\mathrm{diag}(H))\xi = -g`.
+    with the Huber function :math:`\rho_\delta` (:math:`\tfrac12 e^2` below :math:`\delta`) through
+    iteratively reweighted least squares: each Gauss-Newton step weights a pixel's residual norm :math:`e`
+    by 1 if :math:`e \le \delta`, else :math:`\delta / e`; :math:`N` is the number of usable pixels. The
+    second term is an optional Gaussian prior: :math:`r_0` is :func:`pose_prior_residual` of the pose
+    against ``prior_T_rel`` and :math:`\Lambda` is ``prior_information`` (0 without a prior). The unknown
+    is :math:`G = T_{rel}^{-1}` (maps points of camera t into camera t+1), updated on the left in se(3):
+    :math:`G \leftarrow \exp(\hat\xi) G` with :math:`\xi = (\upsilon, \omega)` (Kornia's ``Se3.exp``) and
+    the Levenberg-damped normal equations
+
+    .. math::
+
+        \Big(H + \lambda\,\mathrm{diag}(H)\Big)\xi = -g, \qquad
+        H = \tfrac1N \textstyle\sum_p w_p J_p^\top J_p + J_0^\top \Lambda J_0, \quad
+        g = \tfrac1N \textstyle\sum_p w_p J_p^\top e_p + J_0^\top \Lambda r_0 .
 
     **Convention:** DESIGN.md's frames and pixels (x right, y down, z forward; pixel centres at integers;
     P_{t+1} = R^T (P_t - t)); flow in pixels, depth metric z-depth. Pixels are used where depth is finite
-    and positive, flow finite, ``valid`` true and the point stays ``min_depth`` in front of camera t+1.
-    Float32 (and 16-bit) inputs are solved in float64 and returned in the input dtype. A sample with fewer
-    than 6 usable pixels, or whose normal equations stay singular (e.g. zero depth everywhere), returns
-    the initial pose (identity by default). The result is differentiable with respect to flow and depth
-    through the unrolled iterations (the Huber weights are held constant in the backward pass); the
-    iteration stops early when every update is below ``tolerance``. Depth sets the metric scale: with
-    exact flow and depth the motion is recovered to numerical precision.
+    and positive, flow finite, ``valid`` true and the point stays ``min_depth`` in front of camera t+1;
+    with ``sample_stride`` s only every s-th row and column (starting at s // 2) is used. The
+    :math:`1/N` makes :math:`\Lambda` independent of the image size and of ``sample_stride`` (it does not
+    change the minimiser without a prior). Float32 (and 16-bit) inputs are solved in float64 and returned
+    in the input dtype. A sample with fewer than 6 usable pixels and no prior, or whose normal equations
+    stay singular (e.g. zero depth everywhere), returns the initial pose (identity by default). The result
+    is differentiable with respect to flow and depth through the unrolled iterations (the Huber weights
+    are held constant in the backward pass); the iteration stops early when every update is below
+    ``tolerance``. Depth sets the metric scale: with exact flow and depth the motion is recovered to
+    numerical precision.
 
     Args:
         flow: forward flow t -> t+1 in pixels, (B, 2, H, W).
@@ -173,6 +295,11 @@ def solve_pose(
         tolerance: stop when the largest update component of every sample is below it.
         damping: Levenberg factor :math:`\lambda` on the diagonal.
         min_depth: smallest depth in front of camera t+1 for a point to count.
+        prior_T_rel: optional prior pose (B, 4, 4), e.g. a network's estimate.
+        prior_information: :math:`\Lambda`, (6, 6) or (B, 6, 6) symmetric positive semi-definite, in
+            the units of :func:`pose_prior_residual` (1/m², 1/rad²) relative to a mean squared pixel
+            residual; required with ``prior_T_rel``.
+        sample_stride: use every ``sample_stride``-th row and column of pixels (1: all).
 
     Returns:
         T_rel, (B, 4, 4): the pose of camera t+1 in camera t.
@@ -188,7 +315,10 @@ def solve_pose(
         raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
     if huber_delta is not None and not (huber_delta > 0):
         raise ValueError(f"huber_delta must be positive, None or inf, got {huber_delta!r}")
+    if not isinstance(sample_stride, int) or sample_stride < 1:
+        raise ValueError(f"sample_stride must be a positive integer, got {sample_stride!r}")
     batch = flow.shape[0]
+    information = _check_prior(prior_T_rel, prior_information, batch)
     out_dtype = flow.dtype
     work = torch.float64 if flow.dtype != torch.float64 else flow.dtype
     flow, depth, camera_matrix = flow.to(work), depth.to(work), camera_matrix.to(work)
@@ -200,40 +330,49 @@ def solve_pose(
                 f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}"
             )
         G = _rigid_inverse(initial_T_rel.to(work))
+    prior = None
+    if information is not None:
+        prior = (prior_T_rel.to(work), information.to(device=flow.device, dtype=work))
     # Kornia's Se3 keeps its translation as an nn.Parameter; without inputs that need gradients the
     # iterations run without autograd so that the result is a plain tensor (and no graph is kept).
     needs_grad = torch.is_grad_enabled() and any(
-        t is not None and t.requires_grad for t in (flow, depth, camera_matrix, initial_T_rel)
+        t is not None and t.requires_grad
+        for t in (flow, depth, camera_matrix, initial_T_rel, prior_T_rel, information)
     )
     with torch.set_grad_enabled(needs_grad):
+        points, targets, mask = _points_and_targets(flow, depth, camera_matrix, valid, sample_stride)
         return _solve(
-            flow, depth, camera_matrix, valid, G, iterations, huber_delta, tolerance, damping, min_depth
-        ).to(out_dtype)
+            points, targets, mask, camera_matrix, G, prior, iterations, huber_delta, tolerance, damping,
+            min_depth,
+        ).to(out_dtype)  # fmt: skip
 
 
 def _solve(
-    flow: torch.Tensor,
-    depth: torch.Tensor,
+    points: torch.Tensor,
+    targets: torch.Tensor,
+    mask: torch.Tensor,
     camera_matrix: torch.Tensor,
-    valid: torch.Tensor | None,
     G: torch.Tensor,
+    prior: tuple[torch.Tensor, torch.Tensor] | None,
     iterations: int,
     huber_delta: float | None,
     tolerance: float,
     damping: float,
     min_depth: float,
 ) -> torch.Tensor:
-    work = flow.dtype
-    batch = flow.shape[0]
-    points, targets, mask = _points_and_targets(flow, depth, camera_matrix, valid)
+    work = points.dtype
+    batch = points.shape[0]
     solvable = mask.sum(dim=1) >= 6  # B
+    if prior is not None:
+        solvable = torch.ones_like(solvable)
     robust = huber_delta is not None and math.isfinite(huber_delta)
-    eye = torch.eye(6, dtype=work, device=flow.device)
+    eye = torch.eye(6, dtype=work, device=points.device)
     for _ in range(iterations):
         moved = points @ G[:, :3, :3].transpose(-1, -2) + G[:, None, :3, 3]  # B x N x 3
         pixels, jacobian, front = _project_with_jacobian(moved, camera_matrix, min_depth)
         residual = pixels - targets  # B x N x 2
-        weight = (mask & front).to(work)  # B x N
+        used = mask & front
+        weight = used.to(work) / used.sum(dim=1, keepdim=True).clamp_min(1).to(work)  # B x N, the 1/N
         if robust:
             norm = residual.detach().norm(dim=-1)
             weight = weight * torch.where(norm > huber_delta, huber_delta / norm.clamp_min(1e-30), 1.0)
@@ -242,6 +381,12 @@ def _solve(
         weighted = (jacobian * weight[..., None, None]).reshape(batch, -1, 6).transpose(1, 2)  # B x 6 x 2N
         hessian = weighted @ rows  # B x 6 x 6
         gradient = (weighted @ residual.reshape(batch, -1, 1))[..., 0]  # B x 6
+        if prior is not None:
+            prior_T_rel, information = prior
+            prior_residual, prior_jacobian = pose_prior_residual(_rigid_inverse(G), prior_T_rel)
+            weighted_prior = prior_jacobian.transpose(-1, -2) @ information  # B x 6 x 6
+            hessian = hessian + weighted_prior @ prior_jacobian
+            gradient = gradient + (weighted_prior @ prior_residual[..., None])[..., 0]
         diagonal = torch.diagonal(hessian, dim1=-2, dim2=-1)
         scale = diagonal.detach().mean(dim=-1).clamp_min(1e-12)[:, None, None]
         system = hessian + damping * torch.diag_embed(diagonal) + 1e-12 * scale * eye

@@ -1,0 +1,200 @@
+"""Frame pairs of one sequence for odometry: each frame read once, flow computed ahead in a thread.
+
+A :class:`~movo.data.FramePairDataset` builds a sample per pair and so reads, decodes and resizes every
+frame twice (once as frame t, once as t+1). :class:`PairStream` reads each frame once through the
+dataset's per-frame access (``image``, ``load_depth`` / ``depth_estimator``, ``camera_matrix``), runs the
+flow estimator on consecutive frames and hands the pairs over through a bounded queue filled by a
+background thread, so that reading and flow overlap with the pose estimation of the previous pairs
+(OpenCV, PNG decoding and torch release the GIL). It never reads ground truth: the pairs carry no
+``T_rel`` or ``pose``.
+
+Datasets without that per-frame access (e.g. :class:`~movo.data.SyntheticDataset`, or a reader whose
+flow comes from its own files) are read through ``make_sample(sequence, t, t + 1)``, with the ground-truth
+keys removed.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import torch
+
+__all__ = ["GROUND_TRUTH_KEYS", "PairStream", "collate_pairs"]
+
+#: sample keys that hold ground truth: never handed to a method.
+GROUND_TRUTH_KEYS = ("T_rel", "pose")
+_END = object()
+
+
+def _has_frame_access(dataset: Any) -> bool:
+    return all(hasattr(dataset, name) for name in ("image", "load_depth", "output_size", "camera_matrix"))
+
+
+class PairStream:
+    """Iterate over the consecutive pairs (t, t+1) of a sequence, from frame ``start`` on.
+
+    **Convention:** each item is a sample-schema dict without ground truth: ``image``, ``image_next``
+    (3, H, W), ``camera_matrix`` (3, 3), ``flow`` (2, H, W) and ``valid`` (1, H, W) when there is a flow
+    estimator (or the dataset's own flow), ``depth`` (1, H, W) when ``depth`` is true and the dataset has
+    a depth source, ``sequence``, ``frame`` (t) and, where the dataset has times, ``timestamp``. Invalid
+    flow is 0 and false in ``valid``; pixels without depth are false in ``valid`` (as in the readers).
+
+    Args:
+        dataset: a frame-pair dataset.
+        sequence: the sequence to read.
+        flow_estimator: ``estimator(image, image_next) -> flow``; ``None`` uses the dataset's own flow.
+        depth: read depth (the solver needs it; a flow-only network does not).
+        start: index of the first frame t.
+        prefetch: pairs read ahead (queue length); 0 reads in the calling thread.
+
+    Example:
+        >>> from movo.data import SyntheticDataset
+        >>> ds = SyntheticDataset("indoor", sequence_length=3, image_size=(24, 32))
+        >>> [pair["frame"] for pair in PairStream(ds, ds.sequences[0], prefetch=0)]
+        [0, 1]
+    """
+
+    def __init__(
+        self,
+        dataset: Any,
+        sequence: str,
+        flow_estimator: Any = None,
+        depth: bool = True,
+        start: int = 0,
+        prefetch: int = 8,
+    ) -> None:
+        self.dataset = dataset
+        self.sequence = sequence
+        self.flow_estimator = flow_estimator
+        self.depth = bool(depth)
+        self.num_frames = int(dataset.num_frames(sequence))
+        if not 0 <= start < max(self.num_frames - 1, 1):
+            raise ValueError(f"start must be a frame in 0 .. {self.num_frames - 2}, got {start}")
+        self.start = int(start)
+        self.prefetch = int(prefetch)
+        timestamps = getattr(dataset, "timestamps", None)
+        self.timestamps = timestamps(sequence) if callable(timestamps) else None
+        own_flow = flow_estimator is None and getattr(dataset, "flow_estimator", None) is None
+        self._per_frame = _has_frame_access(dataset) and not (own_flow and hasattr(dataset, "make_sample"))
+        if own_flow and not hasattr(dataset, "make_sample"):
+            raise ValueError("no flow: pass a flow estimator")
+
+    def __len__(self) -> int:
+        return max(self.num_frames - 1 - self.start, 0)
+
+    # -- reading ------------------------------------------------------------------------------------
+    def _frame(self, frame: int, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor | None]:
+        image = self.dataset.image(self.sequence, frame)
+        depth = None
+        if self.depth:
+            estimator = getattr(self.dataset, "depth_estimator", None)
+            if estimator is not None:
+                depth = estimator(image).float()
+            else:
+                depth = self.dataset.load_depth(self.sequence, frame, size)
+        return image, depth
+
+    def _pairs(self) -> Iterator[dict[str, Any]]:
+        if not self._per_frame:
+            for frame in range(self.start, self.num_frames - 1):
+                sample = self.dataset.make_sample(self.sequence, frame, frame + 1)
+                for key in (*GROUND_TRUTH_KEYS, "depth_next"):
+                    sample.pop(key, None)
+                if not self.depth:
+                    sample.pop("depth", None)
+                if self.flow_estimator is not None:
+                    sample["flow"] = self.flow_estimator(sample["image"], sample["image_next"]).float()
+                    sample["valid"] = torch.isfinite(sample["flow"]).all(dim=0, keepdim=True)
+                yield self._finish(sample, frame)
+            return
+        size = tuple(self.dataset.output_size(self.sequence))
+        camera_matrix = self.dataset.camera_matrix(self.sequence)
+        image, depth = self._frame(self.start, size)
+        for frame in range(self.start, self.num_frames - 1):
+            image_next, depth_next = self._frame(frame + 1, size)
+            sample: dict[str, Any] = {
+                "image": image,
+                "image_next": image_next,
+                "camera_matrix": camera_matrix,
+                "sequence": self.sequence,
+                "frame": frame,
+            }
+            if depth is not None:
+                sample["depth"] = depth
+            estimator = self.flow_estimator or self.dataset.flow_estimator
+            flow = estimator(image, image_next).float()
+            sample["flow"] = flow
+            sample["valid"] = torch.isfinite(flow).all(dim=0, keepdim=True)
+            yield self._finish(sample, frame)
+            image, depth = image_next, depth_next
+
+    def _finish(self, sample: dict[str, Any], frame: int) -> dict[str, Any]:
+        if "flow" in sample:
+            valid = sample.get("valid")
+            valid = torch.isfinite(sample["flow"]).all(dim=0, keepdim=True) if valid is None else valid
+            sample["flow"] = torch.where(valid, sample["flow"], torch.zeros_like(sample["flow"]))
+            if "depth" in sample:
+                valid = valid & (sample["depth"] > 0)
+            sample["valid"] = valid
+        if self.timestamps is not None:
+            sample["timestamp"] = torch.tensor(float(self.timestamps[frame]), dtype=torch.float64)
+        return sample
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        if self.prefetch <= 0:
+            yield from self._pairs()
+            return
+        pairs: queue.Queue = queue.Queue(maxsize=self.prefetch)
+        stop = threading.Event()
+
+        def produce() -> None:
+            try:
+                for pair in self._pairs():
+                    while not stop.is_set():
+                        try:
+                            pairs.put(pair, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if stop.is_set():
+                        return
+                pairs.put(_END)
+            except BaseException as error:  # handed to the consumer, raised there
+                pairs.put(error)
+
+        thread = threading.Thread(target=produce, name="movo-pair-reader", daemon=True)
+        thread.start()
+        try:
+            while True:
+                item = pairs.get()
+                if item is _END:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+
+
+def collate_pairs(pairs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack a list of pairs into a batch (tensors gain a leading B; ``sequence`` becomes a list).
+
+    Example:
+        >>> batch = collate_pairs([{"flow": torch.zeros(2, 4, 4), "frame": 0, "sequence": "a"}] * 3)
+        >>> batch["flow"].shape, batch["frame"].tolist(), batch["sequence"]
+        (torch.Size([3, 2, 4, 4]), [0, 0, 0], ['a', 'a', 'a'])
+    """
+    batch: dict[str, Any] = {}
+    for key in pairs[0]:
+        values = [pair[key] for pair in pairs]
+        if isinstance(values[0], torch.Tensor):
+            batch[key] = torch.stack(values)
+        elif isinstance(values[0], int):
+            batch[key] = torch.tensor(values, dtype=torch.int64)
+        else:
+            batch[key] = values
+    return batch
