@@ -10,10 +10,28 @@
 See docs/odometry.md.
 """
 
-from movo.vo.frames import PairStream, collate_pairs
-from movo.vo.hybrid import HybridMethod, PriorCalibration, calibrate_prior, prior_information
-from movo.vo.methods import LeastSquaresMethod, NetworkMethod, auto_stride, load_checkpoint
-from movo.vo.pipeline import METHODS, build_method, chain_relative_poses, odometry, relative_poses, to_trajectory
+from importlib import import_module
+from typing import Any
+
+#: public name -> defining module; imported on first use so that ``movo odometry --help`` starts fast.
+_EXPORTS = {
+    "PairStream": "frames",
+    "collate_pairs": "frames",
+    "HybridMethod": "hybrid",
+    "PriorCalibration": "hybrid",
+    "calibrate_prior": "hybrid",
+    "prior_information": "hybrid",
+    "LeastSquaresMethod": "methods",
+    "NetworkMethod": "methods",
+    "auto_stride": "methods",
+    "load_checkpoint": "methods",
+    "METHODS": "pipeline",
+    "build_method": "pipeline",
+    "chain_relative_poses": "pipeline",
+    "odometry": "pipeline",
+    "relative_poses": "pipeline",
+    "to_trajectory": "pipeline",
+}
 
 __all__ = [
     "METHODS",
@@ -33,3 +51,13 @@ __all__ = [
     "relative_poses",
     "to_trajectory",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(f"movo.vo.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'movo.vo' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
