@@ -44,7 +44,7 @@ from movo.vo.methods import LeastSquaresMethod
 __all__ = ["DEFAULT_WEIGHTS", "HybridMethod", "PriorCalibration", "calibrate_prior", "prior_information"]
 
 #: prior weights alpha tried by :func:`calibrate_prior`.
-DEFAULT_WEIGHTS: tuple[float, ...] = (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+DEFAULT_WEIGHTS: tuple[float, ...] = (0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 
 
 def prior_information(sigma: Sequence[float], weight: float, camera_matrix: torch.Tensor) -> torch.Tensor:
