@@ -213,4 +213,3 @@ def calibrate_prior(
         num_pairs=int(len(truth)),
         source=dict(source or {}),
     )
-

@@ -101,11 +101,13 @@ class LeastSquaresMethod:
     ) -> torch.Tensor:
         """``T_rel`` (B, 4, 4) float64 of a batch, optionally from ``initial`` and with a pose prior."""
         _require(batch, ("flow", "depth", "camera_matrix"), "least squares")
-        flow = batch["flow"]
+        # float64 inputs: the solver works in float64 anyway, and a float64 result stays a rotation to
+        # 1e-16 (float32-rounded rotations would be projected when written as TUM quaternions)
+        flow = batch["flow"].double()
         return solve_pose(
             flow,
-            batch["depth"],
-            batch["camera_matrix"],
+            batch["depth"].double(),
+            batch["camera_matrix"].double(),
             valid=batch.get("valid"),
             iterations=self.iterations,
             huber_delta=self.huber_delta,
@@ -114,7 +116,7 @@ class LeastSquaresMethod:
             prior_T_rel=prior,
             prior_information=information,
             sample_stride=self.stride(tuple(flow.shape[-2:])),
-        ).double()
+        )
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
         return self.solve(batch)

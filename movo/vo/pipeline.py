@@ -55,7 +55,9 @@ def build_method(
     network = NetworkMethod(load_checkpoint(checkpoint), checkpoint)
     if method == "checkpoint":
         if solver_kwargs:
-            raise ValueError(f"method 'checkpoint' runs no solver; got solver settings {sorted(solver_kwargs)}")
+            raise ValueError(
+                f"method 'checkpoint' runs no solver; got solver settings {sorted(solver_kwargs)}"
+            )
         return network
     from movo.vo.hybrid import HybridMethod, PriorCalibration
 

@@ -76,7 +76,10 @@ def test_normal_equations_match_the_closed_form_first_order_solution():
     # flow: zero residuals at x*, so J^T J is the cost's Hessian there).
     flow, depth, K, valid, _ = _scene(noise=0.0)
     minimum = solve_pose(flow, depth, K, valid, huber_delta=None, iterations=50, tolerance=1e-14)
-    prior = minimum @ Se3.exp(-1e-4 * torch.tensor([[1.0, -2.0, 0.5, 0.3, -0.4, 0.8]] * 2, dtype=torch.float64)).matrix()
+    prior = (
+        minimum
+        @ Se3.exp(-1e-4 * torch.tensor([[1.0, -2.0, 0.5, 0.3, -0.4, 0.8]] * 2, dtype=torch.float64)).matrix()
+    )
     information = torch.diag(torch.tensor([4e3, 2e3, 1e3, 3e4, 5e4, 2e4], dtype=torch.float64))
     estimate = solve_pose(flow, depth, K, valid, huber_delta=None, iterations=50, tolerance=1e-14,
                           prior_T_rel=prior, prior_information=information)  # fmt: skip
@@ -86,10 +89,20 @@ def test_normal_equations_match_the_closed_form_first_order_solution():
         for k in range(6):
             step = torch.zeros(1, 6, dtype=torch.float64)
             step[0, k] = eps
-            plus = reprojection_residuals(flow[b : b + 1], depth[b : b + 1], K[b : b + 1],
-                                          minimum[b : b + 1] @ Se3.exp(-step).matrix(), valid[b : b + 1])[0]
-            minus = reprojection_residuals(flow[b : b + 1], depth[b : b + 1], K[b : b + 1],
-                                           minimum[b : b + 1] @ Se3.exp(step).matrix(), valid[b : b + 1])[0]
+            plus = reprojection_residuals(
+                flow[b : b + 1],
+                depth[b : b + 1],
+                K[b : b + 1],
+                minimum[b : b + 1] @ Se3.exp(-step).matrix(),
+                valid[b : b + 1],
+            )[0]
+            minus = reprojection_residuals(
+                flow[b : b + 1],
+                depth[b : b + 1],
+                K[b : b + 1],
+                minimum[b : b + 1] @ Se3.exp(step).matrix(),
+                valid[b : b + 1],
+            )[0]
             columns.append(((plus - minus) / (2 * eps)).reshape(-1))  # fmt: skip
         J = torch.stack(columns, dim=1)
         H = J.T @ J / valid[b].sum()
@@ -121,7 +134,11 @@ def test_weight_zero_is_least_squares_and_huge_weight_is_the_prior():
 def _reprojection(batch, T_rel):
     """Mean reprojection error (pixels) of each pair."""
     residual, mask = reprojection_residuals(
-        batch["flow"].double(), batch["depth"].double(), batch["camera_matrix"].double(), T_rel, batch["valid"]
+        batch["flow"].double(),
+        batch["depth"].double(),
+        batch["camera_matrix"].double(),
+        T_rel,
+        batch["valid"],
     )
     return residual.norm(dim=1).sum(dim=(1, 2)) / mask.sum(dim=(1, 2, 3))
 

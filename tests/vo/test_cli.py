@@ -1,0 +1,233 @@
+"""``movo odometry`` end to end on real excerpts: outputs, agreement with the library and ``movo eval``, resume,
+protocol checks and clear errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import movo
+from movo.metrics import read_trajectory
+from movo.metrics.cli import main as eval_main
+from movo.vo import cli
+from movo.vo.cli import main
+
+from .conftest import link_kitti, link_tum
+
+KITTI_SIZE = ["--image-size", "24", "80"]
+TUM_SIZE = ["--image-size", "48", "64"]
+
+
+def _run(*args) -> int:
+    return main([*map(str, args), "--no-progress"])
+
+
+def _eval_numbers(capsys, gt, pred, align="se3", tmp=None):
+    path = tmp / "eval.json"
+    assert eval_main(["--gt", str(gt), "--pred", str(pred), "--align", align, "--json", str(path)]) == 0
+    capsys.readouterr()
+    return json.loads(path.read_text())["sequences"]
+
+
+@pytest.mark.parametrize("kind", ["kitti", "tum"])
+def test_least_squares_outputs_match_the_library_and_movo_eval(kind, kitti_seq, tum_seq, tmp_path, capsys):
+    root, size = (kitti_seq, KITTI_SIZE) if kind == "kitti" else (tum_seq, TUM_SIZE)
+    out = tmp_path / "out"
+    assert _run("--dataset", kind, "--root", root, "--method", "least_squares", *size, "--out", out) == 0
+    printed = capsys.readouterr().out
+    assert "method: least_squares" in printed and "image_size: [" in printed
+    sequence = root.name
+    estimate = read_trajectory(out / f"{sequence}.txt")
+    protocol = json.loads((out / "protocol.json").read_text())
+    assert protocol["method"] == "least_squares" and protocol["depth"] == (
+        "stereo" if kind == "kitti" else "sensor"
+    )
+    assert protocol["image_size"] == [int(size[1]), int(size[2])] and protocol["flow"]["name"] == "dis"
+    assert (out / f"{sequence}.png").stat().st_size > 0
+    np.testing.assert_allclose(estimate.poses[0], np.eye(4), atol=1e-15)
+    if kind == "kitti":  # no times.txt: KITTI 12 columns, one line per frame
+        assert estimate.format == "kitti" and len(estimate) == 6
+        assert len((out / f"{sequence}.txt").read_text().split("\n")[0].split()) == 12
+    else:  # TUM, with the frames' own timestamps
+        assert estimate.format == "tum" and len(estimate) == 9
+        stamps = sorted(float(path.stem) for path in (root / "rgb").iterdir())  # the frames shipped
+        np.testing.assert_array_equal(estimate.timestamps, stamps)
+    # the library call gives the same trajectory
+    from movo.data import KittiOdometry, TumRgbd
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        size_tuple = (int(size[1]), int(size[2]))
+        dataset = (KittiOdometry(root, camera=0, depth="stereo", image_size=size_tuple) if kind == "kitti"
+                   else TumRgbd(root, image_size=size_tuple))  # fmt: skip
+    library = movo.odometry(dataset, "least_squares")
+    np.testing.assert_allclose(library.poses, estimate.poses, rtol=0, atol=1e-12)
+    # metrics.json holds what movo eval prints for the written files
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["command"].startswith("movo eval --gt")
+    evaluated = _eval_numbers(capsys, out / "ground_truth", out, tmp=tmp_path)
+    assert evaluated[sequence] == metrics["sequences"][sequence]
+    if kind == "kitti":  # and the withheld ground truth itself gives the same numbers
+        evaluated = _eval_numbers(capsys, root / "poses.txt", out / f"{sequence}.txt", tmp=tmp_path)
+        assert evaluated[sequence]["ate_m"] == metrics["sequences"][sequence]["ate_m"]
+    # sanity at these tiny sizes: well below the distance travelled (KITTI 01: ~5 m in 5 pairs; TUM ~0.1 m)
+    assert metrics["sequences"][sequence]["ate_m"]["rmse"] < (2.5 if kind == "kitti" else 0.05)
+
+
+def test_checkpoint_and_hybrid(tum_seq, tiny_checkpoint, tmp_path, capsys):
+    from movo.vo import PriorCalibration
+
+    out = tmp_path / "net"
+    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "checkpoint", "--checkpoint", tiny_checkpoint,
+                "--batch-size", "3", "--out", out) == 0  # fmt: skip
+    protocol = json.loads((out / "protocol.json").read_text())
+    assert protocol["image_size"] == [24, 80]  # the checkpoint's own input size
+    assert protocol["method_settings"]["input_size"] == [24, 80]
+    assert len(protocol["checkpoint_sha256"]) == 64
+    assert len(read_trajectory(out / f"{tum_seq.name}.txt")) == 9
+    prior = PriorCalibration(sigma=[0.01] * 3 + [0.01] * 3, weight=0.0).save(tmp_path / "prior.json")
+    out = tmp_path / "hybrid"
+    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "hybrid", "--checkpoint", tiny_checkpoint,
+                "--prior", prior, *TUM_SIZE, "--out", out) == 0  # fmt: skip
+    protocol = json.loads((out / "protocol.json").read_text())
+    assert protocol["method_settings"]["prior_weight"] == 0.0 and protocol["image_size"] == [48, 64]
+    hybrid = read_trajectory(out / f"{tum_seq.name}.txt")
+    # prior weight 0: the solver's minimum reached from the network's pose, i.e. least squares
+    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "least_squares", *TUM_SIZE,
+                "--out", tmp_path / "ls") == 0  # fmt: skip
+    least_squares = read_trajectory(tmp_path / "ls" / f"{tum_seq.name}.txt")
+    np.testing.assert_allclose(hybrid.poses, least_squares.poses, atol=1e-6)
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path, capsys, monkeypatch):
+    args = ["--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", *KITTI_SIZE,
+            "--batch-size", "2", "--save-every", "2"]  # fmt: skip
+    assert _run(*args, "--out", tmp_path / "whole") == 0
+    saves = []
+
+    def kill(sequence, poses):
+        saves.append(len(poses))
+        if len(poses) == 4:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "after_save", kill)
+    with pytest.raises(KeyboardInterrupt):
+        _run(*args, "--out", tmp_path / "killed")
+    assert saves == [2, 4] and not (tmp_path / "killed" / "01.txt").exists()
+    assert np.load(tmp_path / "killed" / ".partial" / "01.npy").shape == (4, 4, 4)
+    resumed = []
+    monkeypatch.setattr(cli, "after_save", lambda sequence, poses: resumed.append(len(poses)))
+    assert _run(*args, "--out", tmp_path / "killed") == 0
+    assert resumed == []  # the 5th pair only: no new partial state, nothing redone
+    assert (tmp_path / "killed" / "01.txt").read_text() == (tmp_path / "whole" / "01.txt").read_text()
+    assert not (tmp_path / "killed" / ".partial" / "01.npy").exists()
+    capsys.readouterr()
+    assert _run(*args, "--out", tmp_path / "killed") == 0
+    assert "finished already" in capsys.readouterr().out
+
+
+def test_rerun_with_another_protocol_is_refused(kitti_seq, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert (
+        _run(
+            "--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", *KITTI_SIZE, "--out", out
+        )
+        == 0
+    )
+    assert _run("--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", "--flow", "farneback",
+                *KITTI_SIZE, "--out", out) == 2  # fmt: skip
+    error = capsys.readouterr().err
+    assert "another protocol" in error and "flow" in error
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--method", "checkpoint"], "needs --checkpoint"),
+        (["--method", "hybrid"], "needs --checkpoint"),
+        (["--method", "checkpoint", "--checkpoint", "missing.ckpt"], "checkpoint not found: missing.ckpt"),
+        (["--method", "least_squares", "--checkpoint", "x.ckpt"], "uses no network"),
+        (["--method", "least_squares", "--depth", "sensor"], "--depth sensor"),
+        (["--method", "least_squares", "--batch-size", "0"], "--batch-size"),
+    ],
+)
+def test_exception_clear_errors(kitti_seq, tmp_path, capsys, extra, message):
+    assert _run("--dataset", "kitti", "--root", kitti_seq, *extra, "--out", tmp_path / "out") == 2
+    assert message in capsys.readouterr().err
+
+
+def test_exception_hybrid_without_prior_and_checkpoint_size(tum_seq, tiny_checkpoint, tmp_path, capsys):
+    base = ["--dataset", "tum", "--root", tum_seq, "--checkpoint", tiny_checkpoint, "--out", tmp_path / "o"]
+    assert _run(*base, "--method", "hybrid") == 2
+    assert "--prior" in capsys.readouterr().err
+    assert _run(*base, "--method", "checkpoint", *TUM_SIZE) == 2
+    assert "its own input size 24 80" in capsys.readouterr().err
+
+
+def test_exception_no_depth_source(data_root, tmp_path, capsys):
+    root = link_kitti(data_root, tmp_path / "mono" / "01")
+    for path in (root / "image_1").iterdir():
+        path.unlink()
+    (root / "image_1").rmdir()
+    assert (
+        _run("--dataset", "kitti", "--root", root, "--method", "least_squares", "--out", tmp_path / "o") == 2
+    )
+    assert "partner camera" in capsys.readouterr().err
+
+
+def _readers_without_ground_truth(make):
+    try:
+        make()
+    except FileNotFoundError as error:
+        if "poses" in str(error) or "groundtruth" in str(error):
+            pytest.skip("the readers of this movo need ground truth")
+        raise
+
+
+@pytest.mark.parametrize("kind", ["kitti", "tum"])
+def test_without_ground_truth(kind, data_root, tmp_path, capsys):
+    from movo.data import KittiOdometry, TumRgbd
+
+    if kind == "kitti":
+        root = link_kitti(data_root, tmp_path / "k" / "01", ground_truth=False)
+        _readers_without_ground_truth(lambda: KittiOdometry(root, camera=0, depth="stereo"))
+        size = KITTI_SIZE
+    else:
+        root = link_tum(data_root, tmp_path / "t" / "rgbd_dataset_freiburg1_desk", ground_truth=False)
+        _readers_without_ground_truth(lambda: TumRgbd(root))
+        size = TUM_SIZE
+    out = tmp_path / "out"
+    assert _run("--dataset", kind, "--root", root, "--method", "least_squares", *size, "--out", out) == 0
+    assert not (out / "metrics.json").exists() and not (out / "ground_truth").exists()
+    estimate = read_trajectory(out / f"{root.name}.txt")
+    assert len(estimate) == (6 if kind == "kitti" else 9) and (out / f"{root.name}.png").is_file()
+    # with the ground truth back, the same method gives the same poses
+    with_gt = (link_kitti(data_root, tmp_path / "k2" / "01") if kind == "kitti"
+               else link_tum(data_root, tmp_path / "t2" / "rgbd_dataset_freiburg1_desk"))  # fmt: skip
+    assert (
+        _run(
+            "--dataset", kind, "--root", with_gt, "--method", "least_squares", *size, "--out", tmp_path / "o2"
+        )
+        == 0
+    )
+    np.testing.assert_allclose(
+        read_trajectory(tmp_path / "o2" / f"{root.name}.txt").poses, estimate.poses, atol=1e-12
+    )
+
+
+def test_help_is_fast_and_light():
+    code = ("import sys\nfrom movo.cli import main\ntry:\n    main(['odometry', '--help'])\nexcept SystemExit:\n"
+            "    pass\nprint('lightning' in sys.modules, 'torch' in sys.modules)")  # fmt: skip
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "--method" in result.stdout and result.stdout.strip().endswith("False False")
+
+
+def test_registered_in_movo_cli():
+    from movo.cli import SUBCOMMANDS
+
+    assert SUBCOMMANDS["odometry"][:2] == ("movo.vo.cli", "main")
