@@ -342,9 +342,18 @@ def solve_pose(
     with torch.set_grad_enabled(needs_grad):
         points, targets, mask = _points_and_targets(flow, depth, camera_matrix, valid, sample_stride)
         return _solve(
-            points, targets, mask, camera_matrix, G, prior, iterations, huber_delta, tolerance, damping,
+            points,
+            targets,
+            mask,
+            camera_matrix,
+            G,
+            prior,
+            iterations,
+            huber_delta,
+            tolerance,
+            damping,
             min_depth,
-        ).to(out_dtype)  # fmt: skip
+        ).to(out_dtype)
 
 
 def _solve(

@@ -28,8 +28,14 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m movo.vo.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True, type=Path, help="trained VisualOdometryTask")
     parser.add_argument("--scene", choices=("indoor", "outdoor"), default="indoor")
-    parser.add_argument("--image-size", nargs=2, type=int, required=True, metavar=("H", "W"),
-                        help="the size the hybrid's solver will run at")  # fmt: skip
+    parser.add_argument(
+        "--image-size",
+        nargs=2,
+        type=int,
+        required=True,
+        metavar=("H", "W"),
+        help="the size the hybrid's solver will run at",
+    )
     parser.add_argument("--flow", choices=("dis", "tvl1", "ilk", "farneback"), default="dis")
     parser.add_argument("--sequences", type=int, default=4, help="validation sequences")
     parser.add_argument("--sequence-length", type=int, default=17, help="frames per sequence")

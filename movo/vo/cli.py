@@ -92,8 +92,12 @@ def _parser() -> argparse.ArgumentParser:
 def _depth_mode(args: argparse.Namespace, needs_depth: bool) -> str | None:
     default = {"kitti": "stereo", "tum": "sensor", "discoman": "sensor", "folder": None}[args.dataset]
     depth = args.depth or default
-    allowed = {"kitti": ("stereo", "files"), "tum": ("sensor",), "discoman": ("sensor",),
-               "folder": ("files", "stereo", None)}[args.dataset]  # fmt: skip
+    allowed = {
+        "kitti": ("stereo", "files"),
+        "tum": ("sensor",),
+        "discoman": ("sensor",),
+        "folder": ("files", "stereo", None),
+    }[args.dataset]
     if depth not in allowed:
         raise OdometryError(
             f"--depth {depth}: the {args.dataset} reader has no such depth source; choose "
@@ -129,9 +133,12 @@ def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None,
             fx, fy, cx, cy = args.intrinsics
             K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
             return data.Discoman(
-                root, camera_matrix=K, sequences=args.sequences, depth="sensor" if depth else None,
+                root,
+                camera_matrix=K,
+                sequences=args.sequences,
+                depth="sensor" if depth else None,
                 image_size=image_size,
-            )  # fmt: skip
+            )
         folder = getattr(data, "FrameFolder", None)
         if folder is None:
             raise OdometryError("--dataset folder needs movo.data.FrameFolder, missing from this movo")
@@ -332,7 +339,6 @@ def _run(args: argparse.Namespace) -> int:
     for key, value in protocol.items():
         print(f"  {key}: {value}")
 
-    import numpy as np
     from tqdm import tqdm
 
     from movo.metrics import read_trajectory
@@ -363,18 +369,27 @@ def _run(args: argparse.Namespace) -> int:
                 bar.update(0 if done is None else len(done))
                 start = time.perf_counter()
                 T_rel = relative_poses(
-                    dataset, sequence, method, flow, done=done, batch_size=args.batch_size, progress=bar,
+                    dataset,
+                    sequence,
+                    method,
+                    flow,
+                    done=done,
+                    batch_size=args.batch_size,
+                    progress=bar,
                     on_batch=lambda poses, s=sequence: (
                         _save_partial(out, s, poses) if len(poses) % save_every == 0 else None
                     ),
-                )  # fmt: skip
+                )
                 seconds = time.perf_counter() - start
                 computed = len(T_rel) - (0 if done is None else len(done))
                 estimate = to_trajectory(T_rel, _timestamps(dataset, sequence))
                 _write(path, estimate)
                 _partial_path(out, sequence).unlink(missing_ok=True)
-                speed[sequence] = {"pairs": computed, "seconds": seconds,
-                                   "pairs_per_second": computed / seconds if seconds > 0 else None}  # fmt: skip
+                speed[sequence] = {
+                    "pairs": computed,
+                    "seconds": seconds,
+                    "pairs_per_second": computed / seconds if seconds > 0 else None,
+                }
                 write_text_atomic(speed_path, json.dumps(speed, indent=2) + "\n")
             if _has_ground_truth(dataset, sequence):
                 gt = _ground_truth(dataset, sequence, estimate)
@@ -384,8 +399,13 @@ def _run(args: argparse.Namespace) -> int:
                 result = evaluate_sequence(sequence, gt, estimate, settings)
                 results.append(result)
                 plane = "xz" if gt.frames is not None else "xy"
-                plot_top_view(out / f"{sequence}.png", result.gt_positions, result.aligned_positions,
-                              plane=plane, title=f"{sequence} ({args.method}, alignment {args.align})")  # fmt: skip
+                plot_top_view(
+                    out / f"{sequence}.png",
+                    result.gt_positions,
+                    result.aligned_positions,
+                    plane=plane,
+                    title=f"{sequence} ({args.method}, alignment {args.align})",
+                )
             else:
                 _plot_estimate(out / f"{sequence}.png", estimate.positions, f"{sequence} ({args.method})")
     finally:
@@ -404,8 +424,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  metrics ({settings.align} alignment): the numbers of {document['command']}")
         for r in results:
             numbers = r.headline()
-            print(f"  {r.name}: ATE {numbers['ate']:.4g} m, RPE_t {numbers['rpe_t']:.4g} m, "
-                  f"RPE_r {numbers['rpe_r']:.4g} deg")  # fmt: skip
+            print(
+                f"  {r.name}: ATE {numbers['ate']:.4g} m, RPE_t {numbers['rpe_t']:.4g} m, "
+                f"RPE_r {numbers['rpe_r']:.4g} deg"
+            )
     for sequence, entry in speed.items():
         if entry.get("pairs_per_second"):
             print(f"  {sequence}: {entry['pairs']} pairs at {entry['pairs_per_second']:.3g} pairs/s")

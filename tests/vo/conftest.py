@@ -59,8 +59,9 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
 
     torch.manual_seed(0)
     task = VisualOdometryTask(network="gated", input="motion_maps", input_size=(24, 80))
-    trainer = Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False,
-                      enable_model_summary=False)  # fmt: skip
+    trainer = Trainer(
+        logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False
+    )
     trainer.strategy.connect(task)
     path = tmp_path_factory.mktemp("checkpoint") / "tiny.ckpt"
     trainer.save_checkpoint(path)

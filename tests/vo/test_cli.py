@@ -1,5 +1,5 @@
-"""``movo odometry`` end to end on real excerpts: outputs, agreement with the library and ``movo eval``, resume,
-protocol checks and clear errors."""
+"""``movo odometry`` end to end on real excerpts: outputs, agreement with the library and ``movo eval``,
+resume, protocol checks and clear errors."""
 
 from __future__ import annotations
 
@@ -63,8 +63,11 @@ def test_least_squares_outputs_match_the_library_and_movo_eval(kind, kitti_seq, 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         size_tuple = (int(size[1]), int(size[2]))
-        dataset = (KittiOdometry(root, camera=0, depth="stereo", image_size=size_tuple) if kind == "kitti"
-                   else TumRgbd(root, image_size=size_tuple))  # fmt: skip
+        dataset = (
+            KittiOdometry(root, camera=0, depth="stereo", image_size=size_tuple)
+            if kind == "kitti"
+            else TumRgbd(root, image_size=size_tuple)
+        )
     library = movo.odometry(dataset, "least_squares")
     np.testing.assert_allclose(library.poses, estimate.poses, rtol=0, atol=1e-12)
     # metrics.json holds what movo eval prints for the written files
@@ -83,8 +86,23 @@ def test_checkpoint_and_hybrid(tum_seq, tiny_checkpoint, tmp_path, capsys):
     from movo.vo import PriorCalibration
 
     out = tmp_path / "net"
-    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "checkpoint", "--checkpoint", tiny_checkpoint,
-                "--batch-size", "3", "--out", out) == 0  # fmt: skip
+    assert (
+        _run(
+            "--dataset",
+            "tum",
+            "--root",
+            tum_seq,
+            "--method",
+            "checkpoint",
+            "--checkpoint",
+            tiny_checkpoint,
+            "--batch-size",
+            "3",
+            "--out",
+            out,
+        )
+        == 0
+    )
     protocol = json.loads((out / "protocol.json").read_text())
     assert protocol["image_size"] == [24, 80]  # the checkpoint's own input size
     assert protocol["method_settings"]["input_size"] == [24, 80]
@@ -92,21 +110,60 @@ def test_checkpoint_and_hybrid(tum_seq, tiny_checkpoint, tmp_path, capsys):
     assert len(read_trajectory(out / f"{tum_seq.name}.txt")) == 9
     prior = PriorCalibration(sigma=[0.01] * 3 + [0.01] * 3, weight=0.0).save(tmp_path / "prior.json")
     out = tmp_path / "hybrid"
-    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "hybrid", "--checkpoint", tiny_checkpoint,
-                "--prior", prior, *TUM_SIZE, "--out", out) == 0  # fmt: skip
+    assert (
+        _run(
+            "--dataset",
+            "tum",
+            "--root",
+            tum_seq,
+            "--method",
+            "hybrid",
+            "--checkpoint",
+            tiny_checkpoint,
+            "--prior",
+            prior,
+            *TUM_SIZE,
+            "--out",
+            out,
+        )
+        == 0
+    )
     protocol = json.loads((out / "protocol.json").read_text())
     assert protocol["method_settings"]["prior_weight"] == 0.0 and protocol["image_size"] == [48, 64]
     hybrid = read_trajectory(out / f"{tum_seq.name}.txt")
     # prior weight 0: the solver's minimum reached from the network's pose, i.e. least squares
-    assert _run("--dataset", "tum", "--root", tum_seq, "--method", "least_squares", *TUM_SIZE,
-                "--out", tmp_path / "ls") == 0  # fmt: skip
+    assert (
+        _run(
+            "--dataset",
+            "tum",
+            "--root",
+            tum_seq,
+            "--method",
+            "least_squares",
+            *TUM_SIZE,
+            "--out",
+            tmp_path / "ls",
+        )
+        == 0
+    )
     least_squares = read_trajectory(tmp_path / "ls" / f"{tum_seq.name}.txt")
     np.testing.assert_allclose(hybrid.poses, least_squares.poses, atol=1e-6)
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path, capsys, monkeypatch):
-    args = ["--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", *KITTI_SIZE,
-            "--batch-size", "2", "--save-every", "2"]  # fmt: skip
+    args = [
+        "--dataset",
+        "kitti",
+        "--root",
+        kitti_seq,
+        "--method",
+        "least_squares",
+        *KITTI_SIZE,
+        "--batch-size",
+        "2",
+        "--save-every",
+        "2",
+    ]
     assert _run(*args, "--out", tmp_path / "whole") == 0
     saves = []
 
@@ -139,8 +196,22 @@ def test_rerun_with_another_protocol_is_refused(kitti_seq, tmp_path, capsys):
         )
         == 0
     )
-    assert _run("--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", "--flow", "farneback",
-                *KITTI_SIZE, "--out", out) == 2  # fmt: skip
+    assert (
+        _run(
+            "--dataset",
+            "kitti",
+            "--root",
+            kitti_seq,
+            "--method",
+            "least_squares",
+            "--flow",
+            "farneback",
+            *KITTI_SIZE,
+            "--out",
+            out,
+        )
+        == 2
+    )
     error = capsys.readouterr().err
     assert "another protocol" in error and "flow" in error
 
@@ -207,8 +278,11 @@ def test_without_ground_truth(kind, data_root, tmp_path, capsys):
     estimate = read_trajectory(out / f"{root.name}.txt")
     assert len(estimate) == (6 if kind == "kitti" else 9) and (out / f"{root.name}.png").is_file()
     # with the ground truth back, the same method gives the same poses
-    with_gt = (link_kitti(data_root, tmp_path / "k2" / "01") if kind == "kitti"
-               else link_tum(data_root, tmp_path / "t2" / "rgbd_dataset_freiburg1_desk"))  # fmt: skip
+    with_gt = (
+        link_kitti(data_root, tmp_path / "k2" / "01")
+        if kind == "kitti"
+        else link_tum(data_root, tmp_path / "t2" / "rgbd_dataset_freiburg1_desk")
+    )
     assert (
         _run(
             "--dataset", kind, "--root", with_gt, "--method", "least_squares", *size, "--out", tmp_path / "o2"
@@ -221,8 +295,10 @@ def test_without_ground_truth(kind, data_root, tmp_path, capsys):
 
 
 def test_help_is_fast_and_light():
-    code = ("import sys\nfrom movo.cli import main\ntry:\n    main(['odometry', '--help'])\nexcept SystemExit:\n"
-            "    pass\nprint('lightning' in sys.modules, 'torch' in sys.modules)")  # fmt: skip
+    code = (
+        "import sys\nfrom movo.cli import main\ntry:\n    main(['odometry', '--help'])\nexcept SystemExit:\n"
+        "    pass\nprint('lightning' in sys.modules, 'torch' in sys.modules)"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "--method" in result.stdout and result.stdout.strip().endswith("False False")
 

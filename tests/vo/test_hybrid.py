@@ -1,4 +1,5 @@
-"""The hybrid method and the pose prior of solve_pose: limits, normal equations, never worse than its start."""
+"""The hybrid method and the pose prior of solve_pose: limits, normal equations, never worse than its
+start."""
 
 import json
 
@@ -71,9 +72,9 @@ def test_prior_residual_by_hand():
 
 
 def test_normal_equations_match_the_closed_form_first_order_solution():
-    # Plain least squares with a prior: in the quadratic model around the pixel minimum x*, the minimiser is
-    # x* + (H + L)^-1 L (x0 - x*) (L in the local coordinates), with H = J^T J / N from finite differences of the residuals (exact
-    # flow: zero residuals at x*, so J^T J is the cost's Hessian there).
+    # Plain least squares with a prior: in the quadratic model around the pixel minimum x*, the minimiser
+    # is x* + (H + L)^-1 L (x0 - x*) (L in the local coordinates), with H = J^T J / N from finite
+    # differences of the residuals (exact flow: zero residuals at x*, so J^T J is the cost's Hessian).
     flow, depth, K, valid, _ = _scene(noise=0.0)
     minimum = solve_pose(flow, depth, K, valid, huber_delta=None, iterations=50, tolerance=1e-14)
     prior = (
@@ -81,8 +82,17 @@ def test_normal_equations_match_the_closed_form_first_order_solution():
         @ Se3.exp(-1e-4 * torch.tensor([[1.0, -2.0, 0.5, 0.3, -0.4, 0.8]] * 2, dtype=torch.float64)).matrix()
     )
     information = torch.diag(torch.tensor([4e3, 2e3, 1e3, 3e4, 5e4, 2e4], dtype=torch.float64))
-    estimate = solve_pose(flow, depth, K, valid, huber_delta=None, iterations=50, tolerance=1e-14,
-                          prior_T_rel=prior, prior_information=information)  # fmt: skip
+    estimate = solve_pose(
+        flow,
+        depth,
+        K,
+        valid,
+        huber_delta=None,
+        iterations=50,
+        tolerance=1e-14,
+        prior_T_rel=prior,
+        prior_information=information,
+    )
     eps = 1e-6
     for b in range(2):
         columns = []
@@ -103,7 +113,7 @@ def test_normal_equations_match_the_closed_form_first_order_solution():
                 minimum[b : b + 1] @ Se3.exp(step).matrix(),
                 valid[b : b + 1],
             )[0]
-            columns.append(((plus - minus) / (2 * eps)).reshape(-1))  # fmt: skip
+            columns.append(((plus - minus) / (2 * eps)).reshape(-1))
         J = torch.stack(columns, dim=1)
         H = J.T @ J / valid[b].sum()
         # local coordinates: T = minimum exp(-x); the prior is at x0 = 1e-4 * (1, -2, ...)
@@ -175,8 +185,10 @@ def test_convention_hybrid_never_worse_than_its_start_on_exact_synthetic_flow():
 def test_prior_information_scales_with_focal_length_and_validates():
     K = torch.tensor([[[100.0, 0, 16], [0, 200, 12], [0, 0, 1]]], dtype=torch.float64)
     information = prior_information([0.1, 0.1, 0.1, 0.01, 0.01, 0.01], 2.0, K)
-    assert_close(information[0].diagonal(), 2.0 * 100 * 200 * torch.tensor([100.0] * 3 + [1e4] * 3,
-                                                                            dtype=torch.float64))  # fmt: skip
+    assert_close(
+        information[0].diagonal(),
+        2.0 * 100 * 200 * torch.tensor([100.0] * 3 + [1e4] * 3, dtype=torch.float64),
+    )
     with pytest.raises(ValueError, match="sigma"):
         prior_information([0.1] * 5, 1.0, K)
     with pytest.raises(ValueError, match="weight"):
@@ -206,8 +218,9 @@ def test_calibrate_prior_records_sigma_and_picks_a_candidate(tmp_path):
     assert_close(torch.tensor(calibration.sigma[0]), torch.tensor(0.01, dtype=torch.float64))
     assert calibration.sigma[1] < 1e-6
     assert set(calibration.scores) == {"0", "1", "1e+06"} and calibration.num_pairs == 5
-    assert calibration.weight == min(calibration.scores, key=calibration.scores.get) or calibration.weight in (
-        0.0, 1.0, 1e6)  # fmt: skip
+    assert calibration.weight == min(
+        calibration.scores, key=calibration.scores.get
+    ) or calibration.weight in (0.0, 1.0, 1e6)
     assert calibration.scores[f"{calibration.weight:g}"] == min(calibration.scores.values())
     path = calibration.save(tmp_path / "prior.json")
     assert PriorCalibration.load(path) == calibration
