@@ -12,7 +12,6 @@ import math
 
 import torch
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
-from kornia.geometry.liegroup import Se3
 
 __all__ = ["pose_prior_residual", "reprojection_residuals", "solve_pose"]
 
@@ -140,6 +139,29 @@ def reprojection_residuals(
     return residual.transpose(1, 2).reshape(batch, 2, height, width), mask.reshape(batch, 1, height, width)
 
 
+def _se3_exp(xi: torch.Tensor) -> torch.Tensor:
+    """(B, 6) twists (upsilon, omega) -> (B, 4, 4) [exp(omega) | V(omega) upsilon], the matrix of Kornia's
+    ``Se3.exp`` in closed form (a dozen tensor ops instead of Kornia's checked, object-based path: it runs
+    once per Gauss-Newton step)."""
+    upsilon, omega = xi[:, :3], xi[:, 3:]
+    theta2 = (omega * omega).sum(dim=-1)[:, None, None]  # B x 1 x 1
+    small = theta2 < 1e-10
+    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
+    theta = theta2_safe.sqrt()
+    # sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3, by Taylor series near 0
+    a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2_safe)
+    c = torch.where(small, 1.0 / 6.0 - theta2 / 120.0, (theta - torch.sin(theta)) / (theta2_safe * theta))
+    skew = _skew(omega)
+    skew2 = skew @ skew
+    eye = torch.eye(3, dtype=xi.dtype, device=xi.device).expand_as(skew)
+    out = torch.zeros(xi.shape[0], 4, 4, dtype=xi.dtype, device=xi.device)
+    out[:, :3, :3] = eye + a * skew + b * skew2
+    out[:, :3, 3] = ((eye + b * skew + c * skew2) @ upsilon[..., None])[..., 0]
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def _skew(v: torch.Tensor) -> torch.Tensor:
     """(B, 3) -> (B, 3, 3) cross-product matrices [v]_x."""
     x, y, z = v.unbind(-1)
@@ -262,7 +284,8 @@ def solve_pose(
     second term is an optional Gaussian prior: :math:`r_0` is :func:`pose_prior_residual` of the pose
     against ``prior_T_rel`` and :math:`\Lambda` is ``prior_information`` (0 without a prior). The unknown
     is :math:`G = T_{rel}^{-1}` (maps points of camera t into camera t+1), updated on the left in se(3):
-    :math:`G \leftarrow \exp(\hat\xi) G` with :math:`\xi = (\upsilon, \omega)` (Kornia's ``Se3.exp``) and
+    :math:`G \leftarrow \exp(\hat\xi) G` with :math:`\xi = (\upsilon, \omega)` (the exponential of
+    Kornia's ``Se3.exp``) and
     the Levenberg-damped normal equations
 
     .. math::
@@ -333,8 +356,7 @@ def solve_pose(
     prior = None
     if information is not None:
         prior = (prior_T_rel.to(work), information.to(device=flow.device, dtype=work))
-    # Kornia's Se3 keeps its translation as an nn.Parameter; without inputs that need gradients the
-    # iterations run without autograd so that the result is a plain tensor (and no graph is kept).
+    # Without inputs that need gradients the iterations run without autograd (no graph is kept).
     needs_grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad
         for t in (flow, depth, camera_matrix, initial_T_rel, prior_T_rel, information)
@@ -403,7 +425,7 @@ def _solve(
         step = step[..., 0]
         ok = solvable & (info == 0) & torch.isfinite(step).all(dim=-1)
         step = torch.where(ok[:, None], step, torch.zeros_like(step))
-        G = Se3.exp(step).matrix() @ G
+        G = _se3_exp(step) @ G
         if step.detach().abs().max() < tolerance:
             break
     return _rigid_inverse(G)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import torch
@@ -49,6 +51,7 @@ class PairStream:
         depth: read depth (the solver needs it; a flow-only network does not).
         start: index of the first frame t.
         prefetch: pairs read ahead (queue length); 0 reads in the calling thread.
+        workers: threads decoding frames (ahead of the thread computing the flow).
 
     Example:
         >>> from movo.data import SyntheticDataset
@@ -65,6 +68,7 @@ class PairStream:
         depth: bool = True,
         start: int = 0,
         prefetch: int = 8,
+        workers: int = 1,
     ) -> None:
         self.dataset = dataset
         self.sequence = sequence
@@ -75,6 +79,7 @@ class PairStream:
             raise ValueError(f"start must be a frame in 0 .. {self.num_frames - 2}, got {start}")
         self.start = int(start)
         self.prefetch = int(prefetch)
+        self.workers = int(workers)
         timestamps = getattr(dataset, "timestamps", None)
         self.timestamps = timestamps(sequence) if callable(timestamps) else None
         own_flow = flow_estimator is None and getattr(dataset, "flow_estimator", None) is None
@@ -112,24 +117,36 @@ class PairStream:
             return
         size = tuple(self.dataset.output_size(self.sequence))
         camera_matrix = self.dataset.camera_matrix(self.sequence)
-        image, depth = self._frame(self.start, size)
-        for frame in range(self.start, self.num_frames - 1):
-            image_next, depth_next = self._frame(frame + 1, size)
-            sample: dict[str, Any] = {
-                "image": image,
-                "image_next": image_next,
-                "camera_matrix": camera_matrix,
-                "sequence": self.sequence,
-                "frame": frame,
-            }
-            if depth is not None:
-                sample["depth"] = depth
-            estimator = self.flow_estimator or self.dataset.flow_estimator
-            flow = estimator(image, image_next).float()
-            sample["flow"] = flow
-            sample["valid"] = torch.isfinite(flow).all(dim=0, keepdim=True)
-            yield self._finish(sample, frame)
-            image, depth = image_next, depth_next
+        estimator = self.flow_estimator or self.dataset.flow_estimator
+        with ThreadPoolExecutor(max(self.workers, 1), thread_name_prefix="movo-frame-reader") as pool:
+            frames = range(self.start, self.num_frames)
+            # frames are decoded ahead by the pool while this thread computes the flow of the last pair
+            ahead = deque(pool.submit(self._frame, f, size) for f in frames[: self.workers * 2 + 1])
+            submitted = len(ahead)
+            try:
+                image, depth = ahead.popleft().result()
+                for frame in range(self.start, self.num_frames - 1):
+                    if submitted < len(frames):
+                        ahead.append(pool.submit(self._frame, frames[submitted], size))
+                        submitted += 1
+                    image_next, depth_next = ahead.popleft().result()
+                    sample: dict[str, Any] = {
+                        "image": image,
+                        "image_next": image_next,
+                        "camera_matrix": camera_matrix,
+                        "sequence": self.sequence,
+                        "frame": frame,
+                    }
+                    if depth is not None:
+                        sample["depth"] = depth
+                    flow = estimator(image, image_next).float()
+                    sample["flow"] = flow
+                    sample["valid"] = torch.isfinite(flow).all(dim=0, keepdim=True)
+                    yield self._finish(sample, frame)
+                    image, depth = image_next, depth_next
+            finally:
+                for future in ahead:
+                    future.cancel()
 
     def _finish(self, sample: dict[str, Any], frame: int) -> dict[str, Any]:
         if "flow" in sample:

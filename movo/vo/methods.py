@@ -21,9 +21,9 @@ from movo.geometry import pose_from_vector, solve_pose
 __all__ = ["DEFAULT_MAX_PIXELS", "LeastSquaresMethod", "NetworkMethod", "auto_stride", "load_checkpoint"]
 
 #: pixels the solver uses by default: every s-th row and column with the smallest s that keeps at most
-#: this many (240x320 -> s = 2, 480x640 -> s = 4). benchmarks/bench_odometry.py shows the accuracy is
-#: that of the full solve on synthetic exact-flow pairs and on real TUM frames.
-DEFAULT_MAX_PIXELS = 20_000
+#: this many (240x320 -> s = 3, 480x640 -> s = 6). benchmarks/bench_odometry.py shows the accuracy is
+#: that of the full solve on synthetic pairs (exact and DIS flow) and on real TUM frames.
+DEFAULT_MAX_PIXELS = 10_000
 
 
 def auto_stride(size: tuple[int, int], max_pixels: int = DEFAULT_MAX_PIXELS) -> int:
@@ -31,7 +31,7 @@ def auto_stride(size: tuple[int, int], max_pixels: int = DEFAULT_MAX_PIXELS) -> 
 
     Example:
         >>> auto_stride((240, 320)), auto_stride((480, 640)), auto_stride((96, 320))
-        (2, 4, 2)
+        (3, 6, 2)
     """
     height, width = size
     stride = 1
@@ -101,22 +101,34 @@ class LeastSquaresMethod:
     ) -> torch.Tensor:
         """``T_rel`` (B, 4, 4) float64 of a batch, optionally from ``initial`` and with a pose prior."""
         _require(batch, ("flow", "depth", "camera_matrix"), "least squares")
-        # float64 inputs: the solver works in float64 anyway, and a float64 result stays a rotation to
-        # 1e-16 (float32-rounded rotations would be projected when written as TUM quaternions)
+        # One pair per solve: a batched solve iterates until its slowest pair converges and its larger
+        # working set is slower per pair on a CPU; a pair's result then does not depend on its batch.
+        # Float64 inputs: the solver works in float64 anyway, and a float64 result stays a rotation to
+        # 1e-16 (float32-rounded rotations would be projected when written as TUM quaternions).
         flow = batch["flow"].double()
-        return solve_pose(
-            flow,
-            batch["depth"].double(),
-            batch["camera_matrix"].double(),
-            valid=batch.get("valid"),
-            iterations=self.iterations,
-            huber_delta=self.huber_delta,
-            tolerance=self.tolerance,
-            initial_T_rel=initial,
-            prior_T_rel=prior,
-            prior_information=information,
-            sample_stride=self.stride(tuple(flow.shape[-2:])),
-        )
+        depth = batch["depth"].double()
+        camera_matrix = batch["camera_matrix"].double()
+        valid = batch.get("valid")
+        stride = self.stride(tuple(flow.shape[-2:]))
+        poses = []
+        for b in range(flow.shape[0]):
+            one = slice(b, b + 1)
+            poses.append(
+                solve_pose(
+                    flow[one],
+                    depth[one],
+                    camera_matrix[one],
+                    valid=None if valid is None else valid[one],
+                    iterations=self.iterations,
+                    huber_delta=self.huber_delta,
+                    tolerance=self.tolerance,
+                    initial_T_rel=None if initial is None else initial[one],
+                    prior_T_rel=None if prior is None else prior[one],
+                    prior_information=None if information is None else information[one],
+                    sample_stride=stride,
+                )
+            )
+        return torch.cat(poses)
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
         return self.solve(batch)
@@ -157,17 +169,24 @@ class NetworkMethod:
 
     **Convention:** the network runs at its own input size (``task.input_size``, from the checkpoint's
     hyperparameters): :attr:`image_size` asks the caller for pairs of that size; pairs of another size
-    are resized by the task's input representation. Inference runs without autograd.
+    are resized by the task's input representation. Inference runs without autograd, on a copy of the
+    network whose gated convolutions are fused (:func:`movo.vo.fusion.fuse_gated_convolutions`: the
+    same poses up to float rounding, one convolution per layer instead of two).
 
     Args:
         task: a :class:`~movo.lightning.VisualOdometryTask` (see :func:`load_checkpoint`).
         checkpoint: the file it came from, recorded in :meth:`config`.
+        fuse: fuse the gated convolutions.
     """
 
     name = "checkpoint"
 
-    def __init__(self, task: Any, checkpoint: str | os.PathLike | None = None) -> None:
+    def __init__(self, task: Any, checkpoint: str | os.PathLike | None = None, fuse: bool = True) -> None:
+        from movo.vo.fusion import fuse_gated_convolutions
+
         self.task = task.eval()
+        self.fused = fuse and task.hparams.get("network") != "least_squares"
+        self._network = fuse_gated_convolutions(task.network) if self.fused else None
         self.checkpoint = None if checkpoint is None else str(Path(checkpoint).resolve())
         self.image_size = tuple(int(s) for s in task.input_size)
         hparams = dict(task.hparams)
@@ -179,7 +198,9 @@ class NetworkMethod:
     def pose(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """The network's 6-DoF vectors (B, 6)."""
         with torch.inference_mode():
-            return self.task(dict(batch)).double()
+            if self._network is None:
+                return self.task(dict(batch)).double()
+            return self._network(self.task.network_input(dict(batch))).double()
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
         return pose_from_vector(self.pose(batch))

@@ -141,3 +141,40 @@ def test_exception_shapes_name_the_argument():
     with pytest.raises(TypeError, match="flow"):
         solve_pose(flow.long(), depth, camera_matrix)
     assert math.isfinite(solve_pose(flow, depth, camera_matrix, huber_delta=math.inf).sum().item())
+
+
+def test_closed_form_exponential_matches_kornia():
+    from kornia.geometry.liegroup import Se3
+
+    from movo.geometry.pose_solver import _se3_exp
+
+    generator = torch.Generator().manual_seed(0)
+    for scale in (2.0, 1e-2, 1e-6, 0.0):
+        xi = scale * torch.randn(7, 6, generator=generator, dtype=torch.float64)
+        assert_close(_se3_exp(xi), Se3.exp(xi).matrix(), rtol=0, atol=1e-15)
+
+
+def test_convention_sample_stride_uses_every_sth_pixel():
+    flow, depth, camera_matrix, valid, T_rel = _scene()
+    assert_close(solve_pose(flow, depth, camera_matrix, valid, sample_stride=3), T_rel, rtol=0, atol=1e-9)
+    # garbage on every pixel the stride-2 grid (rows and columns 1, 3, 5, ...) skips changes nothing
+    corrupted = flow.clone()
+    corrupted[:, :, 0::2] += 50.0
+    corrupted[:, :, :, 0::2] += 50.0
+    assert_close(
+        solve_pose(corrupted, depth, camera_matrix, valid, sample_stride=2), T_rel, rtol=0, atol=1e-9
+    )
+    assert not torch.allclose(solve_pose(corrupted, depth, camera_matrix, valid), T_rel, atol=1e-3)
+
+
+def test_convention_prior_alone_gives_the_prior():
+    # no usable pixel: the prior decides (and a sample is solvable with fewer than 6 pixels)
+    flow, depth, camera_matrix, _, T_rel = _scene()
+    estimate = solve_pose(
+        flow,
+        torch.zeros_like(depth),
+        camera_matrix,
+        prior_T_rel=T_rel,
+        prior_information=torch.eye(6, dtype=torch.float64),
+    )
+    assert_close(estimate, T_rel, rtol=0, atol=1e-9)
