@@ -103,7 +103,9 @@ def trajectory_errors(dataset, T_rel) -> dict[str, float]:
 def synthetic_accuracy(flow_name: str | None, size=(240, 320)) -> tuple[dict, dict]:
     """Mean |error| (translation m, rotation rad) of the full and the subset solve on synthetic pairs."""
     noise = {"depth_noise": 0.0025, "depth_holes": 0.02} if flow_name else {}
-    dataset = SyntheticDataset("indoor", num_sequences=4, sequence_length=9, image_size=size, seed=4242, **noise)  # fmt: skip
+    dataset = SyntheticDataset(
+        "indoor", num_sequences=4, sequence_length=9, image_size=size, seed=4242, **noise
+    )
     estimator = build_flow_estimator(flow_name) if flow_name else None
     errors = {"full": [], "subset": []}
     subset = LeastSquaresMethod()
@@ -143,8 +145,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     torch.set_num_threads(args.threads)
     root = Path(args.data) / TUM_RPY
-    print(f"movo odometry benchmark: TUM fr1/rpy, {args.frames} frames, torch threads {args.threads}, "
-          f"{os.cpu_count()} cores, load average at start {_load()}")  # fmt: skip
+    print(
+        f"movo odometry benchmark: TUM fr1/rpy, {args.frames} frames, torch threads {args.threads}, "
+        f"{os.cpu_count()} cores, load average at start {_load()}"
+    )
     dis = build_flow_estimator("dis")
     rows = []
 
@@ -155,8 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     loop_poses, loop_seconds = per_pair_loop(reference, full_solve)
     fast_poses, fast_seconds = timed_odometry(plain, "least_squares", flow=dis)
     rows.append(("least squares 240x320", pairs / loop_seconds, pairs / fast_seconds))
-    accuracy = {"per-pair loop, full solve": trajectory_errors(reference, loop_poses),
-                "movo odometry least_squares": trajectory_errors(plain, fast_poses)}  # fmt: skip
+    accuracy = {
+        "per-pair loop, full solve": trajectory_errors(reference, loop_poses),
+        "movo odometry least_squares": trajectory_errors(plain, fast_poses),
+    }
 
     # -- hybrid at 240x320 ------------------------------------------------------------------------------
     if args.checkpoint is not None:
