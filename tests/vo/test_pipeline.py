@@ -112,7 +112,7 @@ def test_least_squares_result_does_not_depend_on_the_batch(synthetic):
 def test_auto_stride_keeps_the_pixel_budget():
     for size in ((240, 320), (480, 640), (376, 1241), (96, 320), (24, 32)):
         stride = auto_stride(size, 10_000)
-        pixels = [-(-size[0] // s) * -(-size[1] // s) for s in (stride - 1, stride)]
+        pixels = [-(-size[0] // s) * -(-size[1] // s) for s in (max(stride - 1, 1), stride)]
         assert pixels[1] <= 10_000 and (stride == 1 or pixels[0] > 10_000)
 
 
