@@ -199,6 +199,16 @@ def main(argv: list[str] | None = None) -> int:
     net_poses, net_seconds = timed_odometry(plain96, net96, flow=dis)
     rows.append(("checkpoint 96x320", pairs / net_loop_seconds, pairs / net_seconds))
     same = float(np.abs(net_loop - net_poses).max())
+    # the ceiling: the network's forward alone (batches of 8 pairs already in memory), fused and not
+    batch = collate_pairs([reference96[i] for i in range(8)])
+    unfused = NetworkMethod(net96.task, fuse=False)
+    forward = {}
+    for name, method in (("fused", net96), ("unfused", unfused)):
+        method.pose(batch)
+        start = time.perf_counter()
+        for _ in range(3):
+            method.pose(batch)
+        forward[name] = 24 / (time.perf_counter() - start)
 
     # -- accuracy of the subset solve on synthetic pairs -------------------------------------------------
     exact_full, exact_subset = synthetic_accuracy(None)
@@ -209,6 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     print("| --- | --- | --- | --- |")
     for name, before, after in rows:
         print(f"| {name} | {before:.2f} | {after:.2f} | {after / before:.2f}x |")
+    print(
+        f"| network forward alone, 96x320, batch 8: unfused / fused | | {forward['unfused']:.2f} / "
+        f"{forward['fused']:.2f} | {forward['fused'] / forward['unfused']:.2f}x |"
+    )
     print(f"\nnetwork poses, loop vs movo odometry: max |difference| {same:.2g}")
     print("\nreal TUM fr1/rpy, SE(3)-aligned (ground truth withheld from the methods):\n")
     print("| method | ATE (m) | RPE_t (m) | RPE_r (deg) |")
