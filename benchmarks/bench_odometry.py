@@ -52,17 +52,43 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def _tum(root: Path, size, flow=None, frames=None) -> TumRgbd:
+class _FirstFrames:
+    """The first ``count`` frames of a one-sequence reader (everything else delegated to it)."""
+
+    def __init__(self, dataset, count: int) -> None:
+        self.dataset = dataset
+        self.name = dataset.sequences[0]
+        self.count = min(count, dataset.num_frames(self.name))
+
+    def __getattr__(self, name):
+        return getattr(self.dataset, name)
+
+    def num_frames(self, sequence: str) -> int:
+        return self.count
+
+    def __len__(self) -> int:
+        return self.count - 1
+
+    def __getitem__(self, index: int):
+        return self.dataset.make_sample(self.name, index, index + 1)
+
+    def trajectory(self, sequence: str) -> np.ndarray:
+        return self.dataset.trajectory(sequence)[: self.count]
+
+    def frame_times(self) -> np.ndarray:
+        times = getattr(self.dataset, "timestamps", None)
+        times = times(self.name) if callable(times) else self.dataset.frame_timestamps[self.name]
+        return np.asarray(times)[: self.count]
+
+    def timestamps(self, sequence: str) -> np.ndarray:
+        return self.frame_times()
+
+
+def _tum(root: Path, size, flow=None, frames=None) -> _FirstFrames:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         dataset = TumRgbd(root, image_size=size, flow=flow)
-    if frames is not None:  # the first frames only
-        name = dataset.sequences[0]
-        dataset._num_frames[name] = min(frames, dataset._num_frames[name])
-        dataset._poses[name] = dataset._poses[name][: dataset._num_frames[name]]
-        dataset.frame_timestamps[name] = dataset.frame_timestamps[name][: dataset._num_frames[name]]
-        dataset._finish()
-    return dataset
+    return _FirstFrames(dataset, frames or dataset.num_frames(dataset.sequences[0]))
 
 
 def per_pair_loop(dataset, solve) -> tuple[np.ndarray, float]:
@@ -93,7 +119,7 @@ def timed_odometry(dataset, method, **kwargs) -> tuple[np.ndarray, float]:
 
 def trajectory_errors(dataset, T_rel) -> dict[str, float]:
     name = dataset.sequences[0]
-    stamps = dataset.frame_timestamps[name]
+    stamps = dataset.frame_times()
     gt = Trajectory(poses=dataset.trajectory(name), timestamps=stamps, format="tum")
     estimate = Trajectory(poses=chain_relative_poses(T_rel), timestamps=stamps, format="tum")
     numbers = evaluate_sequence(name, gt, estimate, EvaluationSettings(align="se3")).headline()

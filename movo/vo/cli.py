@@ -207,14 +207,19 @@ def _check_protocol(out: Path, protocol: dict[str, Any]) -> None:
     write_text_atomic(path, json.dumps(protocol, indent=2) + "\n")
 
 
-def _partial_path(out: Path, sequence: str) -> Path:
-    return out / ".partial" / f"{sequence}.npy"
+def _stem(sequence: str) -> str:
+    """The file name of a sequence's outputs (a reader of a single folder may name it "." or a path)."""
+    return str(sequence).strip("./").replace("/", "_").replace("\\", "_")
 
 
-def _load_partial(out: Path, sequence: str) -> Any:
+def _partial_path(out: Path, stem: str) -> Path:
+    return out / ".partial" / f"{stem}.npy"
+
+
+def _load_partial(out: Path, stem: str) -> Any:
     import numpy as np
 
-    path = _partial_path(out, sequence)
+    path = _partial_path(out, stem)
     if not path.is_file():
         return None
     poses = np.load(path)
@@ -223,12 +228,12 @@ def _load_partial(out: Path, sequence: str) -> Any:
     return poses
 
 
-def _save_partial(out: Path, sequence: str, poses: Any) -> None:
+def _save_partial(out: Path, stem: str, sequence: str, poses: Any) -> None:
     import numpy as np
 
     from movo._atomic import atomic_path
 
-    with atomic_path(_partial_path(out, sequence)) as temporary:
+    with atomic_path(_partial_path(out, stem)) as temporary:
         np.save(temporary, poses)
     if after_save is not None:
         after_save(sequence, poses)
@@ -359,13 +364,14 @@ def _run(args: argparse.Namespace) -> int:
     try:
         for sequence in sequences:
             bar.set_postfix_str(sequence)
-            path = out / f"{sequence}.txt"
+            stem = _stem(sequence) or args.root.resolve().name
+            path = out / f"{stem}.txt"
             if path.is_file():
                 estimate = read_trajectory(path)
                 bar.update(dataset.num_frames(sequence) - 1)
                 print(f"  {sequence}: finished already ({path}), skipped")
             else:
-                done = _load_partial(out, sequence)
+                done = _load_partial(out, stem)
                 bar.update(0 if done is None else len(done))
                 start = time.perf_counter()
                 T_rel = relative_poses(
@@ -376,16 +382,16 @@ def _run(args: argparse.Namespace) -> int:
                     done=done,
                     batch_size=args.batch_size,
                     progress=bar,
-                    on_batch=lambda poses, s=sequence: (
-                        _save_partial(out, s, poses) if len(poses) % save_every == 0 else None
+                    on_batch=lambda poses, s=sequence, f=stem: (
+                        _save_partial(out, f, s, poses) if len(poses) % save_every == 0 else None
                     ),
                 )
                 seconds = time.perf_counter() - start
                 computed = len(T_rel) - (0 if done is None else len(done))
                 estimate = to_trajectory(T_rel, _timestamps(dataset, sequence))
                 _write(path, estimate)
-                _partial_path(out, sequence).unlink(missing_ok=True)
-                speed[sequence] = {
+                _partial_path(out, stem).unlink(missing_ok=True)
+                speed[stem] = {
                     "pairs": computed,
                     "seconds": seconds,
                     "pairs_per_second": computed / seconds if seconds > 0 else None,
@@ -393,21 +399,21 @@ def _run(args: argparse.Namespace) -> int:
                 write_text_atomic(speed_path, json.dumps(speed, indent=2) + "\n")
             if _has_ground_truth(dataset, sequence):
                 gt = _ground_truth(dataset, sequence, estimate)
-                _write(out / "ground_truth" / f"{sequence}.txt", gt)
-                gt = read_trajectory(out / "ground_truth" / f"{sequence}.txt")
-                estimate = read_trajectory(path)
-                result = evaluate_sequence(sequence, gt, estimate, settings)
+                gt_path = out / "ground_truth" / f"{stem}.txt"
+                _write(gt_path, gt)
+                gt, estimate = read_trajectory(gt_path), read_trajectory(path)
+                result = evaluate_sequence(stem, gt, estimate, settings)
                 results.append(result)
                 plane = "xz" if gt.frames is not None else "xy"
                 plot_top_view(
-                    out / f"{sequence}.png",
+                    out / f"{stem}.png",
                     result.gt_positions,
                     result.aligned_positions,
                     plane=plane,
                     title=f"{sequence} ({args.method}, alignment {args.align})",
                 )
             else:
-                _plot_estimate(out / f"{sequence}.png", estimate.positions, f"{sequence} ({args.method})")
+                _plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
     finally:
         bar.close()
     if results:

@@ -307,3 +307,16 @@ def test_registered_in_movo_cli():
     from movo.cli import SUBCOMMANDS
 
     assert SUBCOMMANDS["odometry"][:2] == ("movo.vo.cli", "main")
+
+
+def test_discoman_sequence_named_after_its_folder(data_root, tmp_path, capsys):
+    root = data_root / "real/discoman_sample_000001"
+    out = tmp_path / "out"
+    args = ["--dataset", "discoman", "--root", root, "--method", "least_squares", "--image-size", "45", "80"]
+    assert _run(*args, "--out", out) == 2  # the intrinsics are not in DISCOMAN's files
+    assert "--intrinsics" in capsys.readouterr().err
+    assert _run(*args, "--intrinsics", "320", "320", "319.5", "179.5", "--out", out) == 0
+    estimate = read_trajectory(out / "discoman_sample_000001.txt")
+    assert len(estimate) == 5 and (out / "ground_truth" / "discoman_sample_000001.txt").is_file()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["sequences"]) == ["discoman_sample_000001"]
