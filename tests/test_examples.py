@@ -68,7 +68,7 @@ def test_kitti_config_on_real_kitti_frames(data_root, tmp_path):
         f"--data.root={data_root / 'real' / sequence}",
         f"--data.train_sequences=[{sequence}]", f"--data.val_sequences=[{sequence}]",
         "--data.test_sequences=[]",
-        "--data.dataset_kwargs={camera: 0}", "--data.batch_size=2", "--trainer.fast_dev_run=true",
+        "--data.camera=0", "--data.batch_size=2", "--trainer.fast_dev_run=true",
         f"--trainer.default_root_dir={tmp_path}", "--trainer.enable_progress_bar=false",
     ]  # fmt: skip
     cli = lightning_main(argv)
@@ -82,7 +82,7 @@ def test_tum_config_on_real_tum_frames(data_root, tmp_path):
     from movo.lightning.cli import lightning_main
 
     root = data_root / "real" / "tum_rgbd"
-    (sequence,) = [p.name for p in root.iterdir() if p.is_dir()]
+    sequence = "rgbd_dataset_freiburg1_desk_9frames"  # the shorter of the two recordings there
     argv = [
         "fit", "--config", str(EXAMPLES / "configs" / "tum.yaml"), f"--data.root={root}",
         f"--data.train_sequences=[{sequence}]", f"--data.val_sequences=[{sequence}]",
