@@ -314,6 +314,16 @@ def _method(args: argparse.Namespace) -> Any:
         raise OdometryError(str(error)) from None
 
 
+def _relative_poses(sequence: str, function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``function(*args, **kwargs)`` with data errors (a missing depth source, an unreadable frame) turned
+    into user errors naming the sequence."""
+    try:
+        return function(*args, **kwargs)
+    except (ValueError, OSError) as error:
+        message = str(error)
+        raise OdometryError(message if sequence in message else f"sequence {sequence}: {message}") from None
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.batch_size < 1:
         raise OdometryError(f"--batch-size must be positive, got {args.batch_size}")
@@ -336,6 +346,9 @@ def _run(args: argparse.Namespace) -> int:
     from movo.data import build_flow_estimator
 
     flow = build_flow_estimator(args.flow)
+    if depth is None and args.dataset == "folder" and method.needs_depth:
+        modes = {str(s): dataset.depth_mode(s) for s in dataset.sequences if hasattr(dataset, "depth_mode")}
+        depth = f"auto: {modes}" if modes else "auto"
     protocol = _protocol(args, method, flow, depth, image_size)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -374,7 +387,9 @@ def _run(args: argparse.Namespace) -> int:
                 done = _load_partial(out, stem)
                 bar.update(0 if done is None else len(done))
                 start = time.perf_counter()
-                T_rel = relative_poses(
+                T_rel = _relative_poses(
+                    sequence,
+                    relative_poses,
                     dataset,
                     sequence,
                     method,
