@@ -386,5 +386,6 @@ def test_exception_frame_folder_without_depth(tmp_path, capsys):
     root = tmp_path / "walk"
     _write_frame_folder(root, seed=1)
     shutil.rmtree(root / "depth")
-    assert _run("--dataset", "folder", "--root", root, "--method", "least_squares", "--out", tmp_path / "o") == 2
+    args = ["--dataset", "folder", "--root", root, "--method", "least_squares"]
+    assert _run(*args, "--out", tmp_path / "o") == 2
     assert "no depth" in capsys.readouterr().err
