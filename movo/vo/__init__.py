@@ -17,6 +17,8 @@ from typing import Any
 _EXPORTS = {
     "PairStream": "frames",
     "collate_pairs": "frames",
+    "FusedGatedConv2d": "fusion",
+    "fuse_gated_convolutions": "fusion",
     "HybridMethod": "hybrid",
     "PriorCalibration": "hybrid",
     "calibrate_prior": "hybrid",
@@ -35,6 +37,7 @@ _EXPORTS = {
 
 __all__ = [
     "METHODS",
+    "FusedGatedConv2d",
     "HybridMethod",
     "LeastSquaresMethod",
     "NetworkMethod",
@@ -45,6 +48,7 @@ __all__ = [
     "calibrate_prior",
     "chain_relative_poses",
     "collate_pairs",
+    "fuse_gated_convolutions",
     "load_checkpoint",
     "odometry",
     "prior_information",

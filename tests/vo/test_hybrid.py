@@ -227,3 +227,47 @@ def test_calibrate_prior_records_sigma_and_picks_a_candidate(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps({"sigma": [1, 2], "weight": 1}))
     with pytest.raises(ValueError, match="bad.json"):
         PriorCalibration.load(tmp_path / "bad.json")
+
+
+def test_calibrate_command_writes_a_prior_file(tmp_path, capsys):
+    from lightning.pytorch import Trainer
+
+    from movo.lightning.task import VisualOdometryTask
+    from movo.vo.calibrate import main
+
+    assert (
+        main(
+            [
+                "--checkpoint",
+                str(tmp_path / "missing.ckpt"),
+                "--image-size",
+                "24",
+                "32",
+                "--out",
+                str(tmp_path / "p.json"),
+            ]
+        )
+        == 2
+    )
+    assert "checkpoint not found" in capsys.readouterr().err
+    task = VisualOdometryTask(network="gated", input="flow", input_size=(24, 32))
+    trainer = Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False)
+    trainer.strategy.connect(task)
+    trainer.save_checkpoint(tmp_path / "tiny.ckpt")
+    args = [
+        "--checkpoint",
+        str(tmp_path / "tiny.ckpt"),
+        "--image-size",
+        "48",
+        "64",
+        "--sequences",
+        "1",
+        "--sequence-length",
+        "4",
+        "--out",
+        str(tmp_path / "prior.json"),
+    ]
+    assert main(args) == 0
+    prior = PriorCalibration.load(tmp_path / "prior.json")
+    assert prior.num_pairs == 3 and prior.source["seed"] == 90_000 and prior.source["image_size"] == [48, 64]
+    assert prior.scores[f"{prior.weight:g}"] == min(prior.scores.values())
