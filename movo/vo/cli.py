@@ -18,13 +18,15 @@ partial state (``.partial/<sequence>.npy``, saved atomically every ``--save-ever
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+from movo.vo import outputs
+from movo.vo.outputs import OdometryError
 
 __all__ = ["main"]
 
@@ -33,10 +35,6 @@ FLOWS = ("dis", "tvl1", "ilk", "farneback")
 DEPTHS = ("sensor", "stereo", "files")
 #: called with (sequence, poses so far) after every saved partial state; tests use it to interrupt a run.
 after_save: Callable[[str, Any], None] | None = None
-
-
-class OdometryError(Exception):
-    """A user error: printed as ``movo odometry: error: ...`` with exit status 2."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -158,14 +156,6 @@ def _has_ground_truth(dataset: Any, sequence: str) -> bool:
 
 
 # -- protocol and partial state -----------------------------------------------------------------------
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
     from movo import __version__
 
@@ -178,7 +168,7 @@ def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
         "method": args.method,
         "method_settings": method.config(),
         "checkpoint": None if args.checkpoint is None else str(args.checkpoint.resolve()),
-        "checkpoint_sha256": None if args.checkpoint is None else _sha256(args.checkpoint),
+        "checkpoint_sha256": None if args.checkpoint is None else outputs.sha256(args.checkpoint),
         "prior": None if args.prior is None else str(args.prior.resolve()),
         "flow": flow.config() if hasattr(flow, "config") else str(flow),
         "depth": depth,
@@ -188,109 +178,18 @@ def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
     return json.loads(json.dumps(protocol))
 
 
-def _check_protocol(out: Path, protocol: dict[str, Any]) -> None:
-    from movo._atomic import write_text_atomic
-
-    path = out / "protocol.json"
-    if path.is_file():
-        try:
-            existing = json.loads(path.read_text())
-        except ValueError as error:
-            raise OdometryError(f"{path}: unreadable ({error}); remove it or use another --out") from None
-        if existing != protocol:
-            keys = sorted(k for k in {*existing, *protocol} if existing.get(k) != protocol.get(k))
-            raise OdometryError(
-                f"{out} holds a run with another protocol (differs in {', '.join(keys)}): rerun with the "
-                "same options to continue it, or use another --out"
-            )
-        return
-    write_text_atomic(path, json.dumps(protocol, indent=2) + "\n")
-
-
-def _stem(sequence: str) -> str:
-    """The file name of a sequence's outputs (a reader of a single folder may name it "." or a path)."""
-    return str(sequence).strip("./").replace("/", "_").replace("\\", "_")
-
-
-def _partial_path(out: Path, stem: str) -> Path:
-    return out / ".partial" / f"{stem}.npy"
-
-
-def _load_partial(out: Path, stem: str) -> Any:
-    import numpy as np
-
-    path = _partial_path(out, stem)
-    if not path.is_file():
-        return None
-    poses = np.load(path)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise OdometryError(f"{path}: not a partial state of (k, 4, 4) poses; remove it to start over")
-    return poses
-
-
 def _save_partial(out: Path, stem: str, sequence: str, poses: Any) -> None:
     import numpy as np
 
     from movo._atomic import atomic_path
 
-    with atomic_path(_partial_path(out, stem)) as temporary:
+    with atomic_path(outputs.partial_path(out, stem)) as temporary:
         np.save(temporary, poses)
     if after_save is not None:
         after_save(sequence, poses)
 
 
 # -- outputs -----------------------------------------------------------------------------------------
-def _ground_truth(dataset: Any, sequence: str, estimate: Any) -> Any:
-    import numpy as np
-
-    from movo.metrics import Trajectory
-
-    poses = dataset.trajectory(sequence)
-    if estimate.timestamps is not None:
-        return Trajectory(poses=poses, timestamps=estimate.timestamps.copy(), format="tum")
-    return Trajectory(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
-
-
-def _write(path: Path, trajectory: Any) -> None:
-    from movo.metrics import write_trajectory
-
-    if trajectory.timestamps is not None:
-        write_trajectory(path, trajectory.poses, "tum", timestamps=trajectory.timestamps)
-    else:
-        write_trajectory(path, trajectory.poses, "kitti")
-
-
-def _plot_estimate(path: Path, positions: Any, title: str) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from movo._atomic import atomic_path
-
-    figure = Figure(figsize=(6, 6))
-    FigureCanvasAgg(figure)
-    axes = figure.add_subplot()
-    axes.plot(positions[:, 0], positions[:, 2], "r-", label="estimate", linewidth=1.0)
-    axes.plot(positions[:1, 0], positions[:1, 2], "ro", markersize=4)
-    axes.set_xlabel("x (m)")
-    axes.set_ylabel("z (m)")
-    axes.set_aspect("equal", adjustable="datalim")
-    axes.grid(True, linewidth=0.3)
-    axes.legend(loc="best")
-    axes.set_title(title)
-    with atomic_path(path, suffix=".png") as temporary:
-        figure.savefig(temporary, dpi=110, bbox_inches="tight")
-
-
-def _finite(value: Any) -> Any:
-    import math
-
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
 
 
 # -- the run -----------------------------------------------------------------------------------------
@@ -352,7 +251,7 @@ def _run(args: argparse.Namespace) -> int:
     protocol = _protocol(args, method, flow, depth, image_size)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    _check_protocol(out, protocol)
+    outputs.check_protocol(out, protocol)
     print("movo odometry")
     for key, value in protocol.items():
         print(f"  {key}: {value}")
@@ -377,14 +276,14 @@ def _run(args: argparse.Namespace) -> int:
     try:
         for sequence in sequences:
             bar.set_postfix_str(sequence)
-            stem = _stem(sequence) or args.root.resolve().name
+            stem = outputs.stem(sequence) or args.root.resolve().name
             path = out / f"{stem}.txt"
             if path.is_file():
                 estimate = read_trajectory(path)
                 bar.update(dataset.num_frames(sequence) - 1)
                 print(f"  {sequence}: finished already ({path}), skipped")
             else:
-                done = _load_partial(out, stem)
+                done = outputs.load_partial(out, stem)
                 bar.update(0 if done is None else len(done))
                 start = time.perf_counter()
                 T_rel = _relative_poses(
@@ -404,8 +303,8 @@ def _run(args: argparse.Namespace) -> int:
                 seconds = time.perf_counter() - start
                 computed = len(T_rel) - (0 if done is None else len(done))
                 estimate = to_trajectory(T_rel, _timestamps(dataset, sequence))
-                _write(path, estimate)
-                _partial_path(out, stem).unlink(missing_ok=True)
+                outputs.write(path, estimate)
+                outputs.partial_path(out, stem).unlink(missing_ok=True)
                 speed[stem] = {
                     "pairs": computed,
                     "seconds": seconds,
@@ -413,9 +312,9 @@ def _run(args: argparse.Namespace) -> int:
                 }
                 write_text_atomic(speed_path, json.dumps(speed, indent=2) + "\n")
             if _has_ground_truth(dataset, sequence):
-                gt = _ground_truth(dataset, sequence, estimate)
+                gt = outputs.ground_truth(dataset, sequence, estimate)
                 gt_path = out / "ground_truth" / f"{stem}.txt"
-                _write(gt_path, gt)
+                outputs.write(gt_path, gt)
                 gt, estimate = read_trajectory(gt_path), read_trajectory(path)
                 result = evaluate_sequence(stem, gt, estimate, settings)
                 results.append(result)
@@ -428,7 +327,7 @@ def _run(args: argparse.Namespace) -> int:
                     title=f"{sequence} ({args.method}, alignment {args.align})",
                 )
             else:
-                _plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
+                outputs.plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
     finally:
         bar.close()
     if results:
@@ -440,7 +339,7 @@ def _run(args: argparse.Namespace) -> int:
         if len(results) > 1:
             pooled = pool_results(results)
             document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}
-        write_text_atomic(out / "metrics.json", json.dumps(_finite(document), indent=2) + "\n")
+        write_text_atomic(out / "metrics.json", json.dumps(outputs.finite(document), indent=2) + "\n")
         print()
         print(f"  metrics ({settings.align} alignment): the numbers of {document['command']}")
         for r in results:
