@@ -175,3 +175,18 @@ def test_network_method_fused_and_plain_agree(synthetic):
     assert fused.image_size == (24, 32) and fused.needs_depth
     assert_close(fused.pose(batch), plain.pose(batch), rtol=1e-4, atol=1e-7)
     assert fused.config()["input_size"] == [24, 32]
+
+
+def test_pair_stream_threads_end_when_the_consumer_stops(synthetic):
+    import threading
+    import time
+
+    dataset = _Frames(synthetic)
+    before = {t.name for t in threading.enumerate()}
+    pairs = iter(PairStream(dataset, dataset.name, movo.data.build_flow_estimator("dis"), prefetch=1))
+    assert next(pairs)["frame"] == 0
+    pairs.close()  # the consumer stops after one pair
+    deadline = time.time() + 5
+    while time.time() < deadline and any(t.name.startswith("movo-") for t in threading.enumerate()):
+        time.sleep(0.05)
+    assert not any(t.name.startswith("movo-") for t in threading.enumerate()), before
