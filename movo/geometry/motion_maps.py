@@ -13,7 +13,11 @@ import torch
 from torch import nn
 
 from movo.geometry._checks import (
+    MAX_DEPTH,
+    MAX_NORMALIZED_COORDINATE,
+    MAX_NORMALIZED_FLOW,
     check_batch,
+    check_eps,
     check_intrinsics,
     check_same_device,
     check_shape,
@@ -84,6 +88,7 @@ def motion_maps(
     eps: float = 1e-3,
     fill_value: float = 0.0,
     grid: torch.Tensor | None = None,
+    _check_grid: bool = True,
 ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
     r"""Decompose a flow field with depth into one motion map per degree of freedom.
 
@@ -105,14 +110,19 @@ def motion_maps(
 
     Convention:
         - flow is forward t -> t+1 in pixels (channel 0 = du, 1 = dv), depth the metric z-depth of frame t,
-          ``camera_matrix`` the pixel K (skew ignored); maps are in metres (t_*) and radians (r_*), with the
-          sign of the camera motion ``T_rel`` (the pose of camera t+1 in camera t).
+          ``camera_matrix`` the pixel K with zero skew (the policy of ``docs/geometry.md``, "Bad input");
+          maps are in metres (t_*) and radians (r_*), with the sign of the camera motion ``T_rel`` (the pose
+          of camera t+1 in camera t).
         - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow is
-          not finite; the translation maps where the depth is not finite and > 0; ``t_z|x`` where
+          not within 2e6 focal lengths (:math:`|\Delta x|, |\Delta y| \le 2 \cdot 10^6`; NaN, inf and
+          overflowing flows included); the translation maps where the depth is not a measurement
+          (:math:`0 < d \le 10^{10}`, :func:`~movo.geometry.camera.valid_depth`); ``t_z|x`` where
           :math:`|x'| < \epsilon`; ``t_z|y`` where :math:`|y'| < \epsilon`; ``r_z`` where
           :math:`x^2 + y^2 < \epsilon^2` or :math:`x'^2 + y'^2 < \epsilon^2` (the principal point).
-        - values and gradients are finite everywhere: degenerate entries are replaced before any division or
-          ``atan2`` (the double-``where`` rule), so NaN / inf inputs and singular pixels get zero gradient.
+        - values and gradients (with respect to flow and depth) are finite for every input: degenerate
+          entries are replaced before any division or ``atan2`` (the double-``where`` rule), so NaN / inf
+          inputs and singular pixels get zero gradient, and the bounds above keep every finite product in
+          float32's range.
         - computed in at least float32; the result has the promoted dtype of ``flow`` and ``depth`` and, for
           float16 / bfloat16, is clamped to that dtype's finite range (and so are the gradients that flow
           back to half-precision inputs).
@@ -127,10 +137,11 @@ def motion_maps(
             order), e.g. :data:`PAPER_4_CHANNELS`.
         return_mask: also return the per-channel validity mask.
         eps: threshold of the singular row / column and of the principal point, in normalized coordinates
-            (1e-3 is 0.7 px at KITTI's f = 718 px).
+            (1e-3 is 0.7 px at KITTI's f = 718 px); a finite number >= 1e-6.
         fill_value: value of degenerate entries.
         grid: optional ``(B, 2, H, W)`` (or ``(1, 2, H, W)``) normalized coordinates ``(x, y)`` of the pixels,
-            to reuse across calls (:class:`MotionMapLayer` caches it); must match ``camera_matrix``.
+            to reuse across calls (:class:`MotionMapLayer` caches it); must match ``camera_matrix`` and hold
+            finite values within +-1e6 (checked).
 
     Returns:
         maps ``(B, C, H, W)`` with C = ``len(channels)``, and with ``return_mask`` a bool mask of the same
@@ -155,7 +166,7 @@ def motion_maps(
     if depth.shape[-2:] != flow.shape[-2:]:
         raise ValueError(f"depth is {tuple(depth.shape[-2:])} (H, W) but flow is {tuple(flow.shape[-2:])}")
     check_same_device(flow=flow, depth=depth, camera_matrix=camera_matrix)
-    check_intrinsics(camera_matrix)
+    check_intrinsics(camera_matrix, image_size=tuple(flow.shape[-2:]))
     if grid is not None:
         check_tensor(grid, "grid")
         check_shape(grid, "grid", ["B", 2, "H", "W"])
@@ -164,8 +175,12 @@ def motion_maps(
                 f"grid must be (B or 1, 2, H, W) like flow {tuple(flow.shape)}, got {tuple(grid.shape)}"
             )
         check_same_device(flow=flow, grid=grid)
-    if not eps > 0:
-        raise ValueError(f"eps must be positive, got {eps}")
+        if _check_grid and not (torch.compiler.is_compiling() or torch.jit.is_tracing()):
+            if not bool((grid.detach().abs() <= MAX_NORMALIZED_COORDINATE).all()):  # NaN fails too
+                raise ValueError(
+                    f"grid must hold finite normalized coordinates within +-{MAX_NORMALIZED_COORDINATE:g}"
+                )
+    check_eps(eps)
     indices = resolve_channels(channels)
 
     out_dtype = torch.promote_types(flow.dtype, depth.dtype)
@@ -194,7 +209,8 @@ def motion_maps(
     if not hand_written_backward:
         # No gradient needed, learned intrinsics (autograd differentiates the expressions, K included), or a
         # TorchScript / ONNX trace (which would record the Python autograd.Function as an opaque node).
-        values, masks = _maps_forward(flow, depth, x, y, fx, fy, indices, eps, need_mask)
+        sanitize_first = K.requires_grad or x.requires_grad or y.requires_grad
+        values, masks = _maps_forward(flow, depth, x, y, fx, fy, indices, eps, need_mask, sanitize_first)
         result = torch.cat(values, dim=1)  # B x C x H x W
         mask = torch.cat(masks, dim=1) if need_mask else None
     else:
@@ -210,13 +226,33 @@ def motion_maps(
     return result
 
 
-def _validity(flow: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """``flow_ok, depth_ok`` and the inputs with invalid entries replaced by 0 (``dx, dy`` normalized)."""
-    flow_ok = torch.isfinite(flow).all(dim=1, keepdim=True)  # B x 1 x H x W
-    depth_ok = torch.isfinite(depth) & (depth > 0)
+def _validity(
+    flow: torch.Tensor,
+    depth: torch.Tensor,
+    fx: torch.Tensor,
+    fy: torch.Tensor,
+    sanitize_first: bool = False,
+) -> tuple[torch.Tensor, ...]:
+    """``flow_ok, depth_ok`` and the safe inputs ``dx, dy`` (normalized flow) and ``d``, 0 where invalid.
+
+    The flow is usable where the normalized flow is within ``MAX_NORMALIZED_FLOW`` (2e6, the largest
+    displacement between two points within the frustum ``|x| <= 1e6``; NaN, inf and overflowing flows fail
+    the comparison), the depth where ``0 < d <= MAX_DEPTH``. With the pixels' coordinates within 1e6
+    (``check_intrinsics``), every product of the maps and of their derivatives stays inside float32's range.
+    ``sanitize_first`` replaces the invalid flow before the division by the focal length, for autograd with
+    respect to K (whose derivative ``-du / f^2`` would be NaN or inf there); otherwise the quotient is
+    replaced, which is cheaper.
+    """
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
-    flow_safe = torch.where(flow_ok, flow, zero)
-    return flow_ok, depth_ok, flow_safe[:, 0:1], flow_safe[:, 1:2], torch.where(depth_ok, depth, zero)
+    du, dv = flow[:, 0:1], flow[:, 1:2]
+    dx, dy = du / fx, dv / fy
+    flow_ok = (dx.abs() <= MAX_NORMALIZED_FLOW) & (dy.abs() <= MAX_NORMALIZED_FLOW)  # B x 1 x H x W
+    if sanitize_first:
+        dx, dy = torch.where(flow_ok, du, zero) / fx, torch.where(flow_ok, dv, zero) / fy
+    else:
+        dx, dy = torch.where(flow_ok, dx, zero), torch.where(flow_ok, dy, zero)
+    depth_ok = (depth > 0) & (depth <= MAX_DEPTH)  # NaN fails both
+    return flow_ok, depth_ok, dx, dy, torch.where(depth_ok, depth, zero)
 
 
 def _maps_forward(
@@ -229,6 +265,7 @@ def _maps_forward(
     indices: tuple[int, ...],
     eps: float,
     need_mask: bool,
+    sanitize_first: bool = False,
 ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """The maps of ``indices`` (each B x 1 x H x W) and, with ``need_mask``, their validity masks.
 
@@ -237,10 +274,9 @@ def _maps_forward(
     are zeroed here, so the masks are only built when they are asked for or the fill is not 0.
     """
     batch, _, height, width = flow.shape
-    flow_ok, depth_ok, du, dv, d = _validity(flow, depth)
+    flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, fx, fy, sanitize_first)
     zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
     one = torch.ones((), dtype=flow.dtype, device=flow.device)
-    dx, dy = du / fx, dv / fy
     xp, yp = x + dx, y + dy
     translation_ok = flow_ok & depth_ok if need_mask else None
 
@@ -304,10 +340,9 @@ class _MotionMaps(torch.autograd.Function):
     def backward(ctx, grad_maps, grad_mask):
         flow, depth, x, y, fx, fy = ctx.saved_tensors
         eps = ctx.eps
-        flow_ok, depth_ok, du, dv, d = _validity(flow, depth)
+        flow_ok, depth_ok, dx, dy, d = _validity(flow, depth, fx, fy)
         zero = torch.zeros((), dtype=flow.dtype, device=flow.device)
         one = torch.ones((), dtype=flow.dtype, device=flow.device)
-        dx, dy = du / fx, dv / fy
         xp, yp = x + dx, y + dy
         grad_dx, grad_dy, grad_d = [], [], []  # gradients with respect to dx, dy and d
         for k, index in enumerate(ctx.indices):
@@ -336,8 +371,8 @@ class _MotionMaps(torch.autograd.Function):
                 grad_dy.append(-g * xp)
         grad_flow = grad_depth = None
         if ctx.needs_input_grad[0]:
-            g_du = sum(grad_dx) / fx if grad_dx else torch.zeros_like(du)
-            g_dv = sum(grad_dy) / fy if grad_dy else torch.zeros_like(dv)
+            g_du = sum(grad_dx) / fx if grad_dx else torch.zeros_like(dx)
+            g_dv = sum(grad_dy) / fy if grad_dy else torch.zeros_like(dy)
             grad_flow = torch.where(flow_ok, torch.cat(torch.broadcast_tensors(g_du, g_dv), dim=1), zero)
         if ctx.needs_input_grad[1]:
             grad_depth = torch.where(depth_ok, sum(grad_d), zero) if grad_d else torch.zeros_like(depth)
@@ -379,8 +414,7 @@ class MotionMapLayer(nn.Module):
         super().__init__()
         self.channels = resolve_channels(channels)
         self.return_mask = return_mask
-        if not eps > 0:
-            raise ValueError(f"eps must be positive, got {eps}")
+        check_eps(eps)
         self.eps = eps
         self.fill_value = fill_value
         self._grid_key: tuple | None = None
@@ -443,6 +477,7 @@ class MotionMapLayer(nn.Module):
             eps=self.eps,
             fill_value=self.fill_value,
             grid=grid,
+            _check_grid=False,  # built from the camera matrix that motion_maps checks
         )
 
 
