@@ -20,7 +20,7 @@ from pathlib import Path
 
 __all__ = ["main"]
 
-#: seed of the validation scenes: the tables use 11000-13999 (train, val, test splits).
+#: seed of the validation scenes: the tables' splits use 11000-13999 (indoor) and 31000-33999 (outdoor).
 VALIDATION_SEED = 90_000
 
 
