@@ -1,0 +1,67 @@
+"""Visual odometry of whole frame sequences, with or without ground truth: ``movo.odometry`` and
+``movo odometry``.
+
+- :func:`odometry`: one sequence of a dataset -> a :class:`~movo.metrics.Trajectory`.
+- methods: :class:`LeastSquaresMethod` (the robust solver), :class:`NetworkMethod` (a trained
+  :class:`~movo.lightning.VisualOdometryTask`), :class:`HybridMethod` (the network's pose as start and
+  prior of the solver, with :func:`calibrate_prior` choosing the prior on synthetic validation data).
+- :class:`PairStream`: the pairs of a sequence, each frame read once, flow computed ahead in a thread.
+
+See docs/odometry.md.
+"""
+
+from importlib import import_module
+from typing import Any
+
+#: public name -> defining module; imported on first use so that ``movo odometry --help`` starts fast.
+_EXPORTS = {
+    "PairStream": "frames",
+    "collate_pairs": "frames",
+    "FusedGatedConv2d": "fusion",
+    "fuse_gated_convolutions": "fusion",
+    "HybridMethod": "hybrid",
+    "PriorCalibration": "hybrid",
+    "calibrate_prior": "hybrid",
+    "prior_information": "hybrid",
+    "LeastSquaresMethod": "methods",
+    "NetworkMethod": "methods",
+    "auto_stride": "methods",
+    "load_checkpoint": "methods",
+    "METHODS": "pipeline",
+    "build_method": "pipeline",
+    "chain_relative_poses": "pipeline",
+    "odometry": "pipeline",
+    "relative_poses": "pipeline",
+    "to_trajectory": "pipeline",
+}
+
+__all__ = [
+    "METHODS",
+    "FusedGatedConv2d",
+    "HybridMethod",
+    "LeastSquaresMethod",
+    "NetworkMethod",
+    "PairStream",
+    "PriorCalibration",
+    "auto_stride",
+    "build_method",
+    "calibrate_prior",
+    "chain_relative_poses",
+    "collate_pairs",
+    "fuse_gated_convolutions",
+    "load_checkpoint",
+    "odometry",
+    "prior_information",
+    "relative_poses",
+    "to_trajectory",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(f"movo.vo.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'movo.vo' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
