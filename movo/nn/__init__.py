@@ -1,10 +1,12 @@
 """Neural networks of movo: gated convolutions, the paper's pose regressor, baselines, input
-representations, pose losses and the classical least-squares reference."""
+representations, pose losses, the photometric (self-supervised) loss and the classical least-squares
+reference."""
 
 from movo.nn.baselines import LSVO, FlowDepthFlowNet, RTNPose
 from movo.nn.classical import LeastSquaresPose
 from movo.nn.gated import GatedConv2d, gated_conv2d
 from movo.nn.losses import LOSS_KINDS, PoseLoss, pose_loss, pose_loss_terms
+from movo.nn.photometric import PhotometricLoss, photometric_error, photometric_loss
 from movo.nn.registry import NETWORKS, build_network
 from movo.nn.regressor import ConvEncoder, PoseHead, PoseNetwork, PoseRegressor
 from movo.nn.representations import (
@@ -36,6 +38,7 @@ __all__ = [
     "InputRepresentation",
     "LeastSquaresPose",
     "MotionMapRepresentation",
+    "PhotometricLoss",
     "PoseHead",
     "PoseLoss",
     "PoseNetwork",
@@ -48,6 +51,8 @@ __all__ = [
     "disparity_from_depth",
     "gated_conv2d",
     "normalize_per_sample",
+    "photometric_error",
+    "photometric_loss",
     "pose_loss",
     "pose_loss_terms",
     "resize_batch",

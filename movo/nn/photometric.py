@@ -1,0 +1,277 @@
+"""Photometric reconstruction loss: how well frame t+1, warped through depth and a pose, reproduces frame t.
+
+The self-supervised signal of Monodepth2 (Godard et al., 2019) for training a pose network on unlabeled
+footage with depth: a pose is good when the rigid flow it induces over the measured depth of frame t brings
+frame t+1 back onto frame t. Kornia provides the SSIM and the sampling; this module owns the masks (measured
+depth, pixels that land in the image, Monodepth2's automatic mask) and the reduction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from kornia.metrics import ssim
+from torch import nn
+
+from movo.geometry._checks import check_batch, check_shape, check_tensor
+from movo.geometry.camera import unproject_depth
+from movo.geometry.flow import rigid_flow, warp_by_flow
+
+__all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
+
+
+def photometric_error(
+    image: torch.Tensor, reconstruction: torch.Tensor, alpha: float = 0.85, window_size: int = 3
+) -> torch.Tensor:
+    r"""Per-pixel SSIM + L1 error of two images (Monodepth2's mix), averaged over channels.
+
+    .. math::
+        e = \alpha \, \frac{1 - \mathrm{SSIM}(I, \hat I)}{2} + (1 - \alpha) \, |I - \hat I|
+
+    Args:
+        image: ``(B, C, H, W)`` in [0, 1].
+        reconstruction: ``(B, C, H, W)`` in [0, 1].
+        alpha: weight of the SSIM term (0.85 in Monodepth2).
+        window_size: side of Kornia's Gaussian SSIM window (odd).
+
+    Returns:
+        ``(B, 1, H, W)``, 0 where the images agree.
+
+    Example:
+        >>> x = torch.rand(1, 3, 8, 8)
+        >>> photometric_error(x, x).abs().max() < 1e-6
+        tensor(True)
+    """
+    structure = ((1.0 - ssim(image, reconstruction, window_size, max_val=1.0)) / 2.0).clamp(0.0, 1.0)
+    l1 = (image - reconstruction).abs()
+    return (alpha * structure + (1.0 - alpha) * l1).mean(dim=1, keepdim=True)
+
+
+def photometric_loss(
+    image: torch.Tensor,
+    image_next: torch.Tensor,
+    depth: torch.Tensor,
+    T_rel: torch.Tensor,
+    camera_matrix: torch.Tensor,
+    valid: torch.Tensor | None = None,
+    depth_next: torch.Tensor | None = None,
+    alpha: float = 0.85,
+    window_size: int = 3,
+    auto_mask: bool = True,
+    depth_weight: float = 0.0,
+    min_depth: float = 1e-6,
+    return_maps: bool = False,
+) -> torch.Tensor | tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    r"""Photometric reconstruction error of frame t from frame t+1 warped through ``depth`` and ``T_rel``.
+
+    .. math::
+        \hat I_t(p) = I_{t+1}\big(p + \mathrm{flow}(p)\big), \quad
+        \mathrm{flow} = \mathrm{rigid\_flow}(D_t, T_{rel}, K), \quad
+        L = \frac{\sum_p m(p) \, e(I_t, \hat I_t)(p)}{\sum_p m(p)} + \lambda_D L_D
+
+    Convention:
+        - Frames: ``T_rel`` is the pose of camera t+1 in camera t (DESIGN.md); ``depth`` is frame t's metric
+          z-depth; frame t+1 (``image_next``) is warped (bilinear) onto the pixels of frame t, which is
+          the target. Both frames share ``camera_matrix``.
+        - Masks: a pixel counts where its depth is measured (finite, > 0), the moved point is in front of
+          camera t+1, it lands inside frame t+1 (``0 <= u' <= W - 1``, ``0 <= v' <= H - 1``, so the
+          bilinear sample reads no padding) and ``valid`` (if given) is true. Pixels outside this geometric
+          mask are set to 0 in both images before the SSIM, so neither they nor their depth receive any
+          gradient. With ``auto_mask`` (Monodepth2), a pixel whose warped error is not strictly below the
+          error of the unwarped frame t+1 (static camera, objects moving with the camera, textureless
+          areas) contributes that unwarped error instead (Monodepth2's per-pixel minimum): a constant
+          that passes no gradient to the pose, while the set of counted pixels stays the geometric mask.
+        - Depth consistency (``depth_weight > 0`` and ``depth_next`` given): the mean over geometric-mask
+          pixels whose four bilinear neighbours in ``depth_next`` are measured of
+          :math:`|Z' - D_{t+1}(p')| / (Z' + D_{t+1}(p'))`, with :math:`Z'` the depth of the moved point in
+          camera t+1.
+        - Reduction: the mean over the geometric-mask pixels of the whole batch (each pixel of each sample
+          weighs the same). Degenerate inputs: no such pixel (no depth, everything leaves the image) gives
+          a loss of exactly 0 with a zero gradient, never NaN; a pair the unwarped frame explains exactly
+          (static camera) gives 0 under ``auto_mask`` whatever the pose.
+        - Differentiable in ``T_rel``, ``depth``, ``camera_matrix`` and both images.
+
+    Args:
+        image: ``(B, C, H, W)`` frame t in [0, 1].
+        image_next: ``(B, C, H, W)`` frame t+1 in [0, 1].
+        depth: ``(B, 1, H, W)`` metric z-depth of frame t, 0 / NaN / inf = unknown.
+        T_rel: ``(B, 4, 4)`` pose of camera t+1 in camera t.
+        camera_matrix: ``(B, 3, 3)`` pixel intrinsics K.
+        valid: ``(B, 1, H, W)`` bool, optional extra mask of trustworthy pixels.
+        depth_next: ``(B, 1, H, W)`` depth of frame t+1, for the depth-consistency term.
+        alpha: SSIM weight of the photometric error.
+        window_size: SSIM window side (odd).
+        auto_mask: apply Monodepth2's automatic mask.
+        depth_weight: weight :math:`\lambda_D` of the depth-consistency term (0 = off).
+        min_depth: smallest z (metres) in camera t+1 counted as in front of it.
+        return_maps: also return the per-pixel ``error`` (B, 1, H, W), the ``mask`` of pixels the warp explains (auto mask applied) and the
+            ``geometric`` mask (both (B, 1, H, W) bool) and the ``warped`` frame.
+
+    Returns:
+        The 0-dim loss (dtype of the images' promotion with ``depth``), and the maps with ``return_maps``.
+
+    Example:
+        >>> K = torch.tensor([[[20.0, 0.0, 7.5], [0.0, 20.0, 7.5], [0.0, 0.0, 1.0]]])
+        >>> image = torch.rand(1, 3, 16, 16)
+        >>> photometric_loss(image, image, torch.ones(1, 1, 16, 16), torch.eye(4)[None], K, auto_mask=False)
+        tensor(0.)
+    """
+    for name, value in (("image", image), ("image_next", image_next)):
+        check_tensor(value, name)
+        check_shape(value, name, ["B", "C", "H", "W"])
+    if image_next.shape != image.shape:
+        raise ValueError(f"image_next is {tuple(image_next.shape)} but image is {tuple(image.shape)}")
+    check_tensor(depth, "depth")
+    check_shape(depth, "depth", ["B", 1, "H", "W"])
+    if depth.shape[-2:] != image.shape[-2:] or depth.shape[0] != image.shape[0]:
+        raise ValueError(f"depth is {tuple(depth.shape)} but image is {tuple(image.shape)}")
+    check_batch("T_rel", T_rel, image.shape[0], "image")
+    if valid is not None and valid.shape != depth.shape:
+        raise ValueError(f"valid must be {tuple(depth.shape)} like depth, got {tuple(valid.shape)}")
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    height, width = image.shape[-2:]
+    dtype = torch.promote_types(torch.promote_types(image.dtype, image_next.dtype), depth.dtype)
+    image, image_next = image.to(dtype), image_next.to(dtype)
+
+    flow, front = rigid_flow(depth, T_rel.to(dtype), camera_matrix.to(dtype), min_depth=min_depth)
+    flow = flow.to(dtype)
+    with torch.no_grad():
+        u = torch.arange(width, dtype=dtype, device=image.device).view(1, 1, 1, width) + flow[:, :1]
+        v = torch.arange(height, dtype=dtype, device=image.device).view(1, 1, height, 1) + flow[:, 1:]
+        inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+        geometric = front & inside
+        if valid is not None:
+            geometric = geometric & valid.to(torch.bool)
+    warped = warp_by_flow(image_next, flow)
+    zero = torch.zeros((), dtype=dtype, device=image.device)
+    # Masked pixels are the same constant in both images: the SSIM windows of their neighbours see no
+    # content (and pass no gradient) from them.
+    target = torch.where(geometric, image, zero)
+    error = photometric_error(target, torch.where(geometric, warped, zero), alpha, window_size)
+    mask = geometric
+    weights = geometric.to(dtype)
+    if auto_mask:
+        with torch.no_grad():
+            identity = photometric_error(target, torch.where(geometric, image_next, zero), alpha, window_size)
+            mask = geometric & (error < identity)
+        # Monodepth2's per-pixel minimum: a pixel the unwarped frame explains better contributes that
+        # (pose-independent) error, so the set of counted pixels does not move with the pose.
+        error = torch.where(mask, error, identity)
+    # Sum over an empty mask is an exact 0 with a zero gradient; the count is clamped to avoid 0 / 0.
+    loss = (error * weights).sum() / weights.sum().clamp(min=1.0)
+    if depth_weight > 0 and depth_next is not None:
+        loss = loss + depth_weight * _depth_consistency(
+            depth, depth_next, T_rel.to(dtype), camera_matrix, flow, geometric
+        )
+    if return_maps:
+        return loss, {"error": error, "mask": mask, "geometric": geometric, "warped": warped}
+    return loss
+
+
+def _depth_consistency(
+    depth: torch.Tensor,
+    depth_next: torch.Tensor,
+    T_rel: torch.Tensor,
+    camera_matrix: torch.Tensor,
+    flow: torch.Tensor,
+    geometric: torch.Tensor,
+) -> torch.Tensor:
+    check_shape(depth_next, "depth_next", ["B", 1, "H", "W"])
+    if depth_next.shape != depth.shape:
+        raise ValueError(f"depth_next is {tuple(depth_next.shape)} but depth is {tuple(depth.shape)}")
+    dtype = flow.dtype
+    points, _ = unproject_depth(depth.to(dtype), camera_matrix.to(dtype))  # B x 3 x H x W
+    batch = depth.shape[0]
+    rotation, translation = T_rel[:, :3, :3], T_rel[:, :3, 3:]
+    moved = rotation.transpose(1, 2) @ (points.reshape(batch, 3, -1) - translation)  # B x 3 x HW
+    z_next = moved[:, 2:3].reshape(depth.shape)
+    measured = torch.isfinite(depth_next) & (depth_next > 0)
+    safe_next = torch.where(measured, depth_next.to(dtype), torch.zeros((), dtype=dtype, device=depth.device))
+    sampled = warp_by_flow(safe_next, flow)
+    with torch.no_grad():
+        # All four bilinear neighbours measured: the sample mixes no hole into the depth.
+        support = warp_by_flow(measured.to(dtype), flow) > 1.0 - 1e-6
+        keep = geometric & support
+    weights = keep.to(dtype)
+    denominator = torch.where(keep, z_next + sampled, torch.ones((), dtype=dtype, device=depth.device))
+    difference = torch.where(keep, (z_next - sampled).abs() / denominator, torch.zeros_like(z_next))
+    return (difference * weights).sum() / weights.sum().clamp(min=1.0)
+
+
+class PhotometricLoss(nn.Module):
+    """:func:`photometric_loss` over a batch in DESIGN.md's sample schema: ``loss(batch, T_rel) -> scalar``.
+
+    **Convention:** reads ``image``, ``image_next``, ``depth``, ``camera_matrix`` and, when present,
+    ``valid`` and ``depth_next`` (the latter only with ``depth_weight > 0``); ``T_rel`` (B, 4, 4) is the pose
+    of camera t+1 in camera t, typically a network's prediction through ``movo.geometry.pose_from_vector``.
+    Frame t+1 is warped onto frame t; masks and reduction as :func:`photometric_loss` (mean over kept
+    pixels, exactly 0 when none is kept). A batch without ``depth`` raises a ``KeyError`` naming the key.
+
+    Args:
+        alpha: SSIM weight (0.85, Monodepth2).
+        window_size: SSIM window side.
+        auto_mask: Monodepth2's automatic mask against static / co-moving pixels.
+        depth_weight: weight of the depth-consistency term with ``depth_next`` (0 = off).
+        use_valid: honour the batch's ``valid`` mask (pixels whose flow and depth are trustworthy; on by
+            default). Off, only the measured depth and the geometry decide.
+        min_depth: smallest z counted in front of camera t+1.
+
+    Example:
+        >>> K = torch.tensor([[20.0, 0.0, 7.5], [0.0, 20.0, 7.5], [0.0, 0.0, 1.0]])
+        >>> image = torch.rand(2, 3, 16, 16)
+        >>> batch = {"image": image, "image_next": image, "depth": torch.ones(2, 1, 16, 16),
+        ...          "camera_matrix": K.expand(2, 3, 3)}
+        >>> PhotometricLoss(auto_mask=False)(batch, torch.eye(4).expand(2, 4, 4))
+        tensor(0.)
+    """
+
+    def __init__(
+        self,
+        alpha: float = 0.85,
+        window_size: int = 3,
+        auto_mask: bool = True,
+        depth_weight: float = 0.0,
+        use_valid: bool = True,
+        min_depth: float = 1e-6,
+    ) -> None:
+        super().__init__()
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+        if int(window_size) < 1 or int(window_size) % 2 == 0:
+            raise ValueError(f"window_size must be a positive odd integer, got {window_size}")
+        if depth_weight < 0:
+            raise ValueError(f"depth_weight must be >= 0, got {depth_weight}")
+        self.alpha = float(alpha)
+        self.window_size = int(window_size)
+        self.auto_mask = bool(auto_mask)
+        self.depth_weight = float(depth_weight)
+        self.use_valid = bool(use_valid)
+        self.min_depth = float(min_depth)
+
+    def forward(
+        self, batch: Mapping[str, Any], T_rel: torch.Tensor, return_maps: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        for key in ("image", "image_next", "depth", "camera_matrix"):
+            if key not in batch:
+                raise KeyError(f"PhotometricLoss: the batch has no {key!r}; it has {sorted(batch)}")
+        depth_next = batch.get("depth_next") if self.depth_weight > 0 else None
+        if self.depth_weight > 0 and depth_next is None:
+            raise KeyError("PhotometricLoss: depth_weight > 0 needs 'depth_next' in the batch")
+        return photometric_loss(
+            batch["image"],
+            batch["image_next"],
+            batch["depth"],
+            T_rel,
+            batch["camera_matrix"],
+            valid=batch.get("valid") if self.use_valid else None,
+            depth_next=depth_next,
+            alpha=self.alpha,
+            window_size=self.window_size,
+            auto_mask=self.auto_mask,
+            depth_weight=self.depth_weight,
+            min_depth=self.min_depth,
+            return_maps=return_maps,
+        )

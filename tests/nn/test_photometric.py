@@ -1,0 +1,250 @@
+"""PhotometricLoss: minimal at the true pose (exact, synthetic and real pairs), gradients, masks."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+import torch
+
+from movo.geometry import pose_from_vector, pose_to_vector
+from movo.nn import PhotometricLoss, photometric_loss
+
+CM, DEG = 0.01, math.radians(1.0)
+
+
+def _camera(height: int, width: int, focal: float = 20.0, dtype=torch.float32) -> torch.Tensor:
+    return torch.tensor(
+        [[[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]]], dtype=dtype
+    )
+
+
+def _smooth_image(height: int, width: int, dtype=torch.float32) -> torch.Tensor:
+    v, u = torch.meshgrid(torch.arange(height, dtype=dtype), torch.arange(width, dtype=dtype), indexing="ij")
+    channels = [
+        0.5 + 0.3 * torch.sin(0.7 * u + 0.3 * v),
+        0.5 + 0.3 * torch.cos(0.5 * v - 0.2 * u),
+        0.5 + 0.2 * torch.sin(0.4 * u * 0.5 + 0.6 * v),
+    ]
+    return torch.stack(channels)[None]
+
+
+def _batch(sample: dict) -> dict:
+    return {k: v[None] if torch.is_tensor(v) else v for k, v in sample.items()}
+
+
+def _perturbed(T_rel: torch.Tensor, dof: int, amount: float) -> torch.Tensor:
+    vector = pose_to_vector(T_rel.double()).clone()
+    vector[:, dof] += amount
+    return pose_from_vector(vector).to(T_rel.dtype)
+
+
+def test_convention_integer_shift_of_a_plane_is_reconstructed_exactly():
+    # Fronto-parallel plane at 2 m, camera 0.2 m to the right, f = 20: the scene moves 2 px left, so frame
+    # t+1 is frame t shifted by 2 columns; the warp reproduces frame t exactly where it lands inside.
+    height, width = 10, 16
+    image = _smooth_image(height, width)
+    image_next = torch.zeros_like(image)
+    image_next[..., : width - 2] = image[..., 2:]
+    T_rel = torch.eye(4)[None]
+    T_rel[0, 0, 3] = 0.2
+    depth = torch.full((1, 1, height, width), 2.0)
+    loss, maps = photometric_loss(
+        image, image_next, depth, T_rel, _camera(height, width), auto_mask=False, return_maps=True
+    )
+    assert loss.item() == pytest.approx(0.0, abs=1e-6)
+    # pixels u >= 2 land at u - 2 (inside), u < 2 land outside
+    expected = torch.ones(1, 1, height, width, dtype=torch.bool)
+    expected[..., :2] = False
+    assert torch.equal(maps["geometric"], expected)
+    wrong = T_rel.clone()
+    wrong[0, 0, 3] = 0.1
+    assert photometric_loss(image, image_next, depth, wrong, _camera(height, width), auto_mask=False) > 0.01
+
+
+def test_convention_no_kept_pixel_gives_exact_zero_with_finite_gradient():
+    image = torch.rand(1, 3, 8, 8)
+    pose = torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]], requires_grad=True)
+    loss = photometric_loss(
+        image, torch.rand(1, 3, 8, 8), torch.zeros(1, 1, 8, 8), pose_from_vector(pose), _camera(8, 8)
+    )
+    loss.backward()
+    assert loss.item() == 0.0 and torch.equal(pose.grad, torch.zeros_like(pose))
+
+
+def test_convention_auto_mask_drops_pixels_the_unwarped_frame_explains():
+    # Static camera (frame t+1 equals frame t) while the pose claims a motion: every warped error is above
+    # the unwarped one (0), so the automatic mask keeps nothing; without it the loss is positive.
+    image = _smooth_image(12, 16)
+    depth = torch.full((1, 1, 12, 16), 2.0)
+    T_rel = pose_from_vector(torch.tensor([[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]]))
+    K = _camera(12, 16)
+    assert photometric_loss(image, image, depth, T_rel, K, auto_mask=True).item() == 0.0
+    assert photometric_loss(image, image, depth, T_rel, K, auto_mask=False).item() > 0.01
+
+
+def test_masks_pass_no_gradient_from_pixels_without_depth_or_outside_the_image():
+    height, width = 12, 16
+    image = _smooth_image(height, width).requires_grad_(True)
+    image_next = _smooth_image(height, width).roll(1, dims=-1)
+    depth = torch.full((1, 1, height, width), 2.0)
+    depth[..., 3:6, 5:9] = 0.0  # a hole
+    depth[..., 8, 10] = float("nan")
+    depth.requires_grad_(True)
+    T_rel = pose_from_vector(torch.tensor([[0.35, 0.0, 0.0, 0.0, 0.0, 0.02]]))  # about 3.5 px: columns leave
+    loss, maps = photometric_loss(
+        image, image_next, depth, T_rel, _camera(height, width), auto_mask=False, return_maps=True
+    )
+    loss.backward()
+    dropped = ~maps["geometric"]
+    measured = torch.isfinite(depth.detach()) & (depth.detach() > 0)
+    assert (~measured).sum() == 13 and (dropped & measured).sum() >= 2 * height  # both kinds are present
+    assert torch.all(image.grad[dropped.expand(-1, 3, -1, -1)] == 0)
+    assert torch.all(depth.grad[dropped] == 0) and torch.isfinite(depth.grad).all()
+    assert image.grad[maps["geometric"].expand(-1, 3, -1, -1)].abs().sum() > 0
+    # changing what is masked does not change the loss
+    image2 = image.detach().clone()
+    image2[dropped.expand(-1, 3, -1, -1)] = 0.123
+    again = photometric_loss(
+        image2, image_next, depth.detach(), T_rel, _camera(height, width), auto_mask=False
+    )
+    assert again.item() == pytest.approx(loss.item(), abs=1e-7)
+
+
+def test_gradcheck_pose_float64():
+    height, width = 8, 10
+    image = _smooth_image(height, width, torch.float64)
+    image_next = _smooth_image(height, width, torch.float64).roll(1, dims=-2) * 0.9 + 0.05
+    depth = 2.0 + 0.1 * _smooth_image(height, width, torch.float64)[:, :1]
+    K = _camera(height, width, focal=8.0, dtype=torch.float64)
+
+    def loss_of_pose(vector):
+        return photometric_loss(image, image_next, depth, pose_from_vector(vector), K, auto_mask=False)
+
+    vector = torch.tensor(
+        [[0.013, -0.021, 0.017, 0.011, -0.007, 0.009]], dtype=torch.float64, requires_grad=True
+    )
+    assert torch.autograd.gradcheck(loss_of_pose, (vector,), eps=1e-6, atol=1e-6)
+
+
+def test_gradcheck_depth_float64():
+    height, width = 6, 7
+    image = _smooth_image(height, width, torch.float64)
+    image_next = _smooth_image(height, width, torch.float64).roll(1, dims=-1)
+    K = _camera(height, width, focal=8.0, dtype=torch.float64)
+    T_rel = pose_from_vector(torch.tensor([[0.05, 0.01, 0.02, 0.01, 0.02, 0.0]], dtype=torch.float64))
+    depth = (2.0 + 0.1 * _smooth_image(height, width, torch.float64)[:, :1]).requires_grad_(True)
+
+    def loss_of_depth(d):
+        return photometric_loss(image, image_next, d, T_rel, K, auto_mask=False)
+
+    assert torch.autograd.gradcheck(loss_of_depth, (depth,), eps=1e-6, atol=1e-6)
+
+
+def test_module_equals_functional_and_reads_the_batch():
+    from movo.data import SyntheticDataset
+
+    batch = _batch(SyntheticDataset("indoor", sequence_length=3, image_size=(24, 40), seed=3)[0])
+    T_rel = _perturbed(batch["T_rel"], 2, 0.05)
+    expected = photometric_loss(
+        batch["image"], batch["image_next"], batch["depth"], T_rel, batch["camera_matrix"], batch["valid"]
+    )
+    assert PhotometricLoss()(batch, T_rel).item() == pytest.approx(expected.item())
+    with pytest.raises(KeyError, match="depth"):
+        PhotometricLoss()({k: v for k, v in batch.items() if k != "depth"}, T_rel)
+    with pytest.raises(KeyError, match="depth_next"):
+        PhotometricLoss(depth_weight=1.0)({k: v for k, v in batch.items() if k != "depth_next"}, T_rel)
+
+
+@pytest.mark.parametrize("bad", [{"alpha": 1.5}, {"window_size": 4}, {"depth_weight": -1.0}])
+def test_exception_bad_arguments(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        PhotometricLoss(**bad)
+
+
+def test_exception_shapes():
+    image = torch.rand(1, 3, 8, 8)
+    with pytest.raises(ValueError, match="depth"):
+        photometric_loss(image, image, torch.ones(1, 1, 8, 9), torch.eye(4)[None], _camera(8, 8))
+    with pytest.raises(ValueError, match="image_next"):
+        photometric_loss(
+            image, torch.rand(1, 3, 8, 9), torch.ones(1, 1, 8, 8), torch.eye(4)[None], _camera(8, 8)
+        )
+
+
+def _assert_minimal_at_truth(batch: dict, loss: PhotometricLoss, amounts=(CM, DEG)) -> None:
+    truth = loss(batch, batch["T_rel"]).item()
+    for dof in range(6):
+        step = amounts[0] if dof < 3 else amounts[1]
+        for sign in (1.0, -1.0):
+            perturbed = loss(batch, _perturbed(batch["T_rel"], dof, sign * step)).item()
+            assert perturbed > truth, f"DoF {dof} {sign * step:+.4f}: {perturbed:.5f} <= truth {truth:.5f}"
+
+
+def test_synthetic_pair_minimal_at_truth_and_growing_with_each_dof():
+    from movo.data import SyntheticDataset
+
+    dataset = SyntheticDataset("indoor", sequence_length=6, image_size=(48, 80), seed=1, stride=2)
+    batch = _batch(dataset[0])
+    loss = PhotometricLoss(auto_mask=False)
+    truth = loss(batch, batch["T_rel"]).item()
+    # near zero: what remains is the resampling error of point-sampled texture (< 1/30 of the intensities)
+    assert truth < 0.03
+    for dof in range(6):
+        steps = (0.01, 0.03, 0.1) if dof < 3 else (math.radians(0.5), math.radians(1.5), math.radians(5))
+        values = [loss(batch, _perturbed(batch["T_rel"], dof, s)).item() for s in steps]
+        assert truth < values[0] < values[1] < values[2], (dof, truth, values)
+    # Under the automatic mask, the per-pixel minimum with the unwarped error favours poses near the
+    # identity when the true motion is itself below a centimetre (this pair: t_z = 5e-6 m), so the check
+    # uses 2 cm there.
+    _assert_minimal_at_truth(batch, PhotometricLoss(auto_mask=True), amounts=(2 * CM, DEG))
+
+
+def test_depth_consistency_is_zero_for_the_true_pose_and_exact_depth():
+    from movo.data import SyntheticDataset
+
+    batch = _batch(SyntheticDataset("indoor", sequence_length=3, image_size=(24, 40), seed=2)[0])
+    geometric = PhotometricLoss(alpha=0.0, auto_mask=False, depth_weight=1.0)
+    photometric = PhotometricLoss(alpha=0.0, auto_mask=False)
+    truth = geometric(batch, batch["T_rel"]) - photometric(batch, batch["T_rel"])
+    assert truth.item() < 2e-3  # exact depth: bilinear sampling across depth edges is what remains
+    moved = _perturbed(batch["T_rel"], 2, 0.2)
+    assert (geometric(batch, moved) - photometric(batch, moved)).item() > 5 * truth.item() + 1e-3
+
+
+def test_real_tum_pair_minimal_at_truth(data_root):
+    from movo.data import TumRgbd
+
+    root = data_root / "real" / "tum_rgbd" / "rgbd_dataset_freiburg1_rpy_200frames"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        dataset = TumRgbd(root, image_size=(120, 160), stride=2, depth_scale=5000.0)
+    for index in (0, len(dataset) // 2):
+        batch = _batch(dataset[index])
+        _assert_minimal_at_truth(batch, PhotometricLoss())
+
+
+def test_real_kitti_pair_minimal_at_truth(data_root):
+    pytest.importorskip("cv2")
+    from movo.data import KittiOdometry
+
+    root = data_root / "real" / "kitti_odom_01_000000-000050"
+    dataset = KittiOdometry(root, camera=0, depth="stereo", image_size=(94, 310))
+    loss = PhotometricLoss()
+    for index in (10, 45):
+        batch = _batch(dataset[index])
+        batch["image"] = batch["image"].expand(-1, 3, -1, -1)
+        batch["image_next"] = batch["image_next"].expand(-1, 3, -1, -1)
+        truth = loss(batch, batch["T_rel"]).item()
+        # Rotations are resolved below 1 degree and the lateral / vertical translation below 10 cm. Along
+        # t_z (1 m forward per frame) the photometric minimum sits 5-10 cm beyond the ground truth on
+        # every pair of this excerpt, as it does when StereoSGBM depth is short by that fraction: the
+        # check there is that the minimum over a grid lies within [0, +15] cm of the truth.
+        for dof in (0, 1, 3, 4, 5):
+            step = 10 * CM if dof < 3 else DEG
+            for sign in (1.0, -1.0):
+                assert loss(batch, _perturbed(batch["T_rel"], dof, sign * step)).item() > truth, (index, dof)
+        offsets = [-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15, 0.25, 0.35]
+        values = [loss(batch, _perturbed(batch["T_rel"], 2, d)).item() for d in offsets]
+        assert 0.0 <= offsets[values.index(min(values))] <= 0.15, (index, values)
