@@ -24,6 +24,7 @@ from movo.data.frontends import (
 from movo.data.kitti import KITTI_TRAIN_SEQUENCES, KITTI_VAL_SEQUENCES, KittiOdometry
 from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs
 from movo.data.sample import validate_sample
+from movo.data.synthesized import SynthesizedPairs
 from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, write_kitti
 from movo.data.tum import TUM_CAMERAS, TumRgbd
 
@@ -44,6 +45,7 @@ __all__ = [
     "SkimageILKFlow",
     "SkimageTVL1Flow",
     "StereoSGBMDepth",
+    "SynthesizedPairs",
     "SyntheticDataset",
     "TorchDepth",
     "TorchFlow",

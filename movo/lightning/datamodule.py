@@ -301,9 +301,11 @@ class _RealDataModule(VODataModule):
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | Path | None = None,
+        frames: dict[str, Sequence[int]] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        self.frames = _check_frames(frames)
         if cache is not None and not Path(cache).expanduser().is_dir():
             raise FileNotFoundError(f"data.cache: no 'movo prepare' cache folder {str(cache)!r}")
         self.cache = None if cache is None else Path(cache).expanduser()
@@ -327,13 +329,20 @@ class _RealDataModule(VODataModule):
             build_flow_estimator(flow, **self.flow_kwargs)  # fail now, naming the estimator, not mid-epoch
         self.dataset_kwargs = dict(dataset_kwargs or {})
 
-    def _cached(self, dataset: Dataset) -> Dataset:
-        """``dataset`` with flow (and depth) read from the ``movo prepare`` cache, when there is one."""
-        if self.cache is None:
-            return dataset
-        from movo.data.cache import CachedDataset
+    def _cached(self, dataset: Dataset, split: str | None = None) -> Dataset:
+        """``dataset`` with flow (and depth) read from the ``movo prepare`` cache, when there is one, and
+        restricted to the split's ``frames`` range."""
+        if self.cache is not None:
+            from movo.data.cache import CachedDataset
 
-        return CachedDataset(dataset, self.cache)
+            dataset = CachedDataset(dataset, self.cache)
+        if split is None or split not in self.frames:
+            return dataset
+        first, last = self.frames[split]
+        keep = [i for i, (_, t, t_next) in enumerate(dataset.pairs) if first <= t and t_next <= last]
+        if not keep:
+            raise ValueError(f"data.frames: no pair of the {split} split lies in frames {first}-{last}")
+        return _Subset(dataset, keep)
 
     def _kwargs(self, split: str) -> dict[str, Any]:
         kwargs = dict(self.dataset_kwargs)
@@ -365,6 +374,9 @@ class KittiDataModule(_RealDataModule):
         flow_kwargs: keyword arguments of the estimator.
         dataset_kwargs: further keyword arguments of ``KittiOdometry``.
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        frames: ``{split: [first, last]}``: keep the pairs (t, t + stride) of that split with
+            ``first <= t`` and ``t + stride <= last`` (frame indices of the reader), e.g. adapt on the
+            first frames of a sequence and test on the rest.
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
@@ -381,6 +393,7 @@ class KittiDataModule(_RealDataModule):
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
+        frames: dict[str, Sequence[int]] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(
@@ -393,6 +406,7 @@ class KittiDataModule(_RealDataModule):
             flow_kwargs,
             dataset_kwargs,
             cache,
+            frames,
             **kwargs,
         )
 
@@ -401,7 +415,8 @@ class KittiDataModule(_RealDataModule):
 
         if not self.sequences[split]:
             return None
-        return self._cached(KittiOdometry(self.root, sequences=self.sequences[split], **self._kwargs(split)))
+        dataset = KittiOdometry(self.root, sequences=self.sequences[split], **self._kwargs(split))
+        return self._cached(dataset, split)
 
 
 class TumDataModule(_RealDataModule):
@@ -414,6 +429,7 @@ class TumDataModule(_RealDataModule):
         flow_kwargs: keyword arguments of the estimator.
         dataset_kwargs: further keyword arguments of ``TumRgbd`` (camera, undistort, ...).
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
+        frames: ``{split: [first, last]}`` frame range of a split (see :class:`KittiDataModule`).
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
@@ -430,6 +446,7 @@ class TumDataModule(_RealDataModule):
         flow_kwargs: dict[str, Any] | None = None,
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
+        frames: dict[str, Sequence[int]] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(
@@ -442,6 +459,7 @@ class TumDataModule(_RealDataModule):
             flow_kwargs,
             dataset_kwargs,
             cache,
+            frames,
             **kwargs,
         )
 
@@ -450,7 +468,7 @@ class TumDataModule(_RealDataModule):
 
         if not self.sequences[split]:
             return None
-        return self._cached(TumRgbd(self.root, sequences=self.sequences[split], **self._kwargs(split)))
+        return self._cached(TumRgbd(self.root, sequences=self.sequences[split], **self._kwargs(split)), split)
 
 
 class DiscomanDataModule(_RealDataModule):
@@ -511,6 +529,36 @@ class DiscomanDataModule(_RealDataModule):
             self.root, self.camera_matrix, sequences=self.sequences[split], **self._kwargs(split)
         )
         return self._cached(dataset)
+
+
+class _Subset(InMemoryDataset):
+    """Some pairs of a dataset, in order; other attributes (``trajectory``, ...) pass through."""
+
+    def __init__(self, dataset: Dataset, indices: Sequence[int]) -> None:
+        super().__init__(dataset)
+        self.indices = list(indices)
+        self.pairs = [dataset.pairs[i] for i in self.indices]
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, index: int) -> Any:
+        return self.dataset[self.indices[index]]
+
+
+def _check_frames(frames: dict[str, Sequence[int]] | None) -> dict[str, tuple[int, int]]:
+    checked = {}
+    for split, value in dict(frames or {}).items():
+        if split not in SPLITS:
+            raise ValueError(f"data.frames: unknown split {split!r}; splits: {', '.join(SPLITS)}")
+        try:
+            first, last = (int(v) for v in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"data.frames.{split} must be [first, last], got {value!r}") from None
+        if not 0 <= first < last:
+            raise ValueError(f"data.frames.{split} must satisfy 0 <= first < last, got {value!r}")
+        checked[split] = (first, last)
+    return checked
 
 
 def _seed_worker(worker_id: int) -> None:

@@ -17,6 +17,7 @@ from torch import nn
 __all__ = [
     "DOF_NAMES",
     "LEAST_SQUARES",
+    "PHOTOMETRIC",
     "VisualOdometryTask",
     "adam_amsgrad",
     "reduce_on_plateau",
@@ -28,6 +29,10 @@ DOF_NAMES: tuple[str, ...] = ("t_x", "t_y", "t_z", "r_x", "r_y", "r_z")
 LEAST_SQUARES = "least_squares"
 #: Batch keys that describe where a pair comes from rather than what it looks like.
 _INDEX_KEYS = ("sequence", "frame")
+#: ``loss`` of training without ground truth (``movo.nn.PhotometricLoss``).
+PHOTOMETRIC = "photometric"
+#: ``state_dict`` prefixes that ``init_checkpoint`` loads: the weights of representation and network.
+_WEIGHT_PREFIXES = ("representation.", "network.")
 
 
 def adam_amsgrad(params: Iterable[torch.nn.Parameter]) -> torch.optim.Optimizer:
@@ -56,7 +61,13 @@ class VisualOdometryTask(LightningModule):
     """Learn the relative pose of frame pairs: input representation -> pose network -> per-DoF loss.
 
     **Convention:** the network predicts the 6-DoF vector (t_x, t_y, t_z, r_x, r_y, r_z) of ``T_rel``, the
-    pose of camera t+stride in camera t (DESIGN.md), and is trained against the batch's ``pose``. The
+    pose of camera t+stride in camera t (DESIGN.md), and is trained against the batch's ``pose`` (the
+    supervised losses; a batch without ground truth raises an error saying so) or, with
+    ``loss="photometric"``, without ground truth: the vector goes through ``movo.geometry.pose_from_vector``
+    into :class:`movo.nn.PhotometricLoss` on the batch's images, depth and intrinsics, and
+    ``<stage>/loss`` is that loss (trajectory metrics still come from the callbacks wherever the
+    evaluation batches have ``T_rel``). ``init_checkpoint`` starts from the representation and network
+    weights of a trained checkpoint (a local file, never a download). The
     optimiser and the LR scheduler are dependency-injected callables, so a YAML config can pick any
     ``torch.optim`` class; the defaults are the paper's (Adam with AMSGrad, lr 1e-3; lr x 0.5 after 10
     epochs without improvement of ``val/loss``). Logged names: ``train/loss``, ``val/loss``, ``test/loss``
@@ -73,7 +84,8 @@ class VisualOdometryTask(LightningModule):
             ``out_channels``. Given and different, the task refuses to build (a config error).
         network_kwargs: extra keyword arguments of the network (e.g. ``{"batch_norm": true}``).
         input_kwargs: extra keyword arguments of the representation (e.g. ``{"normalize": true}``).
-        loss: "mae" (the paper's KITTI loss), "huber" (DISCOMAN) or "mse".
+        loss: "mae" (the paper's KITTI loss), "huber" (DISCOMAN), "mse", or "photometric" (self-supervised,
+            no ground truth needed: :class:`movo.nn.PhotometricLoss`).
         huber_delta: Huber threshold.
         rotation_weight: weight of each rotation term (50 in the paper).
         translation_weight: weight of each translation term (1 in the paper).
@@ -81,6 +93,11 @@ class VisualOdometryTask(LightningModule):
         optimizer: callable ``params -> Optimizer``.
         lr_scheduler: callable ``optimizer -> scheduler`` or ``None`` for a constant learning rate.
         monitor: metric a ``ReduceLROnPlateau`` scheduler watches.
+        photometric_kwargs: keyword arguments of :class:`movo.nn.PhotometricLoss` (``alpha``,
+            ``auto_mask``, ``depth_weight``, ...), with ``loss="photometric"``.
+        init_checkpoint: path of a checkpoint (a Lightning ``.ckpt`` of this task, or a file holding its
+            ``state_dict``) whose ``representation.*`` and ``network.*`` weights initialise the task; the
+            architectures must match.
 
     Example:
         >>> task = VisualOdometryTask(network="gated", input="motion_maps", input_size=(32, 64))
@@ -104,6 +121,8 @@ class VisualOdometryTask(LightningModule):
         optimizer: OptimizerCallable = adam_amsgrad,
         lr_scheduler: LRSchedulerCallable | None = reduce_on_plateau,
         monitor: str = "val/loss",
+        photometric_kwargs: dict[str, Any] | None = None,
+        init_checkpoint: str | None = None,
     ) -> None:
         super().__init__()
         # The callables are code, not hyperparameters: the CLI's saved config records them.
@@ -114,14 +133,21 @@ class VisualOdometryTask(LightningModule):
         self.representation, self.network = self._build(
             network, input, in_channels, dict(network_kwargs or {}), dict(input_kwargs or {})
         )
-        from movo.nn import PoseLoss
+        from movo.nn import PhotometricLoss, PoseLoss
 
+        if photometric_kwargs and loss != PHOTOMETRIC:
+            raise ValueError(
+                f"model.photometric_kwargs is given but model.loss is {loss!r}, not 'photometric'"
+            )
+        self.photometric = PhotometricLoss(**dict(photometric_kwargs or {})) if loss == PHOTOMETRIC else None
         self.criterion = PoseLoss(
-            kind=loss,
+            kind="mae" if loss == PHOTOMETRIC else loss,
             delta=huber_delta,
             rotation_weight=rotation_weight,
             translation_weight=translation_weight,
         )
+        if init_checkpoint is not None:
+            self.load_weights(init_checkpoint)
 
     # ------------------------------------------------------------------ construction
     def _build(
@@ -161,6 +187,37 @@ class VisualOdometryTask(LightningModule):
         )
         return representation, pose_network
 
+    def load_weights(self, path: str) -> None:
+        """Copy the ``representation.*`` and ``network.*`` weights of the checkpoint ``path`` into the task.
+
+        Raises:
+            FileNotFoundError: ``path`` is not a file.
+            ValueError: the file holds no such weights, or they do not fit this task's architecture.
+        """
+        from pathlib import Path
+
+        file = Path(path).expanduser()
+        if not file.is_file():
+            raise FileNotFoundError(f"model.init_checkpoint: no checkpoint file {str(path)!r}")
+        checkpoint = torch.load(file, map_location="cpu", weights_only=True)
+        state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, Mapping) else None
+        if not isinstance(state, Mapping):
+            raise ValueError(f"model.init_checkpoint: {str(file)!r} holds no state_dict")
+        weights = {k: v for k, v in state.items() if k.startswith(_WEIGHT_PREFIXES)}
+        expected = {k for k in self.state_dict() if k.startswith(_WEIGHT_PREFIXES)}
+        if not weights and expected:
+            raise ValueError(f"model.init_checkpoint: {str(file)!r} has no representation / network weights")
+        missing, unexpected = sorted(expected - set(weights)), sorted(set(weights) - expected)
+        if missing or unexpected:
+            raise ValueError(
+                f"model.init_checkpoint: {str(file)!r} does not fit model.network={self.hparams.network!r}, "
+                f"model.input={self.hparams.input!r}: missing {missing[:5]}, unexpected {unexpected[:5]}"
+            )
+        try:
+            self.load_state_dict(weights, strict=False)
+        except RuntimeError as error:
+            raise ValueError(f"model.init_checkpoint: {str(file)!r}: {error}") from None
+
     @property
     def is_trainable(self) -> bool:
         """Whether the task has parameters to fit (``False`` for the least-squares reference)."""
@@ -187,9 +244,9 @@ class VisualOdometryTask(LightningModule):
 
     def _shared_step(self, batch: Mapping[str, Any], stage: str) -> tuple[torch.Tensor, torch.Tensor]:
         pose, auxiliary = self._forward_train(batch) if stage == "train" else (self(batch), None)
-        if "pose" not in batch:
-            raise KeyError(f"the {stage} batch has no 'pose' (ground truth) key; it has {sorted(batch)}")
-        target = batch["pose"].to(pose.dtype)
+        if self.photometric is not None:
+            return self._photometric_step(batch, pose, auxiliary, stage), pose
+        target = _ground_truth(batch, stage).to(pose.dtype)
         terms = self.criterion.terms(pose, target)
         # PoseLoss's weighted sum of its terms, without computing them a second time.
         criterion = self.criterion
@@ -218,6 +275,27 @@ class VisualOdometryTask(LightningModule):
             sync_dist=stage != "train",
         )
         return loss, pose
+
+    def _photometric_step(
+        self, batch: Mapping[str, Any], pose: torch.Tensor, auxiliary: torch.Tensor | None, stage: str
+    ) -> torch.Tensor:
+        from movo.geometry import pose_from_vector
+
+        loss = self.photometric(batch, pose_from_vector(pose))
+        batch_size = pose.shape[0]
+        if auxiliary is not None and stage == "train":
+            self.log(f"{stage}/auxiliary_loss", auxiliary, on_step=True, on_epoch=True, batch_size=batch_size)
+            loss = loss + self.hparams.auxiliary_loss_weight * auxiliary
+        self.log(
+            f"{stage}/loss",
+            loss,
+            on_step=stage == "train",
+            on_epoch=True,
+            prog_bar=True,
+            batch_size=batch_size,
+            sync_dist=stage != "train",
+        )
+        return loss
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
         if not self.is_trainable:
@@ -282,6 +360,24 @@ def _prediction_record(batch: Mapping[str, Any], pose: torch.Tensor) -> dict[str
     if "T_rel" in batch:
         record["T_rel_gt"] = batch["T_rel"].detach().to(pose.dtype)
     return record
+
+
+def _ground_truth(batch: Mapping[str, Any], stage: str) -> torch.Tensor:
+    """The batch's ground-truth 6-DoF vectors (``pose``, or ``T_rel`` converted); an error without them."""
+    if "pose" in batch:
+        return batch["pose"]
+    if "T_rel" in batch:
+        from movo.geometry import pose_to_vector
+
+        return pose_to_vector(batch["T_rel"])
+    from movo import data as movo_data
+
+    error = getattr(movo_data, "MissingGroundTruthError", ValueError)
+    raise error(
+        f"the {stage} batch has no ground truth ('pose' / 'T_rel' are missing; it has {sorted(batch)}): a "
+        "supervised loss needs ground-truth poses; train on data without them with "
+        "model.loss=photometric"
+    )
 
 
 def _as_list(value: Any, batch_size: int, default: str) -> list[str]:

@@ -124,3 +124,139 @@ def test_logged_loss_is_the_pose_loss():
         expected = task.criterion(task(batch), batch["pose"])
     assert len(dm.dataset("val")) <= dm.eval_batch_size  # one batch: the epoch mean is that batch's loss
     torch.testing.assert_close(trainer.callback_metrics["val/loss"], expected)
+
+
+# ---------------------------------------------------------------- training without ground truth
+
+
+class _WithoutGroundTruth(torch.utils.data.Dataset):
+    """A dataset's samples without ``T_rel`` and ``pose`` (an unlabeled sequence)."""
+
+    def __init__(self, dataset) -> None:
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> dict:
+        return {k: v for k, v in self.dataset[index].items() if k not in ("T_rel", "pose")}
+
+
+class UnlabeledSyntheticDataModule(SyntheticDataModule):
+    """Synthetic scenes whose splits listed in ``unlabeled`` carry no ground truth (CLI tests)."""
+
+    def __init__(self, unlabeled: tuple[str, ...] = ("train", "val"), **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.unlabeled = tuple(unlabeled)
+
+    def build_dataset(self, split: str):
+        dataset = super().build_dataset(split)
+        return _WithoutGroundTruth(dataset) if dataset is not None and split in self.unlabeled else dataset
+
+
+def test_supervised_loss_on_a_batch_without_ground_truth_says_it_is_missing():
+    dm = UnlabeledSyntheticDataModule(image_size=TINY, train_sequences=1, sequence_length=3, batch_size=2)
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    task = VisualOdometryTask(network="gated", input="flow", input_size=TINY)
+    with pytest.raises(ValueError, match="ground truth"):
+        task.training_step(batch, 0)
+
+
+def test_photometric_task_loss_is_the_photometric_loss_of_the_predicted_pose():
+    from movo.nn import PhotometricLoss
+
+    dm = _datamodule()
+    task = VisualOdometryTask(
+        network="gated", input="flow", input_size=TINY, loss="photometric", photometric_kwargs={"alpha": 0.5}
+    )
+    batch = {k: v for k, v in _batch(dm).items() if k not in ("T_rel", "pose")}
+    task.eval()
+    with torch.no_grad():
+        expected = PhotometricLoss(alpha=0.5)(batch, pose_from_vector(task(batch)))
+        loss, _ = task._shared_step(batch, "val")
+    torch.testing.assert_close(loss, expected)
+    with pytest.raises(ValueError, match="photometric_kwargs"):
+        VisualOdometryTask(network="gated", input="flow", input_size=TINY, photometric_kwargs={"alpha": 0.5})
+
+
+def _mean_photometric_loss(task, dataset) -> float:
+    from movo.nn import PhotometricLoss
+
+    loader = torch.utils.data.DataLoader(dataset, batch_size=len(dataset))
+    batch = next(iter(loader))
+    task.eval()
+    with torch.no_grad():
+        return PhotometricLoss(auto_mask=False)(batch, pose_from_vector(task(batch))).item()
+
+
+def test_cli_fit_on_unlabeled_data_lowers_the_photometric_loss(tmp_path):
+    from movo.lightning.cli import lightning_main
+
+    from .conftest import tiny_config
+
+    config = tiny_config(
+        tmp_path,
+        network="gated",
+        input="flow",
+        model={"loss": "photometric", "photometric_kwargs": {"auto_mask": False}},
+        data={"sequence_length": 9, "unlabeled": ["train", "val"]},
+        trainer={"max_epochs": 8, "enable_checkpointing": False},
+        data_class="tests.lightning.test_task.UnlabeledSyntheticDataModule",
+    )
+    cli = lightning_main(["--config", str(config)], run=False)
+    cli.datamodule.setup("fit")
+    dataset = cli.datamodule.dataset("train")
+    assert "T_rel" not in dataset[0] and "pose" not in dataset[0]
+    before = _mean_photometric_loss(cli.model, dataset)
+    cli = lightning_main(["fit", "--config", str(config)])
+    assert cli.trainer.state.finished
+    after = _mean_photometric_loss(cli.model, dataset)
+    assert after < 0.8 * before, (before, after)
+    # validation without ground truth: the loss is logged, the trajectory metrics are skipped
+    assert "val/loss" in cli.trainer.callback_metrics and "val/ate" not in cli.trainer.callback_metrics
+
+
+def test_photometric_fit_reports_trajectory_metrics_where_validation_has_ground_truth():
+    from movo.lightning import TrajectoryMetrics
+
+    dm = UnlabeledSyntheticDataModule(
+        unlabeled=("train",),
+        image_size=TINY,
+        train_sequences=1,
+        val_sequences=1,
+        sequence_length=4,
+        batch_size=2,
+    )
+    task = VisualOdometryTask(network="gated", input="flow", input_size=TINY, loss="photometric")
+    metrics = TrajectoryMetrics(stages=("val",), save_json=False)
+    trainer = pl.Trainer(
+        accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False,
+        enable_checkpointing=False, callbacks=[metrics], max_epochs=1, num_sanity_val_steps=0,
+    )  # fmt: skip
+    trainer.fit(task, datamodule=dm)
+    assert torch.isfinite(trainer.callback_metrics["val/ate"])
+
+
+def test_init_checkpoint_copies_representation_and_network_weights(tmp_path):
+    source = VisualOdometryTask(network="gated", input="flow", input_size=TINY)
+    trainer = pl.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False, max_steps=0)
+    trainer.strategy.connect(source)
+    path = tmp_path / "trained.ckpt"
+    trainer.save_checkpoint(path)
+    task = VisualOdometryTask(
+        network="gated", input="flow", input_size=TINY, loss="photometric", init_checkpoint=str(path)
+    )
+    fresh = VisualOdometryTask(network="gated", input="flow", input_size=TINY)
+    expected = source.state_dict()
+    assert any(
+        not torch.equal(v, fresh.state_dict()[k]) for k, v in expected.items() if v.is_floating_point()
+    )
+    for key, value in task.state_dict().items():
+        torch.testing.assert_close(value, expected[key], rtol=0, atol=0)
+    with pytest.raises(FileNotFoundError, match=r"init_checkpoint.*nowhere\.ckpt"):
+        VisualOdometryTask(
+            network="gated", input="flow", input_size=TINY, init_checkpoint=str(tmp_path / "nowhere.ckpt")
+        )
+    with pytest.raises(ValueError, match="does not fit"):
+        VisualOdometryTask(network="plain", input="motion_maps", input_size=TINY, init_checkpoint=str(path))
