@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import warnings
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ import yaml
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CONFIGS = sorted((EXAMPLES / "configs").glob("*.yaml"))
 #: configs of real datasets: their data.root is a command-line argument.
-REAL = {"kitti.yaml", "tum.yaml"}
+REAL = {"kitti.yaml", "tum.yaml", "adapt_kitti.yaml", "adapt_tum.yaml"}
 
 
 def _load(path: Path):
@@ -92,6 +93,62 @@ def test_tum_config_on_real_tum_frames(data_root, tmp_path):
     ]  # fmt: skip
     cli = lightning_main(argv)
     assert cli.trainer.global_step == 1
+
+
+def _checkpoint_of(config: Path, path: Path) -> Path:
+    """A checkpoint of the config's architecture (untrained): what ``init_checkpoint`` loads."""
+    import torch
+
+    from movo.lightning import VisualOdometryTask
+
+    args = yaml.safe_load(config.read_text())["model"]["init_args"]
+    task = VisualOdometryTask(network=args["network"], input=args["input"], input_size=args["input_size"])
+    torch.save({"state_dict": task.state_dict()}, path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "name, folder, sequence",
+    [
+        ("adapt_tum.yaml", "tum_rgbd", "rgbd_dataset_freiburg1_rpy_200frames"),
+        ("adapt_kitti.yaml", "kitti_odom_01_000000-000050", "kitti_odom_01_000000-000050"),
+    ],
+)
+def test_adapt_configs_on_real_frames_without_labels(name, folder, sequence, data_root, tmp_path):
+    pytest.importorskip("cv2")
+    import torch
+
+    from movo.lightning.cli import lightning_main
+
+    config = EXAMPLES / "configs" / name
+    checkpoint = _checkpoint_of(config, tmp_path / "start.ckpt")
+    argv = [
+        "fit", "--config", str(config), f"--data.root={data_root / 'real' / folder}",
+        f"--model.init_checkpoint={checkpoint}", "--trainer.fast_dev_run=true",
+        f"--trainer.default_root_dir={tmp_path}", "--trainer.enable_progress_bar=false",
+    ]  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # TUM excerpts list frames whose files are not shipped
+        cli = lightning_main(argv)
+    assert cli.trainer.global_step == 1
+    assert torch.isfinite(cli.trainer.callback_metrics["train/loss"])
+    # the frame ranges of the config split the sequence
+    frames = {split: [t for _, t, _ in cli.datamodule.dataset(split).pairs] for split in ("train", "test")}
+    assert max(frames["train"]) < min(frames["test"])
+
+
+def test_adapt_config_without_the_checkpoint_file_names_it(tmp_path):
+    from movo.lightning.cli import lightning_main
+
+    argv = [
+        "fit", "--config", str(EXAMPLES / "configs" / "adapt_tum.yaml"), f"--data.root={tmp_path}",
+        f"--model.init_checkpoint={tmp_path / 'missing.ckpt'}", f"--trainer.default_root_dir={tmp_path}",
+    ]  # fmt: skip
+    # the CLI reports the task's FileNotFoundError inside its own ValueError, with the message unchanged
+    with pytest.raises(
+        (FileNotFoundError, ValueError), match=r"init_checkpoint: no checkpoint file .*missing"
+    ):
+        lightning_main(argv)
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
