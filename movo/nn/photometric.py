@@ -18,6 +18,7 @@ from torch import nn
 from movo.geometry._checks import check_batch, check_shape, check_tensor
 from movo.geometry.camera import unproject_depth
 from movo.geometry.flow import rigid_flow, warp_by_flow
+from movo.nn.representations import resize_batch
 
 __all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
 
@@ -106,8 +107,9 @@ def photometric_loss(
         auto_mask: apply Monodepth2's automatic mask.
         depth_weight: weight :math:`\lambda_D` of the depth-consistency term (0 = off).
         min_depth: smallest z (metres) in camera t+1 counted as in front of it.
-        return_maps: also return the per-pixel ``error`` (B, 1, H, W), the ``mask`` of pixels the warp explains (auto mask applied) and the
-            ``geometric`` mask (both (B, 1, H, W) bool) and the ``warped`` frame.
+        return_maps: also return the per-pixel ``error`` (B, 1, H, W) (after the auto mask's minimum), the
+            ``mask`` of pixels the warp explains, the ``geometric`` mask (both (B, 1, H, W) bool) and the
+            ``warped`` frame.
 
     Returns:
         The 0-dim loss (dtype of the images' promotion with ``depth``), and the maps with ``return_maps``.
@@ -215,6 +217,10 @@ class PhotometricLoss(nn.Module):
         window_size: SSIM window side.
         auto_mask: Monodepth2's automatic mask against static / co-moving pixels.
         depth_weight: weight of the depth-consistency term with ``depth_next`` (0 = off).
+        scales: number of pyramid levels (1 = full resolution only); level ``s`` evaluates the loss on the
+            batch resized by 1 / 2**s (``movo.nn.resize_batch``: antialiased images, mask-aware depth,
+            intrinsics by the pixel-centre rule) and the loss is the mean over levels. Coarse levels widen
+            the basin of a pose that is several pixels off.
         use_valid: honour the batch's ``valid`` mask (pixels whose flow and depth are trustworthy; on by
             default). Off, only the measured depth and the geometry decide.
         min_depth: smallest z counted in front of camera t+1.
@@ -236,8 +242,12 @@ class PhotometricLoss(nn.Module):
         depth_weight: float = 0.0,
         use_valid: bool = True,
         min_depth: float = 1e-6,
+        scales: int = 1,
     ) -> None:
         super().__init__()
+        if not isinstance(scales, int) or scales < 1:
+            raise ValueError(f"scales must be a positive integer, got {scales!r}")
+        self.scales = scales
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {alpha}")
         if int(window_size) < 1 or int(window_size) % 2 == 0:
@@ -260,18 +270,34 @@ class PhotometricLoss(nn.Module):
         depth_next = batch.get("depth_next") if self.depth_weight > 0 else None
         if self.depth_weight > 0 and depth_next is None:
             raise KeyError("PhotometricLoss: depth_weight > 0 needs 'depth_next' in the batch")
-        return photometric_loss(
-            batch["image"],
-            batch["image_next"],
-            batch["depth"],
-            T_rel,
-            batch["camera_matrix"],
-            valid=batch.get("valid") if self.use_valid else None,
-            depth_next=depth_next,
-            alpha=self.alpha,
-            window_size=self.window_size,
-            auto_mask=self.auto_mask,
-            depth_weight=self.depth_weight,
-            min_depth=self.min_depth,
-            return_maps=return_maps,
-        )
+        if return_maps and self.scales > 1:
+            raise ValueError("return_maps needs scales=1")
+        height, width = batch["image"].shape[-2:]
+        total = 0.0
+        for level in range(self.scales):
+            size = (max(1, height >> level), max(1, width >> level))
+            scaled = batch if level == 0 else resize_batch(_pyramid_keys(batch), size)
+            result = photometric_loss(
+                scaled["image"],
+                scaled["image_next"],
+                scaled["depth"],
+                T_rel,
+                scaled["camera_matrix"],
+                valid=scaled.get("valid") if self.use_valid else None,
+                depth_next=scaled.get("depth_next") if self.depth_weight > 0 else None,
+                alpha=self.alpha,
+                window_size=self.window_size,
+                auto_mask=self.auto_mask,
+                depth_weight=self.depth_weight,
+                min_depth=self.min_depth,
+                return_maps=return_maps,
+            )
+            if return_maps:
+                return result
+            total = total + result
+        return total / self.scales
+
+
+def _pyramid_keys(batch: Mapping[str, Any]) -> dict[str, Any]:
+    keys = ("image", "image_next", "depth", "depth_next", "valid", "camera_matrix")
+    return {k: batch[k] for k in keys if k in batch}

@@ -157,7 +157,22 @@ def test_module_equals_functional_and_reads_the_batch():
         PhotometricLoss(depth_weight=1.0)({k: v for k, v in batch.items() if k != "depth_next"}, T_rel)
 
 
-@pytest.mark.parametrize("bad", [{"alpha": 1.5}, {"window_size": 4}, {"depth_weight": -1.0}])
+def test_pyramid_is_the_mean_of_the_levels_on_resized_batches():
+    from movo.data import SyntheticDataset
+    from movo.nn import resize_batch
+
+    batch = _batch(SyntheticDataset("indoor", sequence_length=3, image_size=(24, 40), seed=3)[0])
+    T_rel = _perturbed(batch["T_rel"], 4, 0.05)
+    single = PhotometricLoss()
+    half = resize_batch(
+        {k: batch[k] for k in ("image", "image_next", "depth", "valid", "camera_matrix")}, (12, 20)
+    )
+    expected = (single(batch, T_rel) + single(half, T_rel)) / 2
+    assert PhotometricLoss(scales=2)(batch, T_rel).item() == pytest.approx(expected.item(), rel=1e-6)
+    assert single(half, T_rel).item() != pytest.approx(single(batch, T_rel).item(), rel=1e-3)
+
+
+@pytest.mark.parametrize("bad", [{"alpha": 1.5}, {"window_size": 4}, {"depth_weight": -1.0}, {"scales": 0}])
 def test_exception_bad_arguments(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         PhotometricLoss(**bad)
