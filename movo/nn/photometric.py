@@ -76,22 +76,26 @@ def photometric_loss(
         - Frames: ``T_rel`` is the pose of camera t+1 in camera t (DESIGN.md); ``depth`` is frame t's metric
           z-depth; frame t+1 (``image_next``) is warped (bilinear) onto the pixels of frame t, which is
           the target. Both frames share ``camera_matrix``.
-        - Masks: a pixel counts where its depth is measured (finite, > 0), the moved point is in front of
-          camera t+1, it lands inside frame t+1 (``0 <= u' <= W - 1``, ``0 <= v' <= H - 1``, so the
-          bilinear sample reads no padding) and ``valid`` (if given) is true. Pixels outside this geometric
-          mask are set to 0 in both images before the SSIM, so neither they nor their depth receive any
-          gradient. With ``auto_mask`` (Monodepth2), a pixel whose warped error is not strictly below the
-          error of the unwarped frame t+1 (static camera, objects moving with the camera, textureless
-          areas) contributes that unwarped error instead (Monodepth2's per-pixel minimum): a constant
-          that passes no gradient to the pose, while the set of counted pixels stays the geometric mask.
+        - Masks: a pixel counts where its depth is measured (finite, > 0) and ``valid`` (if given) is
+          true; it is explained by the warp where, in addition, the moved point is in front of camera t+1
+          and lands inside frame t+1 (``0 <= u' <= W - 1``, ``0 <= v' <= H - 1``, so the bilinear sample
+          reads no padding). Pixels outside this geometric mask are set to 0 in both images before the
+          SSIM, so neither they nor their depth receive any gradient; a measured pixel that the pose
+          sends out of view contributes the error of the unwarped frame t+1 there (a constant), so that
+          throwing pixels out of the image is never cheaper than explaining them. With ``auto_mask``
+          (Monodepth2), a pixel whose warped error is not strictly below the unwarped error (static
+          camera, objects moving with the camera, textureless areas) contributes that unwarped error
+          instead (Monodepth2's per-pixel minimum), again a constant without gradient. The unwarped
+          error is computed on both frames with the unmeasured pixels set to 0.
         - Depth consistency (``depth_weight > 0`` and ``depth_next`` given): the mean over geometric-mask
           pixels whose four bilinear neighbours in ``depth_next`` are measured of
           :math:`|Z' - D_{t+1}(p')| / (Z' + D_{t+1}(p'))`, with :math:`Z'` the depth of the moved point in
           camera t+1.
-        - Reduction: the mean over the geometric-mask pixels of the whole batch (each pixel of each sample
-          weighs the same). Degenerate inputs: no such pixel (no depth, everything leaves the image) gives
-          a loss of exactly 0 with a zero gradient, never NaN; a pair the unwarped frame explains exactly
-          (static camera) gives 0 under ``auto_mask`` whatever the pose.
+        - Reduction: the mean over the measured pixels of the whole batch (each pixel of each sample weighs
+          the same). Degenerate inputs: no measured pixel gives a loss of exactly 0 with a zero gradient,
+          never NaN; a pose that sends every pixel out of view gives the mean unwarped error with a zero
+          gradient; a pair the unwarped frame explains exactly (static camera) gives 0 under
+          ``auto_mask`` whatever the pose.
         - Differentiable in ``T_rel``, ``depth``, ``camera_matrix`` and both images.
 
     Args:
@@ -141,27 +145,34 @@ def photometric_loss(
     flow, front = rigid_flow(depth, T_rel.to(dtype), camera_matrix.to(dtype), min_depth=min_depth)
     flow = flow.to(dtype)
     with torch.no_grad():
+        measured = torch.isfinite(depth) & (depth > 0)
+        if valid is not None:
+            measured = measured & valid.to(torch.bool)
         u = torch.arange(width, dtype=dtype, device=image.device).view(1, 1, 1, width) + flow[:, :1]
         v = torch.arange(height, dtype=dtype, device=image.device).view(1, 1, height, 1) + flow[:, 1:]
         inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        geometric = front & inside
-        if valid is not None:
-            geometric = geometric & valid.to(torch.bool)
+        geometric = measured & front & inside
     warped = warp_by_flow(image_next, flow)
     zero = torch.zeros((), dtype=dtype, device=image.device)
     # Masked pixels are the same constant in both images: the SSIM windows of their neighbours see no
     # content (and pass no gradient) from them.
     target = torch.where(geometric, image, zero)
     error = photometric_error(target, torch.where(geometric, warped, zero), alpha, window_size)
+    with torch.no_grad():
+        identity = photometric_error(
+            torch.where(measured, image, zero), torch.where(measured, image_next, zero), alpha, window_size
+        )
     mask = geometric
-    weights = geometric.to(dtype)
     if auto_mask:
-        with torch.no_grad():
-            identity = photometric_error(target, torch.where(geometric, image_next, zero), alpha, window_size)
-            mask = geometric & (error < identity)
+        mask = geometric & (error.detach() < identity)
         # Monodepth2's per-pixel minimum: a pixel the unwarped frame explains better contributes that
-        # (pose-independent) error, so the set of counted pixels does not move with the pose.
+        # (pose-independent) error.
         error = torch.where(mask, error, identity)
+    # A measured pixel the pose sends out of the image (or behind the camera) costs its unwarped error, a
+    # constant without gradient: leaving the image is never cheaper than not moving, so a pose that
+    # throws every pixel out of view is no minimum.
+    error = torch.where(geometric, error, identity)
+    weights = measured.to(dtype)
     # Sum over an empty mask is an exact 0 with a zero gradient; the count is clamped to avoid 0 / 0.
     loss = (error * weights).sum() / weights.sum().clamp(min=1.0)
     if depth_weight > 0 and depth_next is not None:

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from movo.geometry import pose_from_vector, pose_to_vector
-from movo.nn import PhotometricLoss, photometric_loss
+from movo.nn import PhotometricLoss, photometric_error, photometric_loss
 
 CM, DEG = 0.01, math.radians(1.0)
 
@@ -53,11 +53,14 @@ def test_convention_integer_shift_of_a_plane_is_reconstructed_exactly():
     loss, maps = photometric_loss(
         image, image_next, depth, T_rel, _camera(height, width), auto_mask=False, return_maps=True
     )
-    assert loss.item() == pytest.approx(0.0, abs=1e-6)
-    # pixels u >= 2 land at u - 2 (inside), u < 2 land outside
+    # pixels u >= 2 land at u - 2 (inside) and are reconstructed exactly; u < 2 leave the image and cost
+    # their unwarped error
     expected = torch.ones(1, 1, height, width, dtype=torch.bool)
     expected[..., :2] = False
     assert torch.equal(maps["geometric"], expected)
+    assert maps["error"][..., 2:].abs().max() < 1e-5
+    unwarped = photometric_error(image, image_next)[..., :2]
+    assert loss.item() == pytest.approx(unwarped.sum().item() / (height * width), rel=1e-5)
     wrong = T_rel.clone()
     wrong[0, 0, 3] = 0.1
     assert photometric_loss(image, image_next, depth, wrong, _camera(height, width), auto_mask=False) > 0.01
@@ -84,6 +87,18 @@ def test_convention_auto_mask_drops_pixels_the_unwarped_frame_explains():
     assert photometric_loss(image, image, depth, T_rel, K, auto_mask=False).item() > 0.01
 
 
+def test_convention_sending_every_pixel_out_of_view_costs_the_unwarped_error():
+    image, image_next = _smooth_image(12, 16), _smooth_image(12, 16).roll(1, dims=-1)
+    depth, K = torch.full((1, 1, 12, 16), 2.0), _camera(12, 16)
+    pose = torch.tensor([[50.0, 0.0, 0.0, 0.0, 0.0, 0.0]], requires_grad=True)
+    loss = photometric_loss(image, image_next, depth, pose_from_vector(pose), K)
+    loss.backward()
+    assert loss.item() == pytest.approx(photometric_error(image, image_next).mean().item(), rel=1e-5)
+    assert torch.equal(pose.grad, torch.zeros_like(pose))
+    truth = pose_from_vector(torch.tensor([[-0.1, 0.0, 0.0, 0.0, 0.0, 0.0]]))  # flow +1 px: what roll did
+    assert photometric_loss(image, image_next, depth, truth, K) < 0.5 * loss
+
+
 def test_masks_pass_no_gradient_from_pixels_without_depth_or_outside_the_image():
     height, width = 12, 16
     image = _smooth_image(height, width).requires_grad_(True)
@@ -103,9 +118,9 @@ def test_masks_pass_no_gradient_from_pixels_without_depth_or_outside_the_image()
     assert torch.all(image.grad[dropped.expand(-1, 3, -1, -1)] == 0)
     assert torch.all(depth.grad[dropped] == 0) and torch.isfinite(depth.grad).all()
     assert image.grad[maps["geometric"].expand(-1, 3, -1, -1)].abs().sum() > 0
-    # changing what is masked does not change the loss
+    # changing the pixels without depth does not change the loss
     image2 = image.detach().clone()
-    image2[dropped.expand(-1, 3, -1, -1)] = 0.123
+    image2[(~measured).expand(-1, 3, -1, -1)] = 0.123
     again = photometric_loss(
         image2, image_next, depth.detach(), T_rel, _camera(height, width), auto_mask=False
     )
