@@ -210,6 +210,12 @@ def main(argv=None) -> None:
     parser.add_argument("--epochs", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument(
+        "--select-fraction",
+        type=float,
+        default=0.2,
+        help="last part of the adaptation pairs kept for selection",
+    )
     parser.add_argument("--pairs-per-frame", type=int, default=1)
     parser.add_argument(
         "--checkpoint-from", type=Path, default=None, help="another study's out folder: adapt its models"
@@ -221,7 +227,13 @@ def main(argv=None) -> None:
     packed = _pack(args, table["benchmark"])
     test = _samples(packed, *args.test, labels=True)
     adapt = _samples(packed, *args.adapt, labels=False) if args.adapt else []
-    print(f"{len(adapt)} adaptation pairs, {len(test)} test pairs")
+    # the last pairs of the adaptation range choose the epoch; the model is fit on the others
+    cut = len(adapt) - max(1, round(args.select_fraction * len(adapt))) if adapt else 0
+    fit_pairs, select_pairs = adapt[:cut], adapt[cut:]
+    print(
+        f"{len(adapt)} adaptation pairs ({len(fit_pairs)} fit, {len(select_pairs)} select), "
+        f"{len(test)} test pairs"
+    )
     for route in args.routes:
         for seed in [0] if route == "least_squares" else args.seeds:
             target = args.out / f"{route}_seed{seed}.json"
@@ -241,8 +253,8 @@ def main(argv=None) -> None:
                     None,
                     "huber",
                 )
-            elif not checkpoint.is_file():
-                print(route, seed, f"no checkpoint {checkpoint}: skipped")
+            elif not (checkpoint.parents[1] / "done.json").is_file() or not checkpoint.is_file():
+                print(route, seed, f"the table's run {checkpoint.parents[1]} is not finished: skipped")
                 continue
             elif route == "synthetic":
                 task = _task(table, args.configuration, checkpoint, table["protocol"]["loss"])
@@ -261,9 +273,9 @@ def main(argv=None) -> None:
                         continue
                 if route in ("photometric", "both"):
                     task = _task(table, args.configuration, start, "photometric")
-                    select = lambda task=task: _photometric_value(task, adapt)  # noqa: E731
+                    select = lambda task=task: _photometric_value(task, select_pairs)  # noqa: E731
                     record["fit"] = _fit(
-                        task, adapt, select, args.epochs, args.lr, args.batch_size, seed, "photometric"
+                        task, fit_pairs, select, args.epochs, args.lr, args.batch_size, seed, "photometric"
                     )
                 else:
                     task = _task(table, args.configuration, start, table["protocol"]["loss"])
@@ -286,7 +298,7 @@ def main(argv=None) -> None:
 
                 task.photometric = PhotometricLoss()
             if adapt:
-                record["adapt_photometric_loss"] = _photometric_value(task, adapt)
+                record["adapt_photometric_loss"] = _photometric_value(task, select_pairs)
             record["wall_time_s"] = time.perf_counter() - started
             target.write_text(json.dumps(record, indent=2))
             print(route, seed, json.dumps(record["test"]), f"{record['wall_time_s']:.0f} s", flush=True)
@@ -300,7 +312,9 @@ def _summary(out: Path) -> None:
     for path in sorted(out.glob("*_seed*.json")):
         record = json.loads(path.read_text())
         rows.setdefault(record["route"], []).append(record)
-    print("| route | seeds | ATE (m) | RPE_t (m) | RPE_r (deg) | adapt. photometric loss | wall (s) |")
+    print(
+        "| route | seeds | ATE (m) | RPE_t (m) | RPE_r (deg) | photometric loss, selection pairs | wall (s) |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for route in ("synthetic", "photometric", "synthesized", "both", "least_squares"):
         if route not in rows:
