@@ -73,7 +73,9 @@ def _samples(packed: dict, first: int, last: int, labels: bool) -> list[dict]:
     return out
 
 
-def _task(table: dict, configuration: str, checkpoint: Path | None, loss: str):
+def _task(
+    table: dict, configuration: str, checkpoint: Path | None, loss: str, photometric: dict | None = None
+):
     from movo.lightning import VisualOdometryTask
 
     (c,) = [c for c in table["configurations"] if c["name"] == configuration]
@@ -89,6 +91,8 @@ def _task(table: dict, configuration: str, checkpoint: Path | None, loss: str):
     )
     if loss != "photometric":
         kwargs["huber_delta"] = protocol["huber_delta"]
+    else:
+        kwargs["photometric_kwargs"] = photometric
     if c["network"] != "least_squares":
         kwargs.update(input=c["input"], input_kwargs=dict(c["input_kwargs"]))
     return VisualOdometryTask(**kwargs)
@@ -210,6 +214,7 @@ def main(argv=None) -> None:
     parser.add_argument("--epochs", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--scales", type=int, default=1, help="pyramid levels of the photometric loss")
     parser.add_argument(
         "--select-fraction",
         type=float,
@@ -272,7 +277,7 @@ def main(argv=None) -> None:
                         print(route, seed, "needs the synthesized route first: skipped")
                         continue
                 if route in ("photometric", "both"):
-                    task = _task(table, args.configuration, start, "photometric")
+                    task = _task(table, args.configuration, start, "photometric", {"scales": args.scales})
                     select = lambda task=task: _photometric_value(task, select_pairs)  # noqa: E731
                     record["fit"] = _fit(
                         task, fit_pairs, select, args.epochs, args.lr, args.batch_size, seed, "photometric"
@@ -293,10 +298,9 @@ def main(argv=None) -> None:
             record["test"] = _evaluate(task, test)
             if route != "synthetic" and route != "least_squares" and args.checkpoint_from is None:
                 torch.save({"state_dict": task.state_dict()}, args.out / f"{route}_seed{seed}.pt")
-            if task.photometric is None:
-                from movo.nn import PhotometricLoss
+            from movo.nn import PhotometricLoss
 
-                task.photometric = PhotometricLoss()
+            task.photometric = PhotometricLoss()  # the reported loss: single scale, whatever the fit used
             if adapt:
                 record["adapt_photometric_loss"] = _photometric_value(task, select_pairs)
             record["wall_time_s"] = time.perf_counter() - started
