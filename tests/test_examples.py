@@ -83,7 +83,9 @@ def test_tum_config_on_real_tum_frames(data_root, tmp_path):
     from movo.lightning.cli import lightning_main
 
     root = data_root / "real" / "tum_rgbd"
-    (sequence,) = [p.name for p in root.iterdir() if p.is_dir()]
+    sequence = sorted(p.name for p in root.iterdir() if p.is_dir())[
+        0
+    ]  # fr1/desk (the rpy excerpt sits beside it)
     argv = [
         "fit", "--config", str(EXAMPLES / "configs" / "tum.yaml"), f"--data.root={root}",
         f"--data.train_sequences=[{sequence}]", f"--data.val_sequences=[{sequence}]",

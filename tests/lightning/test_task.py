@@ -214,7 +214,7 @@ def test_cli_fit_on_unlabeled_data_lowers_the_photometric_loss(tmp_path):
     after = _mean_photometric_loss(cli.model, dataset)
     assert after < 0.8 * before, (before, after)
     # validation without ground truth: the loss is logged, the trajectory metrics are skipped
-    assert "val/loss" in cli.trainer.callback_metrics and "val/ate" not in cli.trainer.callback_metrics
+    assert "val/loss" in cli.trainer.callback_metrics and "val/rpe_t" not in cli.trainer.callback_metrics
 
 
 def test_photometric_fit_reports_trajectory_metrics_where_validation_has_ground_truth():
@@ -235,7 +235,7 @@ def test_photometric_fit_reports_trajectory_metrics_where_validation_has_ground_
         enable_checkpointing=False, callbacks=[metrics], max_epochs=1, num_sanity_val_steps=0,
     )  # fmt: skip
     trainer.fit(task, datamodule=dm)
-    assert torch.isfinite(trainer.callback_metrics["val/ate"])
+    assert torch.isfinite(trainer.callback_metrics["val/rpe_t"]) and "val" in metrics.results
 
 
 def test_init_checkpoint_copies_representation_and_network_weights(tmp_path):
