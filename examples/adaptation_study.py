@@ -214,6 +214,9 @@ def main(argv=None) -> None:
     parser.add_argument("--epochs", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument(
+        "--checkpoint-seed", type=int, default=None, help="start every seed from this seed's checkpoint"
+    )
     parser.add_argument("--scales", type=int, default=1, help="pyramid levels of the photometric loss")
     parser.add_argument(
         "--select-fraction",
@@ -246,8 +249,9 @@ def main(argv=None) -> None:
                 print(route, seed, "done already")
                 continue
             started = time.perf_counter()
-            checkpoint = args.table / args.configuration / f"seed{seed}" / "checkpoints" / "best.ckpt"
-            record: dict = {"route": route, "seed": seed}
+            start_seed = seed if args.checkpoint_seed is None else args.checkpoint_seed
+            checkpoint = args.table / args.configuration / f"seed{start_seed}" / "checkpoints" / "best.ckpt"
+            record: dict = {"route": route, "seed": seed, "checkpoint_seed": start_seed}
             if route == "least_squares":
                 task = _task(
                     {
