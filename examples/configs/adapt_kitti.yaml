@@ -31,7 +31,8 @@ data:
     val_sequences: [kitti_odom_01_000000-000050]
     test_sequences: [kitti_odom_01_000000-000050]
     frames: {train: [0, 35], val: [0, 35], test: [36, 50]}
-    dataset_kwargs: {camera: 0, depth: stereo}
+    camera: 0
+    depth: stereo
     flow: dis
     flow_kwargs: {preset: medium}
     image_size: [48, 160]
