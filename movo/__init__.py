@@ -10,16 +10,11 @@ Sub-packages:
 - :mod:`movo.vo`: visual odometry of whole sequences (:func:`movo.odometry`, ``movo odometry``).
 """
 
-from typing import Any
+from movo._lazy import lazy_exports
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "odometry"]
 
 
-def __getattr__(name: str) -> Any:
-    # ``movo.odometry`` is imported on first use, so that ``import movo`` stays light.
-    if name == "odometry":
-        from movo.vo.pipeline import odometry
-
-        return odometry
-    raise AttributeError(f"module 'movo' has no attribute {name!r}")
+# ``movo.odometry`` is imported on first use, so that ``import movo`` stays light.
+__getattr__, __dir__ = lazy_exports(__name__, {"odometry": "movo.vo.pipeline"}, globals())

@@ -3,7 +3,7 @@
 See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what they found.
 """
 
-from typing import Any
+from movo._lazy import lazy_exports
 
 #: public name -> the module defining it; imported on first use (PEP 562), so that ``movo experiment
 #: --help`` and ``import movo.experiments.spec`` do not import Lightning and torch.
@@ -30,19 +30,7 @@ _EXPORTS: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'movo.experiments' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
-
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "Configuration",

@@ -1,6 +1,6 @@
 """Training with Lightning: the task, the data modules, the callbacks and the ``movo`` training CLI."""
 
-from typing import Any
+from movo._lazy import lazy_exports
 
 #: public name -> the module defining it; imported on first use (PEP 562), so that ``movo export --help``
 #: and the modules that need only part of the package do not import Lightning.
@@ -34,19 +34,7 @@ _EXPORTS: dict[str, str] = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'movo.lightning' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
-
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "DiscomanDataModule",
