@@ -20,7 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "predict": ("movo.lightning.cli", "lightning_main", "predict trajectories (LightningCLI)"),
     "eval": ("movo.metrics.cli", "main", "KITTI t_rel/r_rel, RPE and ATE of trajectory files"),
     "prepare": ("movo.data.prepare", "main", "precompute flow and depth for a dataset into a cache"),
-    "export": ("movo.lightning.export", "main", "export a trained network to ONNX / TorchScript"),
+    "export": ("movo.lightning.export_cli", "main", "export a trained network to ONNX / TorchScript"),
     "odometry": ("movo.vo.cli", "main", "visual odometry of whole sequences, resumable, with metrics"),
     "experiment": ("movo.experiments.cli", "main", "run, resume and tabulate the paper's experiments"),
     "demo": ("movo.demo", "main", "motion maps of a synthetic camera motion, printed per DoF"),

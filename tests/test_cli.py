@@ -67,10 +67,9 @@ LIGHT_HELP = {
     "eval": ("lightning", "torch"),
     "experiment": ("lightning", "torch"),
     "demo": ("lightning", "torch"),
-    # these two parse their options in modules that import torch (an nn.Module subclass, the flow front
-    # ends), so only Lightning stays out
-    "export": ("lightning",),
-    "prepare": ("lightning",),
+    "export": ("lightning", "torch"),
+    "prepare": ("lightning", "torch"),
+    "odometry": ("lightning", "torch"),
 }
 _HELP_PROBE = """
 import json, sys

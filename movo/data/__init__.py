@@ -6,29 +6,40 @@ estimators and depth sources that fill ``flow``/``depth``, and the ``movo prepar
 docs/data.md.
 """
 
-from movo.data.base import FramePairDataset, MissingGroundTruthError
-from movo.data.cache import CachedDataset, open_cache
-from movo.data.discoman import Discoman
-from movo.data.folder import FrameFolder
-from movo.data.frontends import (
-    DepthSource,
-    FlowEstimator,
-    OpenCVDISFlow,
-    OpenCVFarnebackFlow,
-    SkimageILKFlow,
-    SkimageTVL1Flow,
-    StereoSGBMDepth,
-    TorchDepth,
-    TorchFlow,
-    build_depth_source,
-    build_flow_estimator,
-)
-from movo.data.kitti import KITTI_TRAIN_SEQUENCES, KITTI_VAL_SEQUENCES, KittiOdometry
-from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs, sequence_name
-from movo.data.sample import validate_sample
-from movo.data.synthesized import SynthesizedPairs
-from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, write_kitti
-from movo.data.tum import TUM_CAMERAS, TumRgbd
+from movo._lazy import lazy_exports
+
+#: public name -> the module defining it; imported on first use (PEP 562), so that ``movo prepare --help``
+#: and the modules that need one reader do not import every reader, OpenCV and torch.
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(["FramePairDataset", "MissingGroundTruthError"], "movo.data.base"),
+    **dict.fromkeys(["CachedDataset", "open_cache"], "movo.data.cache"),
+    **dict.fromkeys(["Discoman"], "movo.data.discoman"),
+    **dict.fromkeys(["FrameFolder"], "movo.data.folder"),
+    **dict.fromkeys(
+        [
+            "DepthSource",
+            "FlowEstimator",
+            "OpenCVDISFlow",
+            "OpenCVFarnebackFlow",
+            "SkimageILKFlow",
+            "SkimageTVL1Flow",
+            "StereoSGBMDepth",
+            "TorchDepth",
+            "TorchFlow",
+            "build_depth_source",
+            "build_flow_estimator",
+        ],
+        "movo.data.frontends",
+    ),
+    **dict.fromkeys(["KITTI_TRAIN_SEQUENCES", "KITTI_VAL_SEQUENCES", "KittiOdometry"], "movo.data.kitti"),
+    **dict.fromkeys(["EVERY_SECOND_FRAME", "make_pairs", "sequence_name"], "movo.data.pairs"),
+    **dict.fromkeys(["validate_sample"], "movo.data.sample"),
+    **dict.fromkeys(["SynthesizedPairs"], "movo.data.synthesized"),
+    **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset", "write_kitti"], "movo.data.synthetic"),
+    **dict.fromkeys(["TUM_CAMERAS", "TumRgbd"], "movo.data.tum"),
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "EVERY_SECOND_FRAME",

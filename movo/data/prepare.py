@@ -21,13 +21,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from movo.data.cache import CACHE_FORMAT, CacheLayout
-from movo.data.frontends import FLOW_ESTIMATORS, build_flow_estimator
-from movo.data.io import read_json, write_json
-
 __all__ = ["DATASETS", "build_dataset", "main", "prepare"]
 
 DATASETS = ("kitti", "tum", "discoman", "synthetic")
+#: the names of movo.data.frontends.FLOW_ESTIMATORS, for ``--help`` (that module imports torch and OpenCV).
+FLOW_NAMES = ("dis", "farneback", "ilk", "tvl1")
 _DEPTH_CHOICES = ("stereo", "sensor", "none")
 
 
@@ -84,7 +82,12 @@ def prepare(
     Raises:
         ValueError: an existing ``metadata.json`` records other settings (the message lists them).
     """
+    # Imported here, not at the top, so that ``movo prepare --help`` answers without importing torch.
     from tqdm import tqdm
+
+    from movo.data.cache import CACHE_FORMAT, CacheLayout
+    from movo.data.frontends import build_flow_estimator
+    from movo.data.io import read_json, write_json
 
     if flow is None and depth is None:
         raise ValueError("nothing to prepare: give --flow and/or --depth")
@@ -167,7 +170,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--dataset", required=True, choices=DATASETS)
     parser.add_argument("--root", help="dataset folder (not for synthetic)")
     parser.add_argument("--out", required=True, help="cache folder")
-    parser.add_argument("--flow", default="dis", choices=[*FLOW_ESTIMATORS, "none"], help="flow estimator")
+    parser.add_argument("--flow", default="dis", choices=[*FLOW_NAMES, "none"], help="flow estimator")
     parser.add_argument(
         "--flow-param", action="append", default=[], metavar="KEY=VALUE", help="estimator parameter (repeat)"
     )

@@ -8,10 +8,9 @@ onnxruntime for ONNX, the reloaded module for TorchScript.
 
 from __future__ import annotations
 
-import argparse
 import json
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +18,7 @@ import torch
 from torch import nn
 
 from movo._atomic import atomic_path, write_text_atomic
+from movo.lightning.export_cli import main  # the command line, kept apart so that its --help imports no torch
 
 __all__ = ["ExportedPoseModel", "example_inputs", "export_onnx", "export_torchscript", "main"]
 
@@ -220,41 +220,4 @@ def export_task(
     failed = {k: v for k, v in report["max_abs_error"].items() if not v <= tolerance}
     if failed:
         raise ValueError(f"parity check failed (tolerance {tolerance:g}): max abs error {failed}")
-    return report
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="movo export",
-        description="Export a trained movo network with its input representation to ONNX and TorchScript, "
-        "checked against PyTorch (and onnxruntime).",
-    )
-    parser.add_argument("checkpoint", help="a Lightning checkpoint written by 'movo fit'")
-    parser.add_argument("-o", "--output-dir", default="export", help="folder of the exported files")
-    parser.add_argument(
-        "--format",
-        nargs="+",
-        default=["onnx", "torchscript"],
-        choices=["onnx", "torchscript"],
-        dest="formats",
-    )
-    parser.add_argument("--opset", type=int, default=17, help="ONNX opset version")
-    parser.add_argument("--tolerance", type=float, default=1e-4, help="max abs difference to PyTorch")
-    parser.add_argument("--no-check", action="store_true", help="skip the parity check")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> Mapping[str, Any]:
-    """``movo export CHECKPOINT [-o DIR] [--format onnx torchscript] [--opset 17] [--tolerance 1e-4]``.
-
-    Returns:
-        The report of :func:`export_task` (also written to ``DIR/model.json``).
-    """
-    args = _parser().parse_args(None if argv is None else list(argv))
-    task = load_task(args.checkpoint)
-    report = export_task(task, args.output_dir, args.formats, args.opset, args.tolerance, not args.no_check)
-    for fmt, path in report["files"].items():
-        error = report["max_abs_error"].get(fmt)
-        check = "" if error is None else f" (max abs difference to PyTorch {error:.2e})"
-        print(f"{fmt}: {path}{check}")
     return report

@@ -251,3 +251,11 @@ def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
     assert all(path.read_bytes() == b"partial" for path in kept)  # not movo's, or not where it writes
     assert "removed 3 unfinished temporary file(s)" in capsys.readouterr().err
     assert CacheLayout(out).remove_temporary_files() == []
+
+
+def test_prepare_flow_names_are_the_flow_estimators():
+    # ``movo prepare --help`` lists the estimators without importing their module (torch, OpenCV).
+    from movo.data.frontends import FLOW_ESTIMATORS
+    from movo.data.prepare import FLOW_NAMES
+
+    assert sorted(FLOW_NAMES) == sorted(FLOW_ESTIMATORS)
