@@ -11,7 +11,12 @@ pairs, and every route starts from the table's checkpoint of seed k:
   drawn from the table's own training-motion statistics, the second view forward-warped, the table's flow
   estimator on it) with the table's supervised loss;
 - ``both``: ``synthesized`` followed by ``photometric``;
-- ``least_squares``: the parameter-free solver on the test pairs.
+- ``least_squares``: the parameter-free solver on the test pairs;
+- ``hybrid``: :class:`movo.vo.HybridMethod` on the test pairs: the unchanged checkpoint's pose as the start
+  and Gaussian prior of the same solver (all pixels, at the table's image size), the prior calibrated by
+  :func:`movo.vo.calibrate_prior` on synthetic validation scenes rendered like the table's (seed 90000,
+  the table's size, stride, depth noise and flow estimator), cached as
+  ``<out>/hybrid_prior_checkpoint<k>.json``.
 
 The epoch of each fine-tuning route is chosen on the adaptation data itself (the photometric loss of
 the adaptation pairs; the supervised loss of a separate draw of synthesized pairs), never on the test
@@ -183,6 +188,64 @@ def _synthesized(adapt_frames: list[dict], prior: dict, flow: dict, seed: int, p
     return out
 
 
+class _HybridPoses:
+    """The hybrid as a pose "task": ``(batch) -> (B, 6)`` vectors, for :func:`_evaluate`."""
+
+    def __init__(self, hybrid) -> None:
+        self.hybrid = hybrid
+
+    def eval(self):
+        return self
+
+    def __call__(self, batch: dict) -> torch.Tensor:
+        from movo.geometry import pose_to_vector
+
+        return pose_to_vector(self.hybrid(batch)).float()
+
+
+def _hybrid(table: dict, configuration: str, checkpoint: Path, path: Path, seed: int):
+    """The hybrid of a table checkpoint; its prior calibrated on synthetic scenes (cached in ``path``)."""
+    from movo.data import SyntheticDataset, build_flow_estimator
+    from movo.vo import HybridMethod, LeastSquaresMethod, NetworkMethod, PriorCalibration, calibrate_prior
+    from movo.vo.calibrate import VALIDATION_SEED
+
+    network = NetworkMethod(_task(table, configuration, checkpoint, table["protocol"]["loss"]), checkpoint)
+    # the least_squares route's solver: all pixels, 20 iterations, Huber 1 px
+    solver = LeastSquaresMethod(sample_stride=1)
+    if path.is_file():
+        calibration = PriorCalibration.load(path)
+    else:
+        benchmark = table["benchmark"]
+        source = {
+            "dataset": "movo.data.SyntheticDataset",
+            "scene": benchmark["scene"],
+            "num_sequences": 4,
+            "sequence_length": 17,
+            "seed": VALIDATION_SEED,
+            "image_size": list(benchmark["image_size"]),
+            "stride": benchmark["stride"],
+            "depth_noise": benchmark["depth_noise"],
+            "depth_holes": benchmark["depth_holes"],
+            "flow": benchmark["flow"],
+            "checkpoint": str(checkpoint),
+        }
+        dataset = SyntheticDataset(
+            benchmark["scene"],
+            num_sequences=4,
+            sequence_length=17,
+            image_size=tuple(benchmark["image_size"]),
+            seed=VALIDATION_SEED,
+            stride=benchmark["stride"],
+            depth_noise=benchmark["depth_noise"],
+            depth_holes=benchmark["depth_holes"],
+        )
+        estimator = build_flow_estimator(benchmark["flow"]["estimator"], **benchmark["flow"]["params"])
+        calibration = calibrate_prior(network, dataset, estimator, solver=solver, source=source)
+        calibration.save(path)
+    print(f"hybrid {seed}: sigma {[f'{s:.3g}' for s in calibration.sigma]}, weight {calibration.weight:g}")
+    return _HybridPoses(HybridMethod(network, calibration.sigma, calibration.weight, solver)), calibration
+
+
 def _prior(table_dir: Path, out: Path) -> dict:
     """Per-DoF mean / std of the table's synthetic training pairs (the motion its networks learnt)."""
     path = out / "motion_prior.json"
@@ -267,6 +330,10 @@ def main(argv=None) -> None:
                 continue
             elif route == "synthetic":
                 task = _task(table, args.configuration, checkpoint, table["protocol"]["loss"])
+            elif route == "hybrid":
+                prior_path = args.out / f"hybrid_prior_checkpoint{start_seed}.json"
+                task, calibration = _hybrid(table, args.configuration, checkpoint, prior_path, start_seed)
+                record["prior"] = {"sigma": calibration.sigma, "weight": calibration.weight}
             elif args.checkpoint_from is not None:  # a model adapted by another run of this script
                 adapted = args.checkpoint_from / f"{route}_seed{seed}.pt"
                 if not adapted.is_file():
@@ -300,7 +367,7 @@ def main(argv=None) -> None:
                         task, train, select, args.epochs, args.lr, args.batch_size, seed, "pose"
                     )
             record["test"] = _evaluate(task, test)
-            if route != "synthetic" and route != "least_squares" and args.checkpoint_from is None:
+            if route not in ("synthetic", "least_squares", "hybrid") and args.checkpoint_from is None:
                 torch.save({"state_dict": task.state_dict()}, args.out / f"{route}_seed{seed}.pt")
             from movo.nn import PhotometricLoss
 
@@ -324,7 +391,7 @@ def _summary(out: Path) -> None:
         "| route | seeds | ATE (m) | RPE_t (m) | RPE_r (deg) | photometric loss, selection pairs | wall (s) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for route in ("synthetic", "photometric", "synthesized", "both", "least_squares"):
+    for route in ("synthetic", "photometric", "synthesized", "both", "least_squares", "hybrid"):
         if route not in rows:
             continue
         records = rows[route]
