@@ -23,7 +23,7 @@ the adaptation pairs; the supervised loss of a separate draw of synthesized pair
 pairs. Each (route, seed) writes ``<out>/<route>_seed<k>.json``; a finished one is skipped.
 
     python examples/adaptation_study.py --dataset tum --root .../rgbd_dataset_freiburg1_rpy_200frames \
-        --table /work/runs/indoor_medium --configuration gated_flow --adapt 0 149 --test 150 199 \
+        --table runs/indoor_medium --configuration gated_flow --adapt 0 149 --test 150 199 \
         --out /tmp/adapt_rpy --seeds 0 1 2
 """
 
