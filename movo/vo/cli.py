@@ -46,7 +46,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--dataset", required=True, choices=DATASETS, help="reader of --root")
     parser.add_argument("--root", required=True, type=Path, help="dataset folder")
     parser.add_argument("--sequences", nargs="+", help="sequences to run (default: all)")
-    parser.add_argument("--camera", type=int, default=0, help="KITTI camera 0-3 (default 0, left grey)")
+    parser.add_argument(
+        "--camera",
+        help="KITTI camera 0-3 (default 0, left grey); TUM intrinsics freiburg1|freiburg2|freiburg3|ros "
+        "(default: from the recording's folder name)",
+    )
     parser.add_argument(
         "--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"), help="DISCOMAN's K (pixels)"
     )
@@ -114,16 +118,26 @@ def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None,
     root = args.root
     if not root.exists():
         raise OdometryError(f"--root {root}: no such folder")
+    if args.camera is not None and args.dataset not in ("kitti", "tum"):
+        raise OdometryError(f"--camera is for KITTI and TUM; --dataset {args.dataset} has its own camera")
     try:
         if args.dataset == "kitti":
             return data.KittiOdometry(
-                root, sequences=args.sequences, camera=args.camera, depth=depth, image_size=image_size
+                root,
+                sequences=args.sequences,
+                camera=_kitti_camera(args.camera),
+                depth=depth,
+                image_size=image_size,
             )
         if args.dataset == "tum":
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # frames listed without files
                 return data.TumRgbd(
-                    root, sequences=args.sequences, depth="sensor" if depth else None, image_size=image_size
+                    root,
+                    sequences=args.sequences,
+                    camera=args.camera,
+                    depth="sensor" if depth else None,
+                    image_size=image_size,
                 )
         if args.dataset == "discoman":
             if args.intrinsics is None:
@@ -137,17 +151,22 @@ def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None,
                 depth="sensor" if depth else None,
                 image_size=image_size,
             )
-        folder = getattr(data, "FrameFolder", None)
-        if folder is None:
-            raise OdometryError("--dataset folder needs movo.data.FrameFolder, missing from this movo")
         kwargs: dict[str, Any] = {"image_size": image_size}
         if args.sequences:
             kwargs["sequences"] = args.sequences
         if depth is not None:
             kwargs["depth"] = depth
-        return folder(root, **kwargs)
+        return data.FrameFolder(root, **kwargs)
     except (FileNotFoundError, ValueError, KeyError) as error:
         raise OdometryError(f"--dataset {args.dataset} --root {root}: {error}") from None
+
+
+def _kitti_camera(camera: str | None) -> int:
+    if camera is None:
+        return 0
+    if camera not in ("0", "1", "2", "3"):
+        raise OdometryError(f"--camera {camera}: a KITTI camera is 0, 1 (grey) or 2, 3 (colour)")
+    return int(camera)
 
 
 def _has_ground_truth(dataset: Any, sequence: str) -> bool:
@@ -163,7 +182,7 @@ def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
         "movo": __version__,
         "dataset": args.dataset,
         "root": str(args.root.resolve()),
-        "camera": args.camera if args.dataset == "kitti" else None,
+        "camera": _kitti_camera(args.camera) if args.dataset == "kitti" else args.camera,
         "intrinsics": args.intrinsics,
         "method": args.method,
         "method_settings": method.config(),

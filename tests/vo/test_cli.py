@@ -232,6 +232,26 @@ def test_exception_clear_errors(kitti_seq, tmp_path, capsys, extra, message):
     assert message in capsys.readouterr().err
 
 
+def test_tum_camera_given_for_a_folder_not_named_after_it(data_root, tmp_path, capsys):
+    root = link_tum(data_root, tmp_path / "t" / "desk")  # the name does not say freiburg1
+    args = ["--dataset", "tum", "--root", root, "--method", "least_squares", *TUM_SIZE]
+    assert _run(*args, "--out", tmp_path / "a") == 2
+    assert "cannot tell the camera" in capsys.readouterr().err
+    assert _run(*args, "--camera", "freiburg1", "--out", tmp_path / "b") == 0
+    assert json.loads((tmp_path / "b" / "protocol.json").read_text())["camera"] == "freiburg1"
+    named = link_tum(data_root, tmp_path / "u" / "rgbd_dataset_freiburg1_desk")
+    named_args = ["--dataset", "tum", "--root", named, "--method", "least_squares", *TUM_SIZE]
+    assert _run(*named_args, "--out", tmp_path / "c") == 0
+    capsys.readouterr()
+    np.testing.assert_array_equal(  # the same intrinsics, so the same trajectory
+        read_trajectory(tmp_path / "b" / "desk.txt").poses,
+        read_trajectory(tmp_path / "c" / "rgbd_dataset_freiburg1_desk.txt").poses,
+    )
+    kitti_args = ["--dataset", "kitti", "--root", root, "--method", "least_squares"]
+    assert _run(*kitti_args, "--camera", "freiburg1", "--out", tmp_path / "d") == 2
+    assert "a KITTI camera is 0, 1" in capsys.readouterr().err
+
+
 def test_exception_hybrid_without_prior_and_checkpoint_size(tum_seq, tiny_checkpoint, tmp_path, capsys):
     base = ["--dataset", "tum", "--root", tum_seq, "--checkpoint", tiny_checkpoint, "--out", tmp_path / "o"]
     assert _run(*base, "--method", "hybrid") == 2
