@@ -43,7 +43,7 @@ from movo.vo import (
     odometry,
 )
 from movo.vo.frames import collate_pairs
-from movo.vo.pipeline import chain_relative_poses
+from movo.vo.pipeline import to_trajectory
 
 TUM_RPY = "real/tum_rgbd/rgbd_dataset_freiburg1_rpy_200frames"
 
@@ -121,7 +121,7 @@ def trajectory_errors(dataset, T_rel) -> dict[str, float]:
     name = dataset.sequences[0]
     stamps = dataset.frame_times()
     gt = Trajectory(poses=dataset.trajectory(name), timestamps=stamps, format="tum")
-    estimate = Trajectory(poses=chain_relative_poses(T_rel), timestamps=stamps, format="tum")
+    estimate = to_trajectory(T_rel, stamps)
     numbers = evaluate_sequence(name, gt, estimate, EvaluationSettings(align="se3")).headline()
     return {"ate": numbers["ate"], "rpe_t": numbers["rpe_t"], "rpe_r": numbers["rpe_r"]}
 

@@ -10,11 +10,10 @@
 See docs/odometry.md.
 """
 
-from importlib import import_module
-from typing import Any
+from movo._lazy import lazy_exports
 
 #: public name -> defining module; imported on first use so that ``movo odometry --help`` starts fast.
-_EXPORTS = {
+_MODULES = {
     "PairStream": "frames",
     "collate_pairs": "frames",
     "FusedGatedConv2d": "fusion",
@@ -29,7 +28,6 @@ _EXPORTS = {
     "load_checkpoint": "methods",
     "METHODS": "pipeline",
     "build_method": "pipeline",
-    "chain_relative_poses": "pipeline",
     "odometry": "pipeline",
     "relative_poses": "pipeline",
     "to_trajectory": "pipeline",
@@ -46,7 +44,6 @@ __all__ = [
     "auto_stride",
     "build_method",
     "calibrate_prior",
-    "chain_relative_poses",
     "collate_pairs",
     "fuse_gated_convolutions",
     "load_checkpoint",
@@ -57,11 +54,5 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(import_module(f"movo.vo.{_EXPORTS[name]}"), name)
-    raise AttributeError(f"module 'movo.vo' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+_EXPORTS = {name: f"movo.vo.{module}" for name, module in _MODULES.items()}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

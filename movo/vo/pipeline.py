@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
 from movo.vo.frames import PairStream, collate_pairs
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
 
-__all__ = ["METHODS", "build_method", "chain_relative_poses", "odometry", "relative_poses", "to_trajectory"]
+__all__ = ["METHODS", "build_method", "odometry", "relative_poses", "to_trajectory"]
 
 #: method names of :func:`odometry` and ``movo odometry --method``.
 METHODS = ("least_squares", "checkpoint", "hybrid")
@@ -138,24 +139,10 @@ def relative_poses(
     return np.stack(poses)
 
 
-def chain_relative_poses(T_rel: np.ndarray) -> np.ndarray:
-    """Camera-to-world poses from relative ones: ``T_0 = I``, ``T_k+1 = T_k @ T_rel,k``, (N, 4, 4).
-
-    Example:
-        >>> step = np.eye(4); step[2, 3] = 1.0
-        >>> chain_relative_poses(np.stack([step, step]))[:, 2, 3].tolist()
-        [0.0, 1.0, 2.0]
-    """
-    poses = [np.eye(4)]
-    for step in np.asarray(T_rel, dtype=np.float64):
-        poses.append(poses[-1] @ step)
-    return np.stack(poses)
-
-
 def to_trajectory(T_rel: np.ndarray, timestamps: np.ndarray | None = None) -> Trajectory:
     """The trajectory of a sequence's relative poses: TUM-like (timestamps) where the frames have times,
     KITTI-like (frame ids 0 .. N-1) otherwise."""
-    poses = chain_relative_poses(T_rel)
+    poses = accumulate_poses(torch.as_tensor(np.asarray(T_rel, dtype=np.float64))).numpy()
     if timestamps is not None:
         timestamps = np.asarray(timestamps, dtype=np.float64)
         if timestamps.shape != (len(poses),):
@@ -168,9 +155,6 @@ def _timestamps(dataset: Any, sequence: str) -> np.ndarray | None:
     timestamps = getattr(dataset, "timestamps", None)
     if callable(timestamps):
         return timestamps(sequence)
-    frame_timestamps = getattr(dataset, "frame_timestamps", None)  # readers before per-frame times
-    if isinstance(frame_timestamps, dict) and sequence in frame_timestamps:
-        return np.asarray(frame_timestamps[sequence])
     return None
 
 

@@ -13,7 +13,7 @@ from movo.nn import GatedConv2d, PoseRegressor
 from movo.testing import assert_close
 from movo.vo import LeastSquaresMethod, NetworkMethod, PairStream, auto_stride, collate_pairs, odometry
 from movo.vo.fusion import FusedGatedConv2d, fuse_gated_convolutions
-from movo.vo.pipeline import chain_relative_poses, relative_poses, to_trajectory
+from movo.vo.pipeline import relative_poses, to_trajectory
 
 
 class _Frames(FramePairDataset):
@@ -120,7 +120,7 @@ def test_chain_and_trajectory_formats():
     step = np.eye(4)
     step[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
     step[0, 3] = 1.0
-    poses = chain_relative_poses(np.stack([step, step]))
+    poses = to_trajectory(np.stack([step, step])).poses
     # T_2 = step @ step: the second 1 m step is along the rotated x axis (the world's y)
     np.testing.assert_allclose(poses[2][:3, 3], [1.0, 1.0, 0.0], atol=1e-15)
     assert to_trajectory(np.stack([step])).frames.tolist() == [0, 1]
