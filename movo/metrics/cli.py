@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from movo._json import json_safe
 from movo.metrics.association import ASSOCIATIONS
 from movo.metrics.evaluation import (
     PROTOCOLS,
@@ -209,17 +210,6 @@ def _per_length_table(results: list[SequenceResult], pooled: dict[str, Any] | No
     return ["  ".join(cell.rjust(width) for cell, width in zip(row, widths)) for row in [header, *rows]]
 
 
-def _finite(value: Any) -> Any:
-    """JSON has no NaN: write null instead."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
-
-
 def _run(args: argparse.Namespace) -> int:
     try:
         settings = EvaluationSettings(
@@ -309,7 +299,7 @@ def _run(args: argparse.Namespace) -> int:
         }
         if pooled is not None:
             document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}
-        write_text_atomic(args.json, json.dumps(_finite(document), indent=2) + "\n")
+        write_text_atomic(args.json, json.dumps(json_safe(document), indent=2) + "\n")
         print(f"\nwrote {args.json}")
     if args.plot is not None:
         from movo.metrics.plots import plot_errors_by_length, plot_top_view

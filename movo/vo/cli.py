@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from movo._json import json_safe
 from movo.vo import outputs
 from movo.vo.outputs import OdometryError
 
@@ -358,7 +359,7 @@ def _run(args: argparse.Namespace) -> int:
         if len(results) > 1:
             pooled = pool_results(results)
             document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}
-        write_text_atomic(out / "metrics.json", json.dumps(outputs.finite(document), indent=2) + "\n")
+        write_text_atomic(out / "metrics.json", json.dumps(json_safe(document), indent=2) + "\n")
         print()
         print(f"  metrics ({settings.align} alignment): the numbers of {document['command']}")
         for r in results:

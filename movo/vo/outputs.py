@@ -13,7 +13,6 @@ from typing import Any
 __all__ = [
     "OdometryError",
     "check_protocol",
-    "finite",
     "ground_truth",
     "load_partial",
     "partial_path",
@@ -122,16 +121,3 @@ def plot_estimate(path: Path, positions: Any, title: str) -> None:
     axes.set_title(title)
     with atomic_path(path, suffix=".png") as temporary:
         figure.savefig(temporary, dpi=110, bbox_inches="tight")
-
-
-def finite(value: Any) -> Any:
-    """JSON has no NaN: ``None`` instead, recursively."""
-    import math
-
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [finite(v) for v in value]
-    return value
