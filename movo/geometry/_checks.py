@@ -200,3 +200,31 @@ def check_min_depth(min_depth: float) -> None:
         isinstance(min_depth, numbers.Real) and not isinstance(min_depth, bool) and 0 < min_depth < math.inf
     ):
         raise ValueError(f"min_depth must be a finite number > 0 (metres), got {min_depth!r}")
+
+
+def check_image_size(value: object, name: str = "image_size", *, minimum: int = 1) -> tuple[int, int]:
+    """``value`` as an ``(H, W)`` pair of ints ``>= minimum``; ``ValueError`` naming ``name`` otherwise.
+
+    The one validator of image sizes in movo (camera intrinsics, resizing, readers, the synthetic scenes,
+    the networks' input sizes, the data modules). Accepts any length-2 sequence of integral values (Python
+    or NumPy ints, integral floats such as ``90.0`` from a YAML file); refuses bools, fractional values,
+    strings and other lengths.
+
+    Example:
+        >>> check_image_size([90, 160])
+        (90, 160)
+    """
+    try:
+        items = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        items = ()
+    ok = len(items) == 2 and not isinstance(value, str | bytes)
+    sizes: list[int] = []
+    for item in items if ok else ():
+        if isinstance(item, bool) or not isinstance(item, numbers.Real) or not float(item).is_integer():
+            ok = False
+            break
+        sizes.append(int(item))
+    if not ok or min(sizes) < minimum:
+        raise ValueError(f"{name} must be (H, W) with ints >= {minimum}, got {value!r}")
+    return sizes[0], sizes[1]
