@@ -13,8 +13,11 @@ Sub-packages:
 from movo._lazy import lazy_exports
 
 __version__ = "0.1.0"
-__all__ = ["__version__", "odometry"]
+_SUBPACKAGES = ("data", "experiments", "geometry", "lightning", "metrics", "nn", "vo")
+__all__ = ["__version__", "odometry", *_SUBPACKAGES]
 
-
-# ``movo.odometry`` is imported on first use, so that ``import movo`` stays light.
-__getattr__, __dir__ = lazy_exports(__name__, {"odometry": "movo.vo.pipeline"}, globals())
+# ``movo.odometry`` and the subpackages (``movo.geometry``, as Kornia exposes ``kornia.geometry``) are
+# imported on first use, so that ``import movo`` stays light.
+__getattr__, __dir__ = lazy_exports(
+    __name__, {"odometry": "movo.vo.pipeline", **{name: f"movo.{name}" for name in _SUBPACKAGES}}, globals()
+)

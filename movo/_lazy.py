@@ -18,7 +18,8 @@ def lazy_exports(
 
     Args:
         package: the package's name, for the error message.
-        exports: public name -> the module that defines it.
+        exports: public name -> the module that defines it; a subpackage ``package.name`` maps to itself
+            (``{"geometry": "movo.geometry"}`` makes ``movo.geometry`` the subpackage).
         namespace: the package's ``globals()``; a name is stored there once imported.
 
     Example:
@@ -31,7 +32,8 @@ def lazy_exports(
     def __getattr__(name: str) -> Any:
         if name not in exports:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(exports[name]), name)
+        module = importlib.import_module(exports[name])
+        value = module if module.__name__ == f"{package}.{name}" else getattr(module, name)
         namespace[name] = value
         return value
 

@@ -34,7 +34,13 @@ from movo._compile import fused
 if TYPE_CHECKING:
     from movo.data.scene import Scene
 
-__all__ = ["TextureBank", "RenderedFrame", "render_frame", "render_views", "ray_grid"]
+__all__ = ["RENDER_VERSION", "TextureBank", "RenderedFrame", "render_frame", "render_views", "ray_grid"]
+
+#: Version of the rendered pixels. Any change of the renderer that changes a rendered value (RGB, depth,
+#: flow, valid) bumps it; experiment tables record it with their data, so that numbers measured on
+#: differently rendered data are never mixed. Version 1: the renderer of 2026-12-15 (mip-mapped atlas
+#: with 6 channels, fused kernels).
+RENDER_VERSION = 1
 
 _NEAR = 0.05  # metres; hits closer than this are ignored (the camera is never that close to a surface)
 _FAR = 1e30  # "no hit" distance: finite, so that masks can be applied by arithmetic
