@@ -269,8 +269,12 @@ def test_real_kitti_pair_minimal_at_truth(data_root):
         truth = loss(batch, batch["T_rel"]).item()
         # Rotations are resolved below 1 degree and the lateral / vertical translation below 10 cm. Along
         # t_z (1 m forward per frame) the photometric minimum sits 5-10 cm beyond the ground truth on
-        # every pair of this excerpt, as it does when StereoSGBM depth is short by that fraction: the
-        # check there is that the minimum over a grid lies within [0, +15] cm of the truth.
+        # every pair of this excerpt. That is the depth's scale, not the loss: scaling depth by s moves a
+        # forward motion's minimum to t / s, and StereoSGBM's road depth on these pairs lies 3-9 % below
+        # a flat road seen from KITTI's 1.65 m mounting height (median over the bottom fifth of rows:
+        # ratio 0.914 on pair 10, 0.972 on pair 45); matching at the full 1241x376 resolution and
+        # resizing nearest leaves the minimum where it is (+5 cm, +10 cm). So the check there is that the
+        # minimum over a grid lies within [0, +15] cm of the truth, and 10 cm (not 1 cm) for t_x, t_y.
         for dof in (0, 1, 3, 4, 5):
             step = 10 * CM if dof < 3 else DEG
             for sign in (1.0, -1.0):
