@@ -16,20 +16,19 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(["Discoman"], "movo.data.discoman"),
     **dict.fromkeys(["FrameFolder"], "movo.data.folder"),
     **dict.fromkeys(
+        ["DepthSource", "StereoSGBMDepth", "TorchDepth", "build_depth_source"], "movo.data.depth_sources"
+    ),
+    **dict.fromkeys(
         [
-            "DepthSource",
             "FlowEstimator",
             "OpenCVDISFlow",
             "OpenCVFarnebackFlow",
             "SkimageILKFlow",
             "SkimageTVL1Flow",
-            "StereoSGBMDepth",
-            "TorchDepth",
             "TorchFlow",
-            "build_depth_source",
             "build_flow_estimator",
         ],
-        "movo.data.frontends",
+        "movo.data.flow_estimators",
     ),
     **dict.fromkeys(["KITTI_TRAIN_SEQUENCES", "KITTI_VAL_SEQUENCES", "KittiOdometry"], "movo.data.kitti"),
     **dict.fromkeys(["EVERY_SECOND_FRAME", "make_pairs", "sequence_name"], "movo.data.pairs"),
@@ -42,36 +41,4 @@ _EXPORTS: dict[str, str] = {
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
-__all__ = [
-    "EVERY_SECOND_FRAME",
-    "KITTI_PAPER_INTRINSICS",
-    "KITTI_TRAIN_SEQUENCES",
-    "KITTI_VAL_SEQUENCES",
-    "RENDER_VERSION",
-    "TUM_CAMERAS",
-    "CachedDataset",
-    "DepthSource",
-    "Discoman",
-    "FlowEstimator",
-    "FrameFolder",
-    "FramePairDataset",
-    "KittiOdometry",
-    "MissingGroundTruthError",
-    "OpenCVDISFlow",
-    "OpenCVFarnebackFlow",
-    "SkimageILKFlow",
-    "SkimageTVL1Flow",
-    "StereoSGBMDepth",
-    "SynthesizedPairs",
-    "SyntheticDataset",
-    "TorchDepth",
-    "TorchFlow",
-    "TumRgbd",
-    "build_depth_source",
-    "build_flow_estimator",
-    "make_pairs",
-    "open_cache",
-    "sequence_name",
-    "validate_sample",
-    "write_kitti",
-]
+__all__ = sorted(_EXPORTS)

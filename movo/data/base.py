@@ -9,18 +9,31 @@ without ``T_rel`` / ``pose``, and ``trajectory`` raises :class:`MissingGroundTru
 
 from __future__ import annotations
 
+import os
+from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from movo.data.depth_sources import StereoSGBMDepth
+from movo.data.flow_estimators import FLOW_ESTIMATORS, build_flow_estimator
 from movo.data.io import image_to_tensor, read_times
 from movo.data.pairs import Pair, make_pairs
-from movo.data.sample import resize_flow, resize_image
+from movo.data.sample import resize_depth, resize_flow, resize_image
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
+from movo.geometry._checks import check_image_size
 
-__all__ = ["FramePairDataset", "MissingGroundTruthError", "read_times", "resolve_flow_estimator"]
+__all__ = [
+    "FramePairDataset",
+    "MissingGroundTruthError",
+    "StereoFramePairDataset",
+    "read_times",
+    "resolve_flow_estimator",
+    "split_depth_argument",
+]
 
 
 class MissingGroundTruthError(ValueError):
@@ -50,8 +63,6 @@ def resolve_flow_estimator(flow: Any, argument: str = "flow") -> Any:
     if flow is None:
         return None
     if isinstance(flow, str):
-        from movo.data.frontends import FLOW_ESTIMATORS, build_flow_estimator
-
         if flow not in FLOW_ESTIMATORS:
             raise ValueError(
                 f"{argument}={flow!r}: not a flow estimator of this reader; give one of "
@@ -61,6 +72,30 @@ def resolve_flow_estimator(flow: Any, argument: str = "flow") -> Any:
     if not callable(flow):
         raise TypeError(f"{argument} must be a name, a flow estimator or None, got {type(flow).__name__}")
     return flow
+
+
+def split_depth_argument(depth: Any, modes: tuple[str, ...]) -> tuple[str | None, Any]:
+    """A reader's ``depth`` argument as ``(mode, depth source)``: one of ``modes`` or ``None``, or a source.
+
+    Args:
+        depth: a mode name, ``None`` (no depth) or a depth source called on each image.
+        modes: the names the reader knows (``("sensor",)``, ``("auto", "files", "stereo")``).
+
+    Raises:
+        ValueError: a string that is not one of ``modes``.
+
+    Example:
+        >>> split_depth_argument("sensor", ("sensor",))
+        ('sensor', None)
+        >>> split_depth_argument(None, ("sensor",))
+        (None, None)
+    """
+    if depth is not None and not isinstance(depth, str):
+        return None, depth
+    if depth is not None and depth not in modes:
+        names = ", ".join(repr(mode) for mode in modes)
+        raise ValueError(f"depth must be {names}, None or a depth source, got {depth!r}")
+    return depth, None
 
 
 class FramePairDataset(Dataset):
@@ -96,13 +131,7 @@ class FramePairDataset(Dataset):
         depth_estimator: Any = None,
     ) -> None:
         super().__init__()
-        if image_size is not None:
-            if len(image_size) != 2 or any(int(s) <= 0 for s in image_size):
-                raise ValueError(
-                    f"image_size must be (height, width) with positive entries, got {image_size}"
-                )
-            image_size = (int(image_size[0]), int(image_size[1]))
-        self.image_size = image_size
+        self.image_size = None if image_size is None else check_image_size(image_size)
         self.stride = stride
         self.step = step
         self.flow_estimator = resolve_flow_estimator(flow_estimator)
@@ -110,6 +139,7 @@ class FramePairDataset(Dataset):
         self._num_frames: dict[str, int] = {}
         self._poses: dict[str, np.ndarray | None] = {}
         self._times: dict[str, np.ndarray | None] = {}
+        self._sizes: dict[str, tuple[int, int]] = {}
         self.pairs: list[Pair] = []
 
     # -- what subclasses provide ------------------------------------------------------------------
@@ -122,8 +152,11 @@ class FramePairDataset(Dataset):
         raise NotImplementedError
 
     def native_size(self, sequence: str) -> tuple[int, int]:
-        """``(H, W)`` of the native images (by default read from frame 0)."""
-        return tuple(self.load_image(sequence, 0).shape[:2])
+        """``(H, W)`` of the native images: the size a reader recorded in ``self._sizes`` when it checked
+        the frames, or else that of frame 0 (read once)."""
+        if sequence not in self._sizes:
+            self._sizes[sequence] = tuple(self.load_image(sequence, 0).shape[:2])
+        return self._sizes[sequence]
 
     def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
         """``(1, H, W)`` float32 depth at ``size``, 0 = unknown, or ``None`` when the source has none."""
@@ -132,6 +165,32 @@ class FramePairDataset(Dataset):
     def load_flow(self, sequence: str, frame: int, frame_next: int) -> tuple[np.ndarray, np.ndarray] | None:
         """Native-resolution forward flow ``(2, H, W)`` and valid ``(H, W)`` of a pair, or ``None``."""
         return None
+
+    def _depth_from_file(
+        self,
+        sequence: str,
+        frame: int,
+        path: os.PathLike,
+        depth: np.ndarray,
+        size: tuple[int, int],
+        remap: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> torch.Tensor:
+        """A native depth map read from ``path`` as a sample's ``(1, H, W)`` depth at ``size``.
+
+        Checked against the size of the sequence's frames; non-finite and negative values become 0
+        (unknown); ``remap`` (e.g. an undistortion, nearest neighbour) runs on the native map; the resize
+        is :func:`movo.data.sample.resize_depth`'s.
+        """
+        height, width = self.native_size(sequence)
+        if depth.shape != (height, width):
+            raise ValueError(
+                f"{path}: depth of shape {depth.shape} for frame {frame}, its image is {width}x{height} "
+                f"(shape {(height, width)})"
+            )
+        depth = np.nan_to_num(depth.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        if remap is not None:
+            depth = remap(np.ascontiguousarray(depth))
+        return resize_depth(torch.from_numpy(depth).clamp_min(0.0)[None], size)
 
     # -- public API ---------------------------------------------------------------------------------
     def _finish(self) -> None:
@@ -277,3 +336,54 @@ class FramePairDataset(Dataset):
             has_depth = sample["depth"] > 0
             valid = has_depth if valid is None else valid & has_depth
         return flow, valid
+
+
+class StereoFramePairDataset(FramePairDataset):
+    """A frame-pair dataset whose depth can come from a rectified stereo partner of its camera.
+
+    **Convention:** the depth is the z-depth of the reference (the dataset's) camera, fx·baseline/disparity
+    of :class:`~movo.data.depth_sources.StereoSGBMDepth` at the output size; when the reference is the
+    right camera of the pair, both images are mirrored so that it becomes a left one. A frame is the second
+    frame of one pair and the first of the next: the last few depths are kept, so that sequential access
+    runs the matcher once per frame.
+
+    Subclasses implement :meth:`stereo_frames` and call :meth:`matched_depth` from :meth:`load_depth`.
+
+    Args:
+        stereo: the matcher to use; by default :meth:`StereoSGBMDepth.for_width` of the output width.
+        **kwargs: those of :class:`FramePairDataset`.
+    """
+
+    def __init__(self, *args: Any, stereo: StereoSGBMDepth | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._stereo = stereo
+        self._depth_memo: OrderedDict[tuple[str, int, tuple[int, int]], torch.Tensor] = OrderedDict()
+
+    def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
+        """The native ``(H, W, 3)`` uint8 images of the camera and of its partner, the baseline (m), and
+        whether the camera is the right one of the pair."""
+        raise NotImplementedError
+
+    def stereo_matcher(self, size: tuple[int, int]) -> StereoSGBMDepth:
+        """The stereo matcher used for images of ``size`` (the one given, or a default made once)."""
+        if self._stereo is None:
+            self._stereo = StereoSGBMDepth.for_width(size[1])
+        return self._stereo
+
+    def matched_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
+        """``(1, H, W)`` stereo depth of a frame at ``size``, 0 where unknown."""
+        key = (sequence, frame, size)
+        if key not in self._depth_memo:
+            self._depth_memo[key] = self._match(sequence, frame, size)
+            while len(self._depth_memo) > 4:
+                self._depth_memo.popitem(last=False)
+        return self._depth_memo[key].clone()
+
+    def _match(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
+        matcher = self.stereo_matcher(size)
+        own, other, baseline, mirrored = self.stereo_frames(sequence, frame)
+        own, other = (resize_image(image_to_tensor(image), size) for image in (own, other))
+        focal = float(self.camera_matrix(sequence)[0, 0])
+        if not mirrored:
+            return matcher(own, other, focal_length=focal, baseline=baseline)
+        return matcher(own.flip(-1), other.flip(-1), focal_length=focal, baseline=baseline).flip(-1)

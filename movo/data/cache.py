@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from movo.data.factory import build_dataset
 from movo.data.io import read_json, read_npy, write_npy
 
 __all__ = ["CACHE_FORMAT", "CacheLayout", "CachedDataset", "open_cache"]
@@ -177,8 +178,6 @@ def open_cache(cache: str | os.PathLike, root: str | os.PathLike | None = None) 
         cache: the cache folder.
         root: the dataset folder when it moved since ``movo prepare`` (default: the recorded one).
     """
-    from movo.data.prepare import build_dataset
-
     metadata = read_json(CacheLayout(cache).metadata)
     options = dict(metadata["dataset_options"])
     if root is not None:

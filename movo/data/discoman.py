@@ -26,10 +26,9 @@ import numpy as np
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix
 
-from movo.data.base import FramePairDataset
+from movo.data.base import FramePairDataset, split_depth_argument
 from movo.data.io import check_image_sizes, read_depth_png, read_image, read_json
 from movo.data.pairs import sequence_name
-from movo.data.sample import resize_depth
 
 __all__ = ["DISCOMAN_TO_MOVO_CAMERA", "Discoman", "read_discoman_trajectory"]
 
@@ -137,12 +136,8 @@ class Discoman(FramePairDataset):
     ) -> None:
         if flow == "files":
             raise ValueError("flow='files': the DISCOMAN layout has no flow files; pass a flow estimator")
-        super().__init__(image_size=image_size, stride=stride, step=step, flow_estimator=flow)
-        if isinstance(depth, str) and depth != "sensor":
-            raise ValueError(f"depth must be 'sensor', None or a depth source, got {depth!r}")
-        if depth is not None and not isinstance(depth, str):
-            self.depth_estimator = depth
-            depth = None
+        depth, source = split_depth_argument(depth, ("sensor",))
+        super().__init__(image_size, stride, step, flow, source)
         if not isinstance(frame_step, int) or frame_step < 1:
             raise ValueError(f"frame_step must be a positive int, got {frame_step!r}")
         K = np.asarray(torch.as_tensor(camera_matrix, dtype=torch.float64).numpy())
@@ -157,7 +152,6 @@ class Discoman(FramePairDataset):
         self._K = K
         self._folders: dict[str, Path] = {}
         self._ids: dict[str, list[str]] = {}
-        self._sizes: dict[str, tuple[int, int]] = {}
         folders = {f.parent for f in self.root.rglob("0_traj.json")}
         folders |= {f.parent for f in self.root.rglob("*_raycast.jpg")}  # renders without ground truth
         if not folders:
@@ -228,11 +222,6 @@ class Discoman(FramePairDataset):
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._K.copy()
 
-    def native_size(self, sequence: str) -> tuple[int, int]:
-        if sequence not in self._sizes:
-            self._sizes[sequence] = tuple(self.load_image(sequence, 0).shape[:2])
-        return self._sizes[sequence]
-
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         return read_image(self._folders[sequence] / f"{self._ids[sequence][frame]}_raycast.jpg")
 
@@ -240,8 +229,4 @@ class Discoman(FramePairDataset):
         if self.depth is None:
             return None
         path = self._folders[sequence] / f"{self._ids[sequence][frame]}_depth.png"
-        depth = read_depth_png(path, self.depth_scale)
-        if depth.shape != self.native_size(sequence):
-            native = self.native_size(sequence)
-            raise ValueError(f"{path}: depth of shape {depth.shape}, images are {native}")
-        return resize_depth(torch.from_numpy(depth)[None], size)
+        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale), size)

@@ -16,9 +16,8 @@ A folder holding several such folders is read as several sequences, named after 
 
 from __future__ import annotations
 
-import math
+import functools
 import os
-from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,22 +25,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from movo.data.base import FramePairDataset, read_times
+from movo.data._opencv import cv2, missing_opencv
+from movo.data.base import StereoFramePairDataset, split_depth_argument
 from movo.data.calib import FolderCalibration, read_folder_calib
-from movo.data.frontends import StereoSGBMDepth
-from movo.data.io import image_to_tensor, read_depth_png, read_image, read_npy
-from movo.data.sample import resize_depth, resize_image
-
-try:  # the ``opencv`` extra
-    import cv2
-except ImportError:  # pragma: no cover
-    cv2 = None
+from movo.data.depth_sources import StereoSGBMDepth
+from movo.data.io import read_depth_png, read_image, read_npy, read_times
+from movo.data.tum import associate
+from movo.metrics.trajectory import read_trajectory
 
 __all__ = ["IMAGE_SUFFIXES", "FrameFolder", "is_frame_folder"]
 
 #: File name endings read as frames (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
-_DEPTH_MODES = ("auto", "files", "stereo", None)
 
 
 def is_frame_folder(folder: str | os.PathLike) -> bool:
@@ -59,7 +54,7 @@ def _frames(folder: Path) -> list[Path]:
     return files
 
 
-class FrameFolder(FramePairDataset):
+class FrameFolder(StereoFramePairDataset):
     """Frame pairs of a user's own footage (DESIGN.md's "Frame folders" layout) in the sample schema.
 
     **Convention:** frames are the image files sorted by name; K is ``calib.txt``'s (rescaled with the
@@ -107,36 +102,21 @@ class FrameFolder(FramePairDataset):
         stereo: StereoSGBMDepth | None = None,
         max_time_difference: float = 0.02,
     ) -> None:
-        depth_estimator = None if depth is None or isinstance(depth, str) else depth
-        super().__init__(
-            image_size=image_size,
-            stride=stride,
-            step=step,
-            flow_estimator=flow,
-            depth_estimator=depth_estimator,
-        )
-        if depth_estimator is not None:
-            depth = None
-        elif depth not in _DEPTH_MODES:
-            raise ValueError(
-                f"depth must be 'auto', 'files', 'stereo', None or a depth source, got {depth!r}"
-            )
+        depth, source = split_depth_argument(depth, ("auto", "files", "stereo"))
+        super().__init__(image_size, stride, step, flow, source, stereo=stereo)
         if isinstance(sequences, str):
             sequences = [sequences]
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"frame folder root not found: {self.root}")
         self.max_time_difference = float(max_time_difference)
-        self._stereo = stereo
         self._folders: dict[str, Path] = {}
         self._images: dict[str, list[Path]] = {}
         self._right: dict[str, list[Path] | None] = {}
         self._depth_files: dict[str, list[Path] | None] = {}
         self._depth_mode: dict[str, str | None] = {}
         self._calib: dict[str, FolderCalibration] = {}
-        self._sizes: dict[str, tuple[int, int]] = {}
         self._maps: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._depth_memo: OrderedDict[tuple[str, int, tuple[int, int]], torch.Tensor] = OrderedDict()
         if is_frame_folder(self.root):
             if sequences is not None and list(sequences) != [self.root.name]:
                 raise ValueError(
@@ -165,9 +145,9 @@ class FrameFolder(FramePairDataset):
     def _add_sequence(self, name: str, folder: Path, depth: str | None) -> None:
         calib = read_folder_calib(folder / "calib.txt")
         if calib.distorted and cv2 is None:
-            raise ImportError(
-                f"{calib.path}: distortion {calib.distortion.tolist()} needs OpenCV to undistort the frames: "
-                "install the 'opencv' extra, or undistort them beforehand and give only 'fx fy cx cy'"
+            raise missing_opencv(
+                f"{calib.path}: distortion {calib.distortion.tolist()}",
+                instead="undistort the frames beforehand and give only 'fx fy cx cy'",
             )
         stereo = (folder / "left").is_dir() or (folder / "right").is_dir()
         if stereo and (folder / "images").is_dir():
@@ -230,8 +210,6 @@ class FrameFolder(FramePairDataset):
     def _read_poses(self, path: Path, times: np.ndarray | None, count: int) -> np.ndarray | None:
         if not path.is_file():
             return None
-        from movo.metrics import read_trajectory
-
         trajectory = read_trajectory(path)
         if trajectory.timestamps is None:  # KITTI: line i is frame i
             if len(trajectory) != count or not np.array_equal(trajectory.frames, np.arange(len(trajectory))):
@@ -244,8 +222,6 @@ class FrameFolder(FramePairDataset):
             raise ValueError(
                 f"{path} is a TUM file (timestamps): associating it to the frames needs times.txt"
             )
-        from movo.data.tum import associate
-
         matches = dict(associate(times, trajectory.timestamps, self.max_time_difference))
         unmatched = [i for i in range(count) if i not in matches]
         if unmatched:
@@ -276,7 +252,7 @@ class FrameFolder(FramePairDataset):
         return self._calib[sequence].camera_matrix.copy()
 
     def native_size(self, sequence: str) -> tuple[int, int]:
-        if sequence not in self._sizes:
+        if sequence not in self._sizes:  # frame 0 read as it is: load_image checks every frame against it
             self._sizes[sequence] = tuple(read_image(self._images[sequence][0]).shape[:2])
         return self._sizes[sequence]
 
@@ -314,12 +290,7 @@ class FrameFolder(FramePairDataset):
         if mode is None:
             return None
         if mode == "stereo":
-            key = (sequence, frame, size)
-            if key not in self._depth_memo:  # frame t+1 of a pair is frame t of the next: match it once
-                self._depth_memo[key] = self._stereo_depth(sequence, frame, size)
-                while len(self._depth_memo) > 4:
-                    self._depth_memo.popitem(last=False)
-            return self._depth_memo[key].clone()
+            return self.matched_depth(sequence, frame, size)
         path = self._depth_files[sequence][frame]
         if path.suffix == ".npy":
             depth = read_npy(path)
@@ -327,29 +298,12 @@ class FrameFolder(FramePairDataset):
                 raise ValueError(f"{path}: depth .npy files hold float32 metres, got {depth.dtype}")
         else:
             depth = read_depth_png(path, self._calib[sequence].depth_scale)
-        if depth.shape != self.native_size(sequence):
-            height, width = self.native_size(sequence)
-            raise ValueError(
-                f"{path}: depth of shape {depth.shape} for frame {frame}, its image is {width}x{height} "
-                f"(shape {(height, width)})"
-            )
-        depth = np.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0)
-        depth = self._undistort(sequence, np.ascontiguousarray(depth), nearest=True)
-        return resize_depth(torch.from_numpy(depth).clamp_min(0.0)[None], size)
+        undistort = functools.partial(self._undistort, sequence, nearest=True)  # nearest: invents no depth
+        return self._depth_from_file(sequence, frame, path, depth, size, remap=undistort)
 
-    def stereo_matcher(self, size: tuple[int, int]) -> StereoSGBMDepth:
-        """The stereo matcher used for images of ``size`` (the one given, or a default made once)."""
-        if self._stereo is None:
-            self._stereo = StereoSGBMDepth(num_disparities=16 * max(1, math.ceil(size[1] / 160)))
-        return self._stereo
-
-    def _stereo_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
-        matcher = self.stereo_matcher(size)
-        left = resize_image(image_to_tensor(self.load_image(sequence, frame)), size)
-        right_image = self._read_frame(sequence, self._right[sequence][frame], frame)
-        right = resize_image(image_to_tensor(right_image), size)
-        focal = float(self.camera_matrix(sequence)[0, 0])
-        return matcher(left, right, focal_length=focal, baseline=self._calib[sequence].baseline)
+    def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
+        right = self._read_frame(sequence, self._right[sequence][frame], frame)
+        return self.load_image(sequence, frame), right, self._calib[sequence].baseline, False
 
 
 def _span(frames: np.ndarray | None) -> str:

@@ -18,9 +18,7 @@ accepted as ``root`` too.
 
 from __future__ import annotations
 
-import math
 import os
-from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,11 +26,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from movo.data.base import FramePairDataset
-from movo.data.frontends import StereoSGBMDepth
-from movo.data.io import check_image_sizes, image_to_tensor, read_image, read_npy, read_times
+from movo.data._opencv import cv2
+from movo.data.base import StereoFramePairDataset, split_depth_argument
+from movo.data.depth_sources import StereoSGBMDepth
+from movo.data.io import check_image_sizes, read_image, read_npy, read_times
 from movo.data.pairs import sequence_name
-from movo.data.sample import resize_depth, resize_image
 from movo.metrics.trajectory import read_trajectory
 
 __all__ = [
@@ -162,7 +160,7 @@ def camera_offsets(calib: dict[str, np.ndarray]) -> dict[int, np.ndarray]:
     return offsets
 
 
-class KittiOdometry(FramePairDataset):
+class KittiOdometry(StereoFramePairDataset):
     """KITTI odometry frame pairs in movo's sample schema.
 
     **Convention:** the poses file holds ``T_w_cam0``. For another camera i the trajectory is
@@ -212,21 +210,11 @@ class KittiOdometry(FramePairDataset):
         stereo: StereoSGBMDepth | None = None,
         split: dict[str, Sequence[str | int]] | None = None,
     ) -> None:
+        depth, source = split_depth_argument(depth, ("auto", "stereo", "files"))
         estimator = None if flow in (None, "files") else flow
-        depth_estimator = None if depth is None or isinstance(depth, str) else depth
-        super().__init__(
-            image_size=image_size,
-            stride=stride,
-            step=step,
-            flow_estimator=estimator,
-            depth_estimator=depth_estimator,
-        )
-        if depth_estimator is not None:
-            depth = None
+        super().__init__(image_size, stride, step, estimator, source, stereo=stereo)
         if camera not in (0, 1, 2, 3):
             raise ValueError(f"camera must be 0, 1, 2 or 3, got {camera!r}")
-        if depth not in ("auto", "stereo", "files", None):
-            raise ValueError(f"depth must be 'auto', 'stereo', 'files' or None, got {depth!r}")
         if flow == "files" and stride != 1:
             raise ValueError("flow='files' holds flow between consecutive frames: it needs stride=1")
         self.root = Path(root)
@@ -234,12 +222,9 @@ class KittiOdometry(FramePairDataset):
             raise FileNotFoundError(f"KITTI root not found: {self.root}")
         self.camera = camera
         self.flow_files = flow == "files"
-        self._stereo = stereo
-        self._depth_memo: OrderedDict[tuple[str, int, tuple[int, int]], torch.Tensor] = OrderedDict()
         self._folders: dict[str, Path] = {}
         self._calib: dict[str, dict[str, np.ndarray]] = {}
         self._depth_mode: dict[str, str | None] = {}
-        self._sizes: dict[str, tuple[int, int]] = {}
         splits = {**_SPLITS, **(split or {})}
         single = (self.root / "calib.txt").is_file() and not (self.root / "sequences").is_dir()
         if single:
@@ -311,9 +296,7 @@ class KittiOdometry(FramePairDataset):
         if depth == "auto":
             if files.is_dir():
                 return "files"
-            try:
-                import cv2  # noqa: F401
-            except ImportError:
+            if cv2 is None:
                 return None
             has_partner = partner.is_dir() and f"P{_STEREO_PARTNER[self.camera]}" in self._calib[name]
             return "stereo" if has_partner else None
@@ -336,11 +319,6 @@ class KittiOdometry(FramePairDataset):
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         return read_image(self._image_path(sequence, frame))
 
-    def native_size(self, sequence: str) -> tuple[int, int]:
-        if sequence not in self._sizes:
-            self._sizes[sequence] = tuple(self.load_image(sequence, 0).shape[:2])
-        return self._sizes[sequence]
-
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._calib[sequence][f"P{self.camera}"][:, :3].copy()
 
@@ -358,44 +336,15 @@ class KittiOdometry(FramePairDataset):
         mode = self._depth_mode[sequence]
         if mode is None:
             return None
-        if mode == "files":
-            path = self._folders[sequence] / f"depth_{self.camera}" / f"{frame:06d}.npy"
-            depth = read_npy(path)
-            if depth.shape != self.native_size(sequence):
-                raise ValueError(
-                    f"{path}: depth of shape {depth.shape}, images are {self.native_size(sequence)}"
-                )
-            depth = torch.from_numpy(np.nan_to_num(depth.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0))
-            return resize_depth(depth.clamp_min(0.0)[None], size)
-        key = (sequence, frame, size)
-        if key not in self._depth_memo:
-            # A frame is the second frame of one pair and the first of the next: keep a few depths so
-            # that sequential access runs the stereo matcher once per frame.
-            self._depth_memo[key] = self._stereo_depth(sequence, frame, size)
-            while len(self._depth_memo) > 4:
-                self._depth_memo.popitem(last=False)
-        return self._depth_memo[key].clone()
+        if mode == "stereo":
+            return self.matched_depth(sequence, frame, size)
+        path = self._folders[sequence] / f"depth_{self.camera}" / f"{frame:06d}.npy"
+        return self._depth_from_file(sequence, frame, path, read_npy(path), size)
 
-    def stereo_matcher(self, size: tuple[int, int]) -> StereoSGBMDepth:
-        """The stereo matcher used for images of ``size`` (the one given, or a default made once)."""
-        if self._stereo is None:
-            # Search range ~ a tenth of the width: depths down to ~3 m for KITTI at any resolution.
-            self._stereo = StereoSGBMDepth(num_disparities=16 * max(1, math.ceil(size[1] / 160)))
-        return self._stereo
-
-    def _stereo_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
-        self.stereo_matcher(size)
+    def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
         partner = _STEREO_PARTNER[self.camera]
-        own = resize_image(image_to_tensor(self.load_image(sequence, frame)), size)
-        other = resize_image(image_to_tensor(read_image(self._image_path(sequence, frame, partner))), size)
-        focal = float(self.camera_matrix(sequence)[0, 0])
-        if partner > self.camera:  # the chosen camera is the left one
-            return self._stereo(own, other, focal_length=focal, baseline=self.baseline(sequence))
-        # Right camera as reference: mirror both images, the right one becomes a left one.
-        depth = self._stereo(
-            own.flip(-1), other.flip(-1), focal_length=focal, baseline=self.baseline(sequence)
-        )
-        return depth.flip(-1)
+        other = read_image(self._image_path(sequence, frame, partner))
+        return self.load_image(sequence, frame), other, self.baseline(sequence), partner < self.camera
 
     def load_flow(self, sequence: str, frame: int, frame_next: int) -> tuple[np.ndarray, np.ndarray] | None:
         if not self.flow_files:

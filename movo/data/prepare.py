@@ -21,47 +21,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DATASETS", "build_dataset", "main", "prepare"]
+from tqdm import tqdm
 
+from movo._lazy import lazy_exports
+
+__all__ = ["DATASETS", "main", "prepare"]
+
+#: the names of movo.data.factory.DATASETS and of movo.data.flow_estimators.FLOW_ESTIMATORS, for
+#: ``--help`` (those modules import torch and OpenCV).
 DATASETS = ("kitti", "tum", "discoman", "synthetic")
-#: the names of movo.data.frontends.FLOW_ESTIMATORS, for ``--help`` (that module imports torch and OpenCV).
 FLOW_NAMES = ("dis", "farneback", "ilk", "tvl1")
 _DEPTH_CHOICES = ("stereo", "sensor", "none")
 
-
-def build_dataset(name: str, options: dict[str, Any], depth: str | None = "keep") -> Any:
-    """Build a dataset from JSON-able options (as recorded in a cache's metadata).
-
-    Args:
-        name: ``"kitti"``, ``"tum"``, ``"discoman"`` or ``"synthetic"``.
-        options: keyword arguments of the dataset class (``root``, ``image_size``, ``stride``, ...).
-        depth: ``"stereo"`` (KITTI only), ``"sensor"`` (the dataset's depth files; KITTI ``depth_N``),
-            ``None`` (no depth) or ``"keep"`` (the dataset's default).
-    """
-    options = dict(options)
-    if options.get("image_size") is not None:
-        options["image_size"] = tuple(options["image_size"])
-    if name == "kitti":
-        from movo.data.kitti import KittiOdometry
-
-        mapping = {"stereo": "stereo", "sensor": "files", None: None, "keep": "auto"}
-        return KittiOdometry(depth=mapping[depth], **options)
-    if name in ("tum", "discoman"):
-        if depth == "stereo":
-            raise ValueError(f"--depth stereo: the {name} dataset has no stereo pair; use 'sensor'")
-        if name == "tum":
-            from movo.data.tum import TumRgbd as cls
-        else:
-            from movo.data.discoman import Discoman as cls
-        return cls(depth=None if depth is None else "sensor", **options)
-    if name == "synthetic":
-        if depth == "stereo":
-            raise ValueError("--depth stereo: the synthetic dataset renders exact depth; use 'sensor'")
-        from movo.data.synthetic import SyntheticDataset
-
-        scene = options.pop("scene", "outdoor")
-        return SyntheticDataset(scene, **options)
-    raise ValueError(f"unknown dataset {name!r}; choose one of {DATASETS}")
+# ``build_dataset`` moved to movo.data.factory; imported from there on first use, as --help needs no torch.
+__getattr__, __dir__ = lazy_exports(__name__, {"build_dataset": "movo.data.factory"}, globals())
 
 
 def prepare(
@@ -83,10 +56,9 @@ def prepare(
         ValueError: an existing ``metadata.json`` records other settings (the message lists them).
     """
     # Imported here, not at the top, so that ``movo prepare --help`` answers without importing torch.
-    from tqdm import tqdm
-
     from movo.data.cache import CACHE_FORMAT, CacheLayout
-    from movo.data.frontends import build_flow_estimator
+    from movo.data.factory import build_dataset
+    from movo.data.flow_estimators import build_flow_estimator
     from movo.data.io import read_json, write_json
 
     if flow is None and depth is None:

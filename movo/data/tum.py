@@ -25,16 +25,11 @@ import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from kornia.geometry.quaternion import Quaternion
 
-from movo.data.base import FramePairDataset
+from movo.data._opencv import cv2, missing_opencv
+from movo.data.base import FramePairDataset, split_depth_argument
 from movo.data.io import check_image_sizes, read_depth_png, read_image
 from movo.data.pairs import sequence_name
-from movo.data.sample import resize_depth
 from movo.metrics.trajectory import read_trajectory
-
-try:  # the ``opencv`` extra
-    import cv2
-except ImportError:  # pragma: no cover
-    cv2 = None
 
 __all__ = [
     "TUM_CAMERAS",
@@ -229,14 +224,10 @@ class TumRgbd(FramePairDataset):
         max_gt_gap: float = 0.1,
         depth_scale: float = 5000.0,
     ) -> None:
-        super().__init__(image_size=image_size, stride=stride, step=step, flow_estimator=flow)
-        if isinstance(depth, str) and depth != "sensor":
-            raise ValueError(f"depth must be 'sensor', None or a depth source, got {depth!r}")
-        if depth is not None and not isinstance(depth, str):
-            self.depth_estimator = depth
-            depth = None
+        depth, source = split_depth_argument(depth, ("sensor",))
+        super().__init__(image_size, stride, step, flow, source)
         if undistort and cv2 is None:
-            raise ImportError("undistort=True needs OpenCV: install the 'opencv' extra")
+            raise missing_opencv("undistort=True")
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"TUM root not found: {self.root}")
@@ -249,7 +240,6 @@ class TumRgbd(FramePairDataset):
         self._depth_files: dict[str, list[Path]] = {}
         self._K: dict[str, np.ndarray] = {}
         self._distortion: dict[str, np.ndarray] = {}
-        self._sizes: dict[str, tuple[int, int]] = {}
         if sequences is not None:
             sequences = [sequence_name(name) for name in sequences]
         if (self.root / "rgb.txt").is_file():
@@ -327,11 +317,6 @@ class TumRgbd(FramePairDataset):
         self._check_sequence(sequence)
         return np.zeros(5) if self.undistort else self._distortion[sequence].copy()
 
-    def native_size(self, sequence: str) -> tuple[int, int]:
-        if sequence not in self._sizes:
-            self._sizes[sequence] = tuple(read_image(self._rgb[sequence][0]).shape[:2])
-        return self._sizes[sequence]
-
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         image = read_image(self._rgb[sequence][frame])
         if self.undistort and np.any(self._distortion[sequence]):
@@ -342,8 +327,4 @@ class TumRgbd(FramePairDataset):
         if self.depth is None:
             return None
         path = self._depth_files[sequence][frame]
-        depth = read_depth_png(path, self.depth_scale)
-        if depth.shape != self.native_size(sequence):
-            native = self.native_size(sequence)
-            raise ValueError(f"{path}: depth of shape {depth.shape}, images are {native}")
-        return resize_depth(torch.from_numpy(depth)[None], size)
+        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale), size)

@@ -8,7 +8,7 @@ import torch
 from scipy import ndimage
 from torch import nn
 
-from movo.data import frontends
+from movo.data import depth_sources, flow_estimators, frontends
 from movo.data.frontends import (
     OpenCVDISFlow,
     OpenCVFarnebackFlow,
@@ -79,7 +79,8 @@ def test_flow_bad_inputs():
 
 
 def test_opencv_missing_is_a_clear_error(monkeypatch):
-    monkeypatch.setattr(frontends, "cv2", None)
+    monkeypatch.setattr(flow_estimators, "cv2", None)
+    monkeypatch.setattr(depth_sources, "cv2", None)
     for cls in (OpenCVDISFlow, OpenCVFarnebackFlow, StereoSGBMDepth):
         with pytest.raises(ImportError, match="opencv"):
             cls()
@@ -203,3 +204,14 @@ def test_torch_depth_depth_and_disparity_outputs():
     assert float(depth[0, 1, 1]) == 1.5 and float(depth[0, 0, 0]) == 0.0
     with pytest.raises(ValueError, match="output"):
         TorchDepth(Const(), output="normals")
+
+
+def test_frontends_keeps_every_name_of_its_two_modules():
+    import movo.data
+
+    for module in (flow_estimators, depth_sources):
+        for name in module.__all__:
+            assert getattr(frontends, name) is getattr(module, name), name
+            if name != "FLOW_ESTIMATORS":
+                assert getattr(movo.data, name) is getattr(module, name), name
+    assert sorted(frontends.__all__) == sorted(flow_estimators.__all__ + depth_sources.__all__)

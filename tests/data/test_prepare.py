@@ -253,9 +253,21 @@ def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
     assert CacheLayout(out).remove_temporary_files() == []
 
 
-def test_prepare_flow_names_are_the_flow_estimators():
-    # ``movo prepare --help`` lists the estimators without importing their module (torch, OpenCV).
-    from movo.data.frontends import FLOW_ESTIMATORS
-    from movo.data.prepare import FLOW_NAMES
+def test_prepare_choices_are_the_estimators_and_datasets():
+    # ``movo prepare --help`` lists the estimators and datasets without importing their modules (torch).
+    from movo.data import factory, prepare
+    from movo.data.flow_estimators import FLOW_ESTIMATORS
 
-    assert sorted(FLOW_NAMES) == sorted(FLOW_ESTIMATORS)
+    assert sorted(prepare.FLOW_NAMES) == sorted(FLOW_ESTIMATORS)
+    assert prepare.DATASETS == factory.DATASETS
+
+
+def test_build_dataset_keeps_its_old_import_path():
+    from movo.data.factory import build_dataset
+    from movo.data.prepare import build_dataset as old
+
+    assert old is build_dataset
+    with pytest.raises(ValueError, match="unknown dataset 'nyu'"):
+        build_dataset("nyu", {})
+    with pytest.raises(ValueError, match="the tum dataset has no stereo pair"):
+        build_dataset("tum", {"root": "."}, depth="stereo")
