@@ -347,7 +347,8 @@ class StereoFramePairDataset(FramePairDataset):
     frame of one pair and the first of the next: the last few depths are kept, so that sequential access
     runs the matcher once per frame.
 
-    Subclasses implement :meth:`stereo_frames` and call :meth:`matched_depth` from :meth:`load_depth`.
+    Subclasses record each sequence's depth mode in ``self._depth_mode`` (``"stereo"``, ``"files"`` or
+    ``None``) and implement :meth:`stereo_frames` and :meth:`load_depth_file`.
 
     Args:
         stereo: the matcher to use; by default :meth:`StereoSGBMDepth.for_width` of the output width.
@@ -357,7 +358,23 @@ class StereoFramePairDataset(FramePairDataset):
     def __init__(self, *args: Any, stereo: StereoSGBMDepth | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._stereo = stereo
+        self._depth_mode: dict[str, str | None] = {}
         self._depth_memo: OrderedDict[tuple[str, int, tuple[int, int]], torch.Tensor] = OrderedDict()
+
+    def depth_mode(self, sequence: str) -> str | None:
+        """Where this sequence's depth comes from: ``"stereo"``, ``"files"`` or ``None``."""
+        self._check_sequence(sequence)
+        return self._depth_mode[sequence]
+
+    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
+        mode = self.depth_mode(sequence)
+        if mode == "stereo":
+            return self.matched_depth(sequence, frame, size)
+        return None if mode is None else self.load_depth_file(sequence, frame, size)
+
+    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
+        """``(1, H, W)`` depth of a frame at ``size`` from the reader's depth files."""
+        raise NotImplementedError
 
     def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
         """The native ``(H, W, 3)`` uint8 images of the camera and of its partner, the baseline (m), and

@@ -114,7 +114,6 @@ class FrameFolder(StereoFramePairDataset):
         self._images: dict[str, list[Path]] = {}
         self._right: dict[str, list[Path] | None] = {}
         self._depth_files: dict[str, list[Path] | None] = {}
-        self._depth_mode: dict[str, str | None] = {}
         self._calib: dict[str, FolderCalibration] = {}
         self._maps: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         if is_frame_folder(self.root):
@@ -243,11 +242,6 @@ class FrameFolder(StereoFramePairDataset):
         self._check_sequence(sequence)
         return self._calib[sequence]
 
-    def depth_mode(self, sequence: str) -> str | None:
-        """Where this sequence's depth comes from: ``"files"``, ``"stereo"`` or ``None``."""
-        self._check_sequence(sequence)
-        return self._depth_mode[sequence]
-
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._calib[sequence].camera_matrix.copy()
 
@@ -285,12 +279,7 @@ class FrameFolder(StereoFramePairDataset):
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         return self._read_frame(sequence, self._images[sequence][frame], frame)
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
-        mode = self._depth_mode[sequence]
-        if mode is None:
-            return None
-        if mode == "stereo":
-            return self.matched_depth(sequence, frame, size)
+    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
         path = self._depth_files[sequence][frame]
         if path.suffix == ".npy":
             depth = read_npy(path)

@@ -32,6 +32,7 @@ __all__ = [
     "FLO_MAGIC",
     "atomic_write",
     "check_image_sizes",
+    "existing_file",
     "image_to_tensor",
     "read_depth_png",
     "read_flo",
@@ -52,6 +53,24 @@ FLO_UNKNOWN = 1e9
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
+def existing_file(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path`, checked to be a file.
+
+    Raises:
+        FileNotFoundError: ``"<what> not found: <path>"``.
+
+    Example:
+        >>> existing_file("no/such.txt", "KITTI poses file")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: KITTI poses file not found: no/such.txt
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} not found: {path}")
+    return path
+
+
 def write_npy(path: str | os.PathLike, array: np.ndarray | torch.Tensor) -> Path:
     """Save an array as ``.npy`` atomically (tensors are moved to the CPU first)."""
     if isinstance(array, torch.Tensor):
@@ -61,9 +80,7 @@ def write_npy(path: str | os.PathLike, array: np.ndarray | torch.Tensor) -> Path
 
 def read_npy(path: str | os.PathLike) -> np.ndarray:
     """Load a ``.npy`` array; a missing or unreadable file raises an error naming it."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"array file not found: {path}")
+    path = existing_file(path, "array file")
     try:
         return np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as error:
@@ -78,9 +95,7 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 def read_json(path: str | os.PathLike) -> Any:
     """Read a JSON file; errors name the file (and the line of a syntax error)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"JSON file not found: {path}")
+    path = existing_file(path, "JSON file")
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
@@ -88,8 +103,7 @@ def read_json(path: str | os.PathLike) -> Any:
 
 
 def _read_raw(path: Path, unchanged: bool) -> np.ndarray:
-    if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
+    existing_file(path, "image")
     image = None
     if cv2 is not None:
         flag = cv2.IMREAD_UNCHANGED if unchanged else cv2.IMREAD_COLOR
@@ -199,9 +213,7 @@ def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
         FileNotFoundError: the file does not exist.
         OSError: the header cannot be read (not an image Pillow knows).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
+    path = existing_file(path, "image")
     with path.open("rb") as handle:
         head = handle.read(24)
     if head[:8] == _PNG_SIGNATURE and head[12:16] == b"IHDR":
@@ -263,9 +275,7 @@ def read_times(path: str | os.PathLike) -> np.ndarray:
         >>> read_times(path).tolist()
         [0.0, 0.1036224]
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"timestamp file not found: {path}")
+    path = existing_file(path, "timestamp file")
     times: list[float] = []
     previous = None
     for number, line in enumerate(path.read_text().splitlines(), start=1):
@@ -303,9 +313,7 @@ def read_flo(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         ``flow`` ``(2, H, W)`` float32 (channel 0 = du, channel 1 = dv; unknown entries set to NaN) and
         ``valid`` ``(H, W)`` bool.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"flow file not found: {path}")
+    path = existing_file(path, "flow file")
     data = path.read_bytes()
     if len(data) < 12:
         raise OSError(f"{path}: too short for a .flo header")

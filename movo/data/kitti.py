@@ -29,7 +29,7 @@ import torch
 from movo.data._opencv import cv2
 from movo.data.base import StereoFramePairDataset, split_depth_argument
 from movo.data.depth_sources import StereoSGBMDepth
-from movo.data.io import check_image_sizes, read_image, read_npy, read_times
+from movo.data.io import check_image_sizes, existing_file, read_image, read_npy, read_times
 from movo.data.pairs import sequence_name
 from movo.metrics.trajectory import read_trajectory
 
@@ -64,9 +64,7 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Raises:
         FileNotFoundError / ValueError naming the file and line.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"KITTI calibration file not found: {path}")
+    path = existing_file(path, "KITTI calibration file")
     matrices: dict[str, np.ndarray] = {}
     lines: dict[str, int] = {}
     positional: set[str] = set()
@@ -131,9 +129,7 @@ def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
         FileNotFoundError: the file does not exist.
         ValueError (:class:`~movo.metrics.TrajectoryFileError`): naming the file and line.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"KITTI poses file not found: {path}")
+    path = existing_file(path, "KITTI poses file")
     trajectory = read_trajectory(path, format="kitti")
     if not np.array_equal(trajectory.frames, np.arange(len(trajectory))):
         missing = int(np.flatnonzero(trajectory.frames != np.arange(len(trajectory)))[0])
@@ -224,7 +220,6 @@ class KittiOdometry(StereoFramePairDataset):
         self.flow_files = flow == "files"
         self._folders: dict[str, Path] = {}
         self._calib: dict[str, dict[str, np.ndarray]] = {}
-        self._depth_mode: dict[str, str | None] = {}
         splits = {**_SPLITS, **(split or {})}
         single = (self.root / "calib.txt").is_file() and not (self.root / "sequences").is_dir()
         if single:
@@ -328,16 +323,7 @@ class KittiOdometry(StereoFramePairDataset):
         partner = _STEREO_PARTNER[self.camera]
         return float(abs(offsets[self.camera][0, 3] - offsets[partner][0, 3]))
 
-    def depth_mode(self, sequence: str) -> str | None:
-        """Where this sequence's depth comes from: ``"stereo"``, ``"files"`` or ``None``."""
-        return self._depth_mode[sequence]
-
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
-        mode = self._depth_mode[sequence]
-        if mode is None:
-            return None
-        if mode == "stereo":
-            return self.matched_depth(sequence, frame, size)
+    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
         path = self._folders[sequence] / f"depth_{self.camera}" / f"{frame:06d}.npy"
         return self._depth_from_file(sequence, frame, path, read_npy(path), size)
 

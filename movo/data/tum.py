@@ -27,7 +27,7 @@ from kornia.geometry.quaternion import Quaternion
 
 from movo.data._opencv import cv2, missing_opencv
 from movo.data.base import FramePairDataset, split_depth_argument
-from movo.data.io import check_image_sizes, read_depth_png, read_image
+from movo.data.io import check_image_sizes, existing_file, read_depth_png, read_image
 from movo.data.pairs import sequence_name
 from movo.metrics.trajectory import read_trajectory
 
@@ -53,9 +53,7 @@ TUM_CAMERAS: dict[str, tuple[tuple[float, float, float, float], tuple[float, ...
 
 def read_tum_list(path: str | os.PathLike) -> list[tuple[float, str]]:
     """Read ``rgb.txt`` / ``depth.txt``: ``[(timestamp, relative file name), ...]``."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"TUM list file not found: {path}")
+    path = existing_file(path, "TUM list file")
     entries = []
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         line = line.strip()
@@ -83,9 +81,7 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
         FileNotFoundError: the file does not exist.
         ValueError (:class:`~movo.metrics.TrajectoryFileError`): naming the file and line.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"TUM ground-truth file not found: {path}")
+    path = existing_file(path, "TUM ground-truth file")
     trajectory = read_trajectory(path, format="tum")
     rotation = torch.from_numpy(np.ascontiguousarray(trajectory.poses[:, :3, :3]))
     quaternion = rotation_matrix_to_quaternion(rotation).numpy()  # (w, x, y, z); sign is free for slerp
