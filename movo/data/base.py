@@ -103,7 +103,8 @@ class FramePairDataset(Dataset):
 
     Subclasses set ``self._num_frames`` (sequence -> frame count), ``self._poses`` (sequence ->
     ``(N, 4, 4)`` float64 ``T_w_c``, or ``None`` for a sequence without ground truth) and, where the
-    source has times, ``self._times`` (sequence -> ``(N,)`` float64 seconds); they implement
+    source has times, ``self._times`` (sequence -> ``(N,)`` float64 seconds) and, where they check the
+    frames' sizes, ``self._sizes`` (sequence -> native ``(H, W)``); they implement
     :meth:`load_image`, :meth:`native_camera_matrix` and, when they have them, :meth:`load_depth` and
     :meth:`load_flow`, then call :meth:`_finish`.
 

@@ -112,6 +112,8 @@ def _read_raw(path: Path, unchanged: bool) -> np.ndarray:
             image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
     if image is None:
         try:
+            # Deferred: scikit-image's reader pulls in imageio (about a second), needed only without OpenCV
+            # or for a file OpenCV cannot decode.
             from skimage import io as skio
 
             with warnings.catch_warnings():  # imageio's plugin search warns about unrelated formats

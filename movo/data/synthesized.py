@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from movo.data.flow_estimators import build_flow_estimator
 from movo.geometry import pose_from_vector, rigid_flow
 from movo.geometry.camera import project_points, unproject_depth
 
@@ -170,8 +171,6 @@ class SynthesizedPairs(Dataset):
         self.dataset = dataset
         self.mean, self.std = _check_prior(motion_prior)
         if isinstance(flow_estimator, str):
-            from movo.data.frontends import build_flow_estimator
-
             flow_estimator = build_flow_estimator(flow_estimator)
         if flow_estimator is not None and not callable(flow_estimator):
             raise ValueError(f"flow_estimator must be a name, a callable or None, got {flow_estimator!r}")

@@ -332,6 +332,32 @@ def test_discoman_errors_name_the_files(data_root, tmp_path):
         Discoman(tmp_path / "000001" / "..", DISCOMAN_K, sequences=["elsewhere"])
 
 
+def test_kitti_bad_arguments_name_the_argument(tmp_path):
+    seq = _write_kitti(tmp_path)
+    for size in ((24.5, 40), (24, 0), (24,), "24x40"):
+        with pytest.raises(ValueError, match=r"image_size must be \(H, W\) with ints >= 1"):
+            KittiOdometry(tmp_path, camera=2, image_size=size)
+    assert KittiOdometry(tmp_path, camera=2, image_size=[12.0, 20]).image_size == (12, 20)
+    with pytest.raises(ValueError, match=r"depth must be 'auto', 'stereo', 'files', None or a depth source"):
+        KittiOdometry(tmp_path, camera=2, depth="sensor")
+    np.save(seq / "depth_2" / "000001.npy", np.ones((12, 40), np.float32))
+    ds = KittiOdometry(tmp_path, camera=2, depth="files")
+    with pytest.raises(
+        ValueError, match=r"depth_2/000001.npy: depth of shape \(12, 40\) for frame 1, its image is 40x24"
+    ):
+        ds[0]
+
+
+def test_kitti_depth_files_unknown_values_are_zero(tmp_path):
+    seq = _write_kitti(tmp_path)
+    depth = np.full((24, 40), 5.0, np.float32)
+    depth[0, :4] = [np.nan, np.inf, -np.inf, -2.0]
+    np.save(seq / "depth_2" / "000000.npy", depth)
+    sample = KittiOdometry(tmp_path, camera=2, depth="files")[0]
+    assert sample["depth"][0, 0, :5].tolist() == [0.0, 0.0, 0.0, 0.0, 5.0]
+    assert not sample["valid"][0, 0, :4].any() and sample["valid"][0, 1].all()
+
+
 def test_readers_accept_a_depth_module(tmp_path):
     from torch import nn
 

@@ -1,0 +1,27 @@
+"""The examples in the docstrings of movo.data's readers, front ends and file I/O run and hold."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "movo.data._opencv",
+    "movo.data.base",
+    "movo.data.calib",
+    "movo.data.depth_sources",
+    "movo.data.factory",
+    "movo.data.flow_estimators",
+    "movo.data.io",
+    "movo.data.pairs",
+    "movo.data.synthesized",
+    "movo.data.tum",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name):
+    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0 and result.attempted > 0
