@@ -11,13 +11,15 @@ can be rendered without rendering the ones before it. This module owns layouts o
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from movo.data.render import TextureBank
+from movo.data.textures import TextureBank
 
-__all__ = ["Centerline", "Scene", "indoor_scene", "outdoor_scene", "make_centerline"]
+__all__ = ["Centerline", "Scene", "SurfaceTables", "indoor_scene", "outdoor_scene", "make_centerline"]
 
 _LIGHT = np.array([0.35, -1.0, 0.25]) / np.linalg.norm([0.35, -1.0, 0.25])  # towards the light, y down
 
@@ -73,6 +75,23 @@ def make_centerline(rng: np.random.Generator, length: float, step: float = 0.5) 
     return Centerline(step=step, x=x, z=z, heading=heading)
 
 
+class SurfaceTables(NamedTuple):
+    """Per-surface tables of a scene for the renderer, indexed by surface id (0 nothing, 1 ground, 2 + i
+    box i) and, where there are 6 columns, by face code ``2 * axis + (local coordinate > 0)``.
+
+    Attributes:
+        texture: (N + 2, 6) int64 texture of every face.
+        shade: (N + 2, 6) float32 Lambertian shade of every face (the light is fixed in the world).
+        texel: (N + 2,) float32 metres per level-0 texel.
+        offset: (N + 2, 2) float32 texel offsets of the texture coordinates.
+    """
+
+    texture: torch.Tensor
+    shade: torch.Tensor
+    texel: torch.Tensor
+    offset: torch.Tensor
+
+
 @dataclass
 class Scene:
     """Boxes and ground of one sequence, with per-face texture tables for the renderer.
@@ -111,7 +130,7 @@ class Scene:
     motion: np.ndarray
     centerline: Centerline | None = None
     free_area: tuple[float, float, float, float] | None = None
-    _tables: dict = field(default_factory=dict, repr=False)
+    _render_cache: dict = field(default_factory=dict, repr=False, compare=False)  # the renderer's, per K
 
     def box_states(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centres, yaws and half sizes of all boxes at ``time`` seconds.
@@ -145,51 +164,34 @@ class Scene:
         pose[:3, 3] = centers[index]
         return pose
 
-    # tables indexed by surface id (0 nothing, 1 ground, 2 + i box i), built once
-    @property
-    def face_texture_table(self) -> torch.Tensor:
-        return self._table("texture")
-
-    @property
-    def face_shade_table(self) -> torch.Tensor:
-        return self._table("shade")
-
-    @property
-    def texel_size_table(self) -> torch.Tensor:
-        return self._table("texel")
-
-    @property
-    def texture_offset_table(self) -> torch.Tensor:
-        return self._table("offset")
-
-    def _table(self, name: str) -> torch.Tensor:
-        if not self._tables:
-            n = len(self.yaws)
-            texture = np.zeros((n + 2, 6), dtype=np.int64)
-            texture[1] = self.ground_texture
-            texture[2:] = self.face_texture
-            shade = np.ones((n + 2, 6))
-            shade[1] = _shade(np.array([0.0, -1.0, 0.0]))
-            c, s = np.cos(self.yaws), np.sin(self.yaws)
-            axes = [
-                np.stack([c, 0 * c, -s], -1),
-                np.tile([0.0, 1.0, 0.0], (n, 1)),
-                np.stack([s, 0 * c, c], -1),
-            ]
-            for axis in range(3):
-                for positive in (0, 1):
-                    normal = axes[axis] * (1.0 if positive else -1.0)
-                    normal = np.where(self.inside[:, None], -normal, normal)
-                    shade[2:, 2 * axis + positive] = _shade(normal)
-            texel = np.concatenate([[1.0, self.ground_texel_size], self.texel_size])
-            offset = np.concatenate([np.zeros((2, 2)), self.texture_offset])
-            self._tables.update(
-                texture=torch.from_numpy(texture),
-                shade=torch.from_numpy(shade).float(),
-                texel=torch.from_numpy(texel).float(),
-                offset=torch.from_numpy(offset).float(),
-            )
-        return self._tables[name]
+    @cached_property
+    def surface_tables(self) -> SurfaceTables:
+        """The renderer's per-surface tables (built once; see :class:`SurfaceTables`)."""
+        n = len(self.yaws)
+        texture = np.zeros((n + 2, 6), dtype=np.int64)
+        texture[1] = self.ground_texture
+        texture[2:] = self.face_texture
+        shade = np.ones((n + 2, 6))
+        shade[1] = _shade(np.array([0.0, -1.0, 0.0]))
+        c, s = np.cos(self.yaws), np.sin(self.yaws)
+        axes = [
+            np.stack([c, 0 * c, -s], -1),
+            np.tile([0.0, 1.0, 0.0], (n, 1)),
+            np.stack([s, 0 * c, c], -1),
+        ]
+        for axis in range(3):
+            for positive in (0, 1):
+                normal = axes[axis] * (1.0 if positive else -1.0)
+                normal = np.where(self.inside[:, None], -normal, normal)
+                shade[2:, 2 * axis + positive] = _shade(normal)
+        texel = np.concatenate([[1.0, self.ground_texel_size], self.texel_size])
+        offset = np.concatenate([np.zeros((2, 2)), self.texture_offset])
+        return SurfaceTables(
+            texture=torch.from_numpy(texture),
+            shade=torch.from_numpy(shade).float(),
+            texel=torch.from_numpy(texel).float(),
+            offset=torch.from_numpy(offset).float(),
+        )
 
 
 def _shade(normal: np.ndarray) -> np.ndarray:
