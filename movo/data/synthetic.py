@@ -4,36 +4,35 @@
 the fly (:mod:`movo.data.render`) from a per-sequence scene (:mod:`movo.data.scene`) and camera path
 (:mod:`movo.data.trajectories`), all determined by the seed, so DataLoader workers render their own samples
 and a pair never requires rendering the frames before it. :func:`write_kitti` writes sequences in the
-KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads.
+KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads
+(:mod:`movo.data.kitti_writer`).
 
 The flow is :func:`movo.geometry.rigid_flow` of the exact depth and relative pose; ``valid`` is that
-flow's validity, inside the next image, and not occluded there (a depth test against the next frame).
+flow's validity, inside the next image, and not occluded there (a depth test against the next frame;
+:mod:`movo.data.exact_flow`). Depth noise, holes and brightness changes are :mod:`movo.data.sensor`.
 """
 
 from __future__ import annotations
 
-import io
 import math
-import os
-import shutil
 from collections import OrderedDict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from movo._atomic import atomic_write
-from movo._compile import fused
+from movo.data.exact_flow import pair_flow
+from movo.data.kitti_writer import write_kitti
 from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
 from movo.data.scene import Scene, indoor_scene, make_centerline, outdoor_scene
+from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
 from movo.data.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
-from movo.geometry import from_paper_intrinsics, pose_to_vector, rigid_flow
+from movo.geometry import from_paper_intrinsics, pose_to_vector
+from movo.geometry._checks import check_image_size
 
 __all__ = ["SyntheticDataset", "write_kitti", "KITTI_PAPER_INTRINSICS", "pair_flow"]
 
@@ -162,12 +161,7 @@ class SyntheticDataset(Dataset):
         default_size, default_fps, default_speed = _DEFAULTS[scene]
         if image_size is None:
             image_size = default_size
-        if (
-            len(tuple(image_size)) != 2
-            or any(not isinstance(s, int | np.integer) or isinstance(s, bool) for s in image_size)
-            or min(image_size) < 2
-        ):
-            raise ValueError(f"image_size must be (H, W) with ints >= 2, got {image_size!r}")
+        image_size = check_image_size(image_size, "image_size", minimum=2)
         for name, value, low, high in (
             ("depth_noise", depth_noise, 0.0, math.inf),
             ("depth_holes", depth_holes, 0.0, 1.0 - 1e-9),
@@ -183,7 +177,7 @@ class SyntheticDataset(Dataset):
         self.scene_type = scene
         self.num_sequences = num_sequences
         self.sequence_length = sequence_length
-        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.image_size = image_size
         self.seed = seed
         self.stride = stride
         self.step = step
@@ -223,9 +217,10 @@ class SyntheticDataset(Dataset):
             raise ValueError(
                 f"camera_matrix must be a finite float (3, 3) tensor, got shape {tuple(K.shape)}"
             )
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or K[2, :2].abs().sum() != 0:
+        skew = K[0, 1] != 0 or K[1, 0] != 0  # the rays are x = (u - cx) / fx, y = (v - cy) / fy
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or K[2, :2].abs().sum() != 0 or skew:
             raise ValueError(
-                f"camera_matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K}"
+                f"camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K}"
             )
         return K.float().clone()
 
@@ -422,187 +417,17 @@ class SyntheticDataset(Dataset):
             sample["moving"] = moving
         return sample
 
-    # -- realism -------------------------------------------------------------------------------------
+    # -- sensor model (movo.data.sensor) -------------------------------------------------------------
     def _generator(self, sequence: str, frame: int, purpose: int) -> torch.Generator:
-        index = self.sequences.index(sequence)
-        seed = np.random.SeedSequence([self.seed, _SCENES[self.scene_type], index, frame, purpose])
-        return torch.Generator().manual_seed(int(seed.generate_state(1, dtype=np.uint64)[0] >> 1))
+        key = (self.seed, _SCENES[self.scene_type], self.sequences.index(sequence))
+        return frame_generator(key, frame, purpose)
 
     def _sensor_depth(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
-        depth = rendered.depth
-        if self.depth_noise == 0 and self.depth_holes == 0:
-            return depth.clone()
-        gen = self._generator(sequence, frame, 1)
-        height, width = self.image_size
-        noisy = depth + self.depth_noise * depth.square() * torch.randn(depth.shape, generator=gen)
-        noisy = torch.where((depth > 0) & (noisy > 0), noisy, torch.zeros(()))
-        if self.depth_holes > 0:
-            blocks = torch.rand(1, 1, -(-height // 4), -(-width // 4), generator=gen) < self.depth_holes
-            holes = F.interpolate(blocks.float(), scale_factor=4, mode="nearest")[0, :, :height, :width] > 0
-            noisy = noisy.masked_fill(holes, 0.0)
-        return noisy
+        generator = self._generator(sequence, frame, DEPTH_NOISE)
+        return sensor_depth(rendered.depth, generator, self.depth_noise, self.depth_holes)
 
     def _sensor_image(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
-        if self.brightness == 0:
-            return rendered.image.clone()
-        gen = self._generator(sequence, frame, 2)
-        log_gain, bias = (
-            torch.randn(2, generator=gen) * torch.tensor([1.0, 0.25]) * self.brightness
-        ).tolist()
-        return (rendered.image * math.exp(log_gain) + bias).clamp(0.0, 1.0)
-
-
-def pair_flow(
-    depth: torch.Tensor,
-    depth_next: torch.Tensor,
-    T_rel: torch.Tensor,
-    camera_matrix: torch.Tensor,
-    occlusion_tolerance: float = 0.01,
-    surface: torch.Tensor | None = None,
-    moving_ids: Iterable[int] = (),
-    rays: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Exact forward flow of a frame pair and its validity (rigid-flow valid, inside, not occluded).
-
-    Args:
-        depth: (1, H, W) exact depth of frame t (0 = nothing).
-        depth_next: (1, H, W) exact depth of frame t+1.
-        T_rel: (M, 4, 4): ``T_rel[0]`` the pose of camera t+1 in camera t; ``T_rel[1 + k]`` the same for
-            the points of moving box ``moving_ids[k]`` (the camera motion composed with the box's motion).
-        camera_matrix: (3, 3) K.
-        occlusion_tolerance: relative depth tolerance of the visibility test.
-        surface: (H, W) surface ids of frame t (needed with ``moving_ids``: box i is id i + 2).
-        moving_ids: boxes whose pixels take the flow of their own transfer.
-        rays: optional cached :func:`movo.data.render.ray_grid` of the image size and K.
-
-    Returns:
-        flow (2, H, W) float32 and valid (1, H, W) bool.
-
-    **Convention:** flow and ``T_rel`` as in :func:`movo.geometry.rigid_flow`; the visibility test
-    samples the next frame's inverse depth bilinearly at the target (exact on a plane) and compares it
-    with the inverse of the point's depth in camera t+1.
-    """
-    if depth.dim() != 3 or depth.shape[0] != 1:
-        raise ValueError(f"depth must be (1, H, W), got {tuple(depth.shape)}")
-    if depth_next.shape != depth.shape:
-        raise ValueError(
-            f"depth_next must have depth's shape {tuple(depth.shape)}, got {tuple(depth_next.shape)}"
-        )
-    if T_rel.dim() != 3 or T_rel.shape[1:] != (4, 4) or T_rel.shape[0] < 1:
-        raise ValueError(f"T_rel must be (M, 4, 4) with M >= 1, got {tuple(T_rel.shape)}")
-    if camera_matrix.shape != (3, 3):
-        raise ValueError(f"camera_matrix must be (3, 3), got {tuple(camera_matrix.shape)}")
-    moving_ids = list(moving_ids)
-    if len(moving_ids) != T_rel.shape[0] - 1:
-        raise ValueError(
-            f"T_rel holds {T_rel.shape[0] - 1} object transfers for {len(moving_ids)} moving_ids"
-        )
-    m = T_rel.shape[0]
-    height, width = depth.shape[-2:]
-    K = camera_matrix.float()
-    T = T_rel.float()
-    if rays is None:
-        rays = ray_grid(height, width, K)
-    if camera_matrix[0, 1].item() != 0.0 or rays.shape[-2:] != (height, width):
-        flows, valids = rigid_flow(depth.float().expand(m, 1, height, width), T, K.expand(m, 3, 3))
-        valids = valids.float()
-        # depth of every point in camera t+1: the z row of R^T (P - t)
-        R, t = T_rel[:, :3, :3].double(), T_rel[:, :3, 3].double()
-        r = R[:, :, 2]  # third row of R^T
-        z_ray = (r[:, 0, None, None] * rays[0] + r[:, 1, None, None] * rays[1] + r[:, 2, None, None]).float()
-        z_next = depth.float() * z_ray.unsqueeze(1) - (r * t).sum(-1).float().view(m, 1, 1, 1)
-    else:
-        flows, valids, z_next = _rigid_flow_on_rays(depth.float(), T_rel, K, rays)
-    flow, valid, z_target = flows[0], valids[0], z_next[0]
-    if moving_ids:
-        if surface is None:
-            raise ValueError("pair_flow: surface is required with moving_ids")
-        for k, i in enumerate(moving_ids, start=1):
-            on_box = (surface == i + 2).unsqueeze(0)
-            flow = torch.where(on_box, flows[k], flow)
-            valid = torch.where(on_box, valids[k], valid)
-            z_target = torch.where(on_box, z_next[k], z_target)
-    grid, inside, inverse_next = _target_grid(flow, depth_next)
-    sampled = F.grid_sample(inverse_next[None], grid[None], mode="bilinear", align_corners=True)[0]
-    # visible: the next frame's depth at the target (sampled as an inverse) within the tolerance of the
-    # point's depth in camera t+1
-    visible = _mask(torch.gt, sampled, 0.0).mul_(
-        _mask(torch.lt, (z_target * sampled).sub_(1).abs_(), occlusion_tolerance)
-    )
-    valid = (valid * inside).mul_(visible) > 0
-    return flow.float(), valid
-
-
-@fused(work=lambda flow, depth_next: depth_next.numel())
-def _target_grid(
-    flow: torch.Tensor, depth_next: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Where the (2, H, W) flow lands: the (H, W, 2) ``grid_sample`` grid of the targets, whether each is
-    inside the image (float 0 / 1), and the (1, H, W) inverse of the next depth (0 where there is none)."""
-    height, width = flow.shape[-2:]
-    # masks as float 0 / 1 until the end (see _mask); NaN compares false, as in a bool test
-    u = torch.arange(width, dtype=torch.float32) + flow[0]
-    v = torch.arange(height, dtype=torch.float32)[:, None] + flow[1]
-    inside = u.clamp(0, width - 1).eq_(u).mul_(v.clamp(0, height - 1).eq_(v))
-    inverse_next = _mask(torch.gt, depth_next, 0.0).div_(depth_next.clamp(min=1e-12))
-    grid = torch.stack([u.div(width - 1).mul_(2).sub_(1), v.div(height - 1).mul_(2).sub_(1)], dim=-1)
-    return grid, inside, inverse_next
-
-
-def _rigid_flow_on_rays(
-    depth: torch.Tensor, T_rel: torch.Tensor, K: torch.Tensor, rays: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`movo.geometry.rigid_flow` of one (1, H, W) depth under M transfers, on the cached rays of a
-    skew-free K, by per-pixel arithmetic (the batched 3x3 product and bool ``where`` of the general
-    function cost more than the arithmetic on CPU); also the depth of every point in camera t+1.
-
-    Returns flows (M, 2, H, W), valids (M, 1, H, W, as float 0 / 1) and z_next (M, 1, H, W); equal to
-    ``rigid_flow`` up to float rounding.
-    """
-    m = T_rel.shape[0]
-    R, t = T_rel[:, :3, :3].double(), T_rel[:, :3, 3].double()
-    # P_t+1 = R^T (P_t - t) = d R^T (x, y, 1) - R^T t: component i of R^T r is column i of R dotted with r
-    coef = R.transpose(1, 2).float()  # M x 3 (i) x 3 (j): (R^T)_ij
-    offset = (R.transpose(1, 2) @ t[..., None])[..., 0].float()  # M x 3
-    entries = torch.cat([coef.reshape(m, 9), offset], dim=1)  # M x 12
-    # with a finite depth the moved point is finite wherever the transfer is (no per-pixel test needed)
-    finite = torch.isfinite(entries).all(1, keepdim=True)  # M x 1
-    transfer = torch.cat([entries, finite.float()], dim=1)  # M x 13
-    intrinsics = K[[0, 1, 0, 1], [0, 1, 2, 2]]  # fx, fy, cx, cy
-    return _transfer_depth(depth, transfer, intrinsics, rays[:2])
-
-
-@fused(work=lambda depth, transfer, *_: depth.numel() * transfer.shape[0])
-def _transfer_depth(
-    depth: torch.Tensor, transfer: torch.Tensor, intrinsics: torch.Tensor, rays: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The per-pixel part of :func:`_rigid_flow_on_rays`: (1, H, W) depth, per transfer (M, 13) the
-    entries of R^T, R^T t and whether they are finite, (4,) fx, fy, cx, cy, and the (2, H, W) ray x, y."""
-    m = transfer.shape[0]
-    x, y = rays.unbind(0)
-    valid_t = _mask(torch.gt, depth, 0.0).mul_(_mask(torch.lt, depth, math.inf))  # 1 x H x W
-    d = depth.nan_to_num(0.0, 0.0, 0.0).mul_(valid_t)
-    c = transfer.view(m, 13, 1, 1).unbind(1)  # (R^T)_ij at 3 i + j, R^T t at 9 + i, finite at 12
-    moved = [
-        torch.addcmul(c[3 * i + 2], c[3 * i], x).addcmul_(c[3 * i + 1], y).mul_(d).sub_(c[9 + i])
-        for i in range(3)
-    ]  # 3 of M x H x W
-    z = moved[2]
-    weight = _mask(torch.gt, z, 1e-6).mul_(valid_t).mul_(c[12])  # M x H x W: valid
-    inverse = (z * weight + (1.0 - weight)).reciprocal_()
-    fx, fy, cx, cy = intrinsics.unbind(0)
-    u = torch.arange(rays.shape[-1], dtype=torch.float32)
-    v = torch.arange(rays.shape[-2], dtype=torch.float32)[:, None]
-    flow_u = (moved[0] * inverse).mul_(fx).add_(cx).sub_(u).mul_(weight)
-    flow_v = (moved[1] * inverse).mul_(fy).add_(cy).sub_(v).mul_(weight)
-    flows = torch.stack([flow_u, flow_v], dim=1)
-    return flows, weight.unsqueeze(1), z.view(m, 1, *z.shape[-2:])
-
-
-def _mask(compare, tensor: torch.Tensor, other: float) -> torch.Tensor:
-    """``compare(tensor, other)`` (e.g. ``torch.gt``) as float 0 / 1: on CPU, making or reading a bool
-    tensor (a comparison, ``.float()``, ``torch.where``) costs several float passes over the data."""
-    return compare(tensor, other, out=torch.empty_like(tensor))
+        return sensor_image(rendered.image, self._generator(sequence, frame, BRIGHTNESS), self.brightness)
 
 
 @contextmanager
@@ -621,114 +446,3 @@ def _single_thread():
 def _check_int(name: str, value: Any, minimum: int) -> None:
     if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-
-
-# -- KITTI layout ------------------------------------------------------------------------------------------
-def _atomic_write(path: Path, data: bytes) -> None:
-    atomic_write(path, lambda handle: handle.write(data))
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, array, allow_pickle=False)
-    return buffer.getvalue()
-
-
-def _png_bytes(image: torch.Tensor) -> bytes:
-    from PIL import Image
-
-    # one rounding to the nearest level (adding 0.5 then truncating rounds twice in float32)
-    rgb = torch.round(image.permute(1, 2, 0) * 255.0).clamp(0, 255).to(torch.uint8).numpy()
-    buffer = io.BytesIO()
-    Image.fromarray(rgb, mode="RGB").save(buffer, format="PNG")
-    return buffer.getvalue()
-
-
-def write_kitti(
-    root: str | os.PathLike,
-    dataset: SyntheticDataset,
-    sequences: Iterable[str] | None = None,
-    *,
-    overwrite: bool = False,
-    progress: bool = False,
-) -> list[Path]:
-    """Write sequences of a synthetic dataset in the KITTI odometry layout, with depth and flow files.
-
-    Layout (what :class:`movo.data.KittiOdometry` reads)::
-
-        <root>/sequences/<seq>/image_2/<frame:06d>.png   8-bit RGB
-        <root>/sequences/<seq>/calib.txt                 P0: .. P3: 12 numbers each, all [K | 0]
-        <root>/sequences/<seq>/times.txt                 one timestamp (s) per frame
-        <root>/poses/<seq>.txt                           12 numbers of T_w_c per frame (first = identity)
-        <root>/sequences/<seq>/depth_2/<frame:06d>.npy   float32 (H, W) metric z-depth, 0 = unknown
-        <root>/sequences/<seq>/flow_2/<frame:06d>.npy    float32 (2, H, W) flow frame -> frame + 1,
-                                                         NaN where not valid; none for the last frame
-
-    Images, depth and flow are what the dataset yields (its noise, holes, brightness and estimator
-    included) for the pairs (t, t + 1), whatever the dataset's ``stride``. There is a single camera: the
-    four projection matrices are equal (no stereo baseline). Every file is written to a temporary name in
-    its folder, then renamed.
-
-    Args:
-        root: output folder (created).
-        dataset: the dataset to write.
-        sequences: names to write; default all of ``dataset.sequences``.
-        overwrite: replace existing sequence folders instead of raising.
-        progress: show a tqdm progress bar.
-
-    Returns:
-        The sequence folders written.
-
-    Raises:
-        FileExistsError: a sequence folder exists and ``overwrite`` is False.
-        KeyError: an unknown sequence name.
-    """
-    if not isinstance(dataset, SyntheticDataset):
-        raise TypeError(f"dataset must be a SyntheticDataset, got {type(dataset).__name__}")
-    root = Path(root)
-    names = list(dataset.sequences if sequences is None else sequences)
-    for name in names:
-        dataset._check_sequence(name)
-        folder = root / "sequences" / name
-        if folder.exists() and not overwrite:
-            raise FileExistsError(f"{folder} exists; pass overwrite=True to replace it")
-    K = dataset.camera_matrix.double().numpy()
-    P = np.concatenate([K, np.zeros((3, 1))], axis=1).reshape(-1)
-    calib = "".join(f"P{i}: " + " ".join(f"{v:.12e}" for v in P) + "\n" for i in range(4))
-    written = []
-    iterator: Iterable[str] = names
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(names, desc="write_kitti", unit="seq")
-    for name in iterator:
-        folder = root / "sequences" / name
-        if folder.exists():  # overwrite=True (checked above): no stale frames of an older, longer sequence
-            shutil.rmtree(folder)
-        for sub in ("image_2", "depth_2", "flow_2"):
-            (folder / sub).mkdir(parents=True, exist_ok=True)
-        (root / "poses").mkdir(parents=True, exist_ok=True)
-        n = dataset.num_frames(name)
-        for t in range(n):
-            if t + 1 < n:
-                sample = dataset.make_sample(name, t, t + 1)
-                flow = torch.where(sample["valid"], sample["flow"], torch.tensor(math.nan)).numpy()
-                _atomic_write(folder / "flow_2" / f"{t:06d}.npy", _npy_bytes(flow.astype(np.float32)))
-                image, depth = sample["image"], sample["depth"]
-            else:
-                sample = dataset.make_sample(name, t - 1, t)
-                image, depth = sample["image_next"], sample["depth_next"]
-            _atomic_write(folder / "image_2" / f"{t:06d}.png", _png_bytes(image))
-            _atomic_write(
-                folder / "depth_2" / f"{t:06d}.npy", _npy_bytes(depth[0].numpy().astype(np.float32))
-            )
-        _atomic_write(folder / "calib.txt", calib.encode())
-        times = "".join(f"{s:.6e}\n" for s in dataset.timestamps(name))
-        _atomic_write(folder / "times.txt", times.encode())
-        poses = dataset.trajectory(name)[:, :3, :].reshape(n, 12)
-        _atomic_write(
-            root / "poses" / f"{name}.txt",
-            "".join(" ".join(f"{v:.12e}" for v in row) + "\n" for row in poses).encode(),
-        )
-        written.append(folder)
-    return written

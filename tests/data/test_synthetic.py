@@ -536,6 +536,8 @@ def test_write_kitti_refuses_to_overwrite(tmp_path):
         ({"moving_objects": -1}, "moving_objects"),
         ({"camera_matrix": torch.eye(4)}, "camera_matrix"),
         ({"camera_matrix": torch.tensor([[1.0, 0, 0], [0, 1, 0], [1, 0, 1]])}, "camera_matrix"),
+        # skew: the renderer's rays are x = (u - cx) / fx, so it would be ignored
+        ({"camera_matrix": torch.tensor([[50.0, 1, 20], [0, 50, 20], [0, 0, 1]])}, "camera_matrix"),
         ({"fps": 0.0}, "fps"),
     ],
 )
