@@ -18,7 +18,6 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,9 +27,9 @@ from torch.utils.data import Dataset
 from movo.data.exact_flow import pair_flow
 from movo.data.kitti_writer import write_kitti
 from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
-from movo.data.scene import Scene, indoor_scene, make_centerline, outdoor_scene
+from movo.data.scene import Scene
 from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
-from movo.data.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
+from movo.data.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
 from movo.geometry import from_paper_intrinsics, pose_to_vector
 from movo.geometry._checks import check_image_size
 
@@ -39,24 +38,6 @@ __all__ = ["SyntheticDataset", "write_kitti", "KITTI_PAPER_INTRINSICS", "pair_fl
 #: (fx / W, fy / H, cx / W, cy / H) of KITTI odometry sequences 00-02 (camera 2), the paper's numbers for
 #: fx / W and fy / H; the default intrinsics of outdoor scenes at any image size.
 KITTI_PAPER_INTRINSICS = (0.5792, 1.9119, 0.4893, 0.4926)
-
-_SCENES = {"indoor": 0, "outdoor": 1}
-_DEFAULTS = {
-    # image size, frame rate (Hz), maximum speed (m/s)
-    "indoor": ((90, 160), 30.0, 1.0),
-    "outdoor": ((96, 320), 10.0, 15.0),
-}
-
-
-@dataclass
-class _Sequence:
-    scene: Scene
-    T_scene_c: np.ndarray  # (N, 4, 4) poses in the scene's world frame (used for rendering)
-    T_w_c: np.ndarray  # (N, 4, 4) the same poses with the first one at the identity (what users see)
-    T_rel: (
-        np.ndarray
-    )  # (N - stride, 4, 4) pose of camera t + stride in camera t, for the pairs of the dataset
-    pose: torch.Tensor  # (N - stride, 6) float32 pose_to_vector of T_rel (one batched call per sequence)
 
 
 class SyntheticDataset(Dataset):
@@ -146,7 +127,7 @@ class SyntheticDataset(Dataset):
         cache_frames: int = 4,
     ) -> None:
         super().__init__()
-        if scene not in _SCENES:
+        if scene not in SCENE_TYPES:
             raise ValueError(f"scene must be 'indoor' or 'outdoor', got {scene!r}")
         _check_int("num_sequences", num_sequences, 1)
         _check_int("sequence_length", sequence_length, 2)
@@ -158,7 +139,7 @@ class SyntheticDataset(Dataset):
             raise ValueError(f"stride ({stride}) must be smaller than sequence_length ({sequence_length})")
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-        default_size, default_fps, default_speed = _DEFAULTS[scene]
+        default_size, default_fps, default_speed = SCENE_PROFILES[scene]
         if image_size is None:
             image_size = default_size
         image_size = check_image_size(image_size, "image_size", minimum=2)
@@ -198,7 +179,7 @@ class SyntheticDataset(Dataset):
             (name, t, t + stride) for name in self.sequences for t in range(0, sequence_length - stride, step)
         ]
         self._textures: TextureBank | None = None
-        self._built: dict[str, _Sequence] = {}
+        self._built: dict[str, SyntheticSequence] = {}
         self._frames: OrderedDict[tuple[str, int], RenderedFrame] = OrderedDict()
         self._rays: torch.Tensor | None = None
 
@@ -224,29 +205,24 @@ class SyntheticDataset(Dataset):
             )
         return K.float().clone()
 
-    def _sequence(self, sequence: str) -> _Sequence:
+    def _sequence(self, sequence: str) -> SyntheticSequence:
         built = self._built.get(sequence)
         if built is not None:
             return built
         index = self.sequences.index(self._check_sequence(sequence))
         if self._textures is None:
             self._textures = TextureBank(num_textures=12, size=256, seed=self.seed)
-        rng = np.random.default_rng([self.seed, _SCENES[self.scene_type], index])
-        n = self.sequence_length
-        if self.scene_type == "indoor":
-            scene = indoor_scene(rng, self._textures, self.moving_objects)
-            assert scene.free_area is not None
-            T_scene_c = indoor_trajectory(rng, scene.free_area, n, self.fps, max_speed=self.max_speed)
-        else:
-            length = outdoor_path_length(n, self.fps, self.max_speed) + 80.0 + 60.0
-            centerline = make_centerline(rng, length)
-            scene = outdoor_scene(rng, self._textures, centerline, self.moving_objects)
-            T_scene_c = outdoor_trajectory(rng, centerline, n, self.fps, max_speed=self.max_speed)
-        T_w_c = np.linalg.inv(T_scene_c[0]) @ T_scene_c
-        T_w_c[:, 3] = (0.0, 0.0, 0.0, 1.0)
-        T_rel = np.stack([np.linalg.inv(T_w_c[t]) @ T_w_c[t + self.stride] for t in range(n - self.stride)])
-        pose = pose_to_vector(torch.from_numpy(T_rel)).float()
-        built = _Sequence(scene=scene, T_scene_c=T_scene_c, T_w_c=T_w_c, T_rel=T_rel, pose=pose)
+        rng = np.random.default_rng([self.seed, SCENE_TYPES[self.scene_type], index])
+        built = build_sequence(
+            self.scene_type,
+            rng,
+            self._textures,
+            self.sequence_length,
+            self.fps,
+            self.max_speed,
+            self.moving_objects,
+            self.stride,
+        )
         self._built[sequence] = built
         return built
 
@@ -419,7 +395,7 @@ class SyntheticDataset(Dataset):
 
     # -- sensor model (movo.data.sensor) -------------------------------------------------------------
     def _generator(self, sequence: str, frame: int, purpose: int) -> torch.Generator:
-        key = (self.seed, _SCENES[self.scene_type], self.sequences.index(sequence))
+        key = (self.seed, SCENE_TYPES[self.scene_type], self.sequences.index(sequence))
         return frame_generator(key, frame, purpose)
 
     def _sensor_depth(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
