@@ -274,11 +274,12 @@ def _room_exit(
     slabs: torch.Tensor,
     best: torch.Tensor,
     label: torch.Tensor,
-    surface_code: torch.Tensor,
+    surface_label: torch.Tensor,
     max_depth: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Where a room seen from inside is nearer than ``best`` (V, H, W): its depth and label, given the
-    (2, H, W) ray x, y and per view the room's (V, 3, 5) slabs (axis a_k, lower and upper bound).
+    (2, H, W) ray x, y, per view the room's (V, 3, 5) slabs (axis a_k, lower and upper bound) and the
+    room's ``surface_label`` (its :func:`encode_label`, a 0-d tensor).
 
     Every ray leaves the room through its far side: the exit face is the slab with the nearest exit (the
     lower axis on ties); a ray leaves slab k through its positive side where it runs along +a_k.
@@ -297,7 +298,7 @@ def _room_exit(
             t_far = torch.minimum(t_far, high)
     t_far = t_far.nan_to_num_(FAR, FAR, -FAR)
     nearer = (t_far < best) & (t_far > NEAR) & (t_far < max_depth)
-    return torch.where(nearer, t_far, best), torch.where(nearer, code.add_(surface_code), label)
+    return torch.where(nearer, t_far, best), torch.where(nearer, code.add_(surface_label), label)
 
 
 def _cast_boxes(
