@@ -1,147 +1,51 @@
 """Callbacks: whole-trajectory metrics and plots during validation / test, prediction files, LR stop.
 
-The task's ``validation_step`` / ``test_step`` / ``predict_step`` return, per batch, the predicted relative
-poses with their ``sequence`` and ``frame``; the callbacks here collect them (from every process under
-DDP), chain them per sequence into trajectories with :func:`movo.geometry.accumulate_poses` and hand them
-to :mod:`movo.metrics` or to matplotlib or to trajectory files.
+The callbacks collect the task's step outputs (from every process under DDP) and chain them per sequence
+(:mod:`movo.lightning.predictions`), then hand the trajectories to :func:`movo.metrics.sequence_metrics`,
+to :func:`movo.metrics.plots.top_view_figure` or to trajectory files (:func:`movo.metrics.write_trajectory`).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from lightning.pytorch import Callback, LightningModule, Trainer
 from lightning.pytorch.callbacks import BasePredictionWriter
 from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 
-from movo._atomic import atomic_path
-from movo.metrics.trajectory import write_text_atomic
+from movo._atomic import write_text_atomic
+from movo._json import json_safe
+from movo.lightning.predictions import (
+    PredictedTrajectory,
+    chain_predictions,
+    gather_records,
+    records_from_output,
+)
+from movo.metrics.plots import save_figure, top_view_figure
+from movo.metrics.sequence import sequence_metrics
+from movo.metrics.trajectory import write_trajectory
 
-__all__ = [
-    "PredictionWriter",
-    "StopOnLowLR",
-    "Trajectory",
-    "TrajectoryMetrics",
-    "TrajectoryPlots",
-    "chain_predictions",
-    "sequence_metrics",
-    "gather_records",
-]
-
-
-@dataclass
-class Trajectory:
-    """A sequence's chained trajectories, both starting at the identity.
-
-    Attributes:
-        sequence: the sequence name.
-        frames: (N + 1,) frame indices of the poses (the first pair's frame t, then every frame t + stride).
-        pred: (N + 1, 4, 4) float64 predicted ``T_w_c`` (``T_w_0 = I``).
-        gt: (N + 1, 4, 4) float64 ground-truth ``T_w_c`` chained from the batches' ``T_rel``, or ``None``.
-        timestamps: (N + 1,) float64 seconds of the rows' frames, from the batches' ``timestamp`` (the time
-            of frame t of each pair); the last row's frame is no pair's frame t, so its time is NaN here
-            (:class:`PredictionWriter` takes it from the dataset). ``None`` when a pair has no time.
-    """
-
-    sequence: str
-    frames: np.ndarray
-    pred: np.ndarray
-    gt: np.ndarray | None
-    timestamps: np.ndarray | None = None
+__all__ = ["PredictionWriter", "StopOnLowLR", "TrajectoryMetrics", "TrajectoryPlots"]
+# PredictedTrajectory, chain_predictions, gather_records (movo.lightning.predictions) and sequence_metrics
+# (movo.metrics) stay importable from here, where they were defined before.
 
 
-def _records_from_output(output: Mapping[str, Any]) -> list[tuple[Any, ...]]:
-    """(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None, timestamp or None) per pair of an output."""
-    sequences = list(output["sequence"])
-    frames = torch.as_tensor(output["frame"]).reshape(-1).tolist()
-    t_rel = output["T_rel"].detach().to("cpu", torch.float64).numpy()
-    gt = output.get("T_rel_gt")
-    gt = None if gt is None else gt.detach().to("cpu", torch.float64).numpy()
-    times = output.get("timestamp")
-    times = (
-        None
-        if times is None
-        else torch.as_tensor(times).detach().to("cpu", torch.float64).reshape(-1).tolist()
-    )
-    if not (len(sequences) == len(frames) == len(t_rel)) or (times is not None and len(times) != len(t_rel)):
-        raise ValueError(
-            f"prediction output has {len(sequences)} sequences, {len(frames)} frames, {len(t_rel)} poses and "
-            f"{'no' if times is None else len(times)} timestamps"
+def __getattr__(name: str) -> Any:
+    if name == "Trajectory":
+        warnings.warn(
+            "movo.lightning.callbacks.Trajectory is renamed PredictedTrajectory (movo.metrics.Trajectory is "
+            "a trajectory file); use movo.lightning.callbacks.PredictedTrajectory",
+            DeprecationWarning,
+            stacklevel=2,
         )
-    return [
-        (
-            sequences[i],
-            int(frames[i]),
-            t_rel[i],
-            None if gt is None else gt[i],
-            None if times is None else times[i],
-        )
-        for i in range(len(t_rel))
-    ]
-
-
-def gather_records(records: list[Any], trainer: Trainer | None) -> list[Any]:
-    """All processes' records on every process (``all_gather_object``); a no-op in a single process."""
-    world_size = 1 if trainer is None else trainer.world_size
-    if world_size <= 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
-        return list(records)
-    gathered: list[list[Any] | None] = [None] * world_size
-    torch.distributed.all_gather_object(gathered, records)
-    return [record for part in gathered for record in (part or [])]
-
-
-def chain_predictions(records: Iterable[tuple[Any, ...]]) -> dict[str, Trajectory]:
-    """Chain per-pair relative poses into one trajectory per sequence.
-
-    **Convention:** pairs are deduplicated by ``(sequence, frame)`` (a distributed sampler repeats samples
-    to even out the processes; the first copy is kept, all copies are equal) and sorted by frame; the
-    trajectory is ``T_0 = I``, ``T_k+1 = T_k @ T_rel,k`` (:func:`movo.geometry.accumulate_poses`). The
-    ground truth is chained the same way from the batches' ``T_rel``, so both trajectories sample the same
-    frames whatever the stride. A gap in the frames (a pair missing) is chained over with a warning. Row k
-    of a trajectory is the pose of its frame k, so it carries the time of that frame: the timestamp of the
-    pair starting there (the last row, the end of the last pair, gets NaN: see :class:`Trajectory`).
-
-    Args:
-        records: ``(sequence, frame, T_rel (4, 4), T_rel_gt (4, 4) or None[, timestamp or None])`` per
-            pair, the timestamp being the time of frame t in seconds.
-
-    Returns:
-        ``{sequence: Trajectory}`` in sorted sequence order.
-    """
-    from movo.geometry import accumulate_poses
-
-    by_sequence: dict[str, dict[int, tuple[np.ndarray, np.ndarray | None, float | None]]] = {}
-    for sequence, frame, t_rel, t_rel_gt, *time in records:
-        entry = (t_rel, t_rel_gt, time[0] if time else None)
-        by_sequence.setdefault(str(sequence), {}).setdefault(int(frame), entry)
-    trajectories: dict[str, Trajectory] = {}
-    for sequence in sorted(by_sequence):
-        pairs = by_sequence[sequence]
-        frames = sorted(pairs)
-        steps = np.diff(frames)
-        if len(steps) and np.any(steps != steps[0]):
-            rank_zero_warn(
-                f"sequence {sequence!r}: pairs are not evenly spaced in frames; chaining over gaps"
-            )
-        stride = int(steps[0]) if len(steps) else 1
-        t_rel = torch.from_numpy(np.stack([pairs[f][0] for f in frames]))
-        pred = accumulate_poses(t_rel).numpy()
-        gt = None
-        if all(pairs[f][1] is not None for f in frames):
-            gt = accumulate_poses(torch.from_numpy(np.stack([pairs[f][1] for f in frames]))).numpy()
-        trajectory_frames = np.asarray([*frames, frames[-1] + stride], dtype=np.int64)
-        times = None
-        if all(pairs[f][2] is not None for f in frames):
-            times = np.asarray([*(pairs[f][2] for f in frames), math.nan], dtype=np.float64)
-        trajectories[sequence] = Trajectory(sequence, trajectory_frames, pred, gt, times)
-    return trajectories
+        return PredictedTrajectory
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class _TrajectoryCollector(Callback):
@@ -157,7 +61,7 @@ class _TrajectoryCollector(Callback):
     def _collect(self, trainer: Trainer, outputs: Any) -> None:
         if trainer.sanity_checking or not isinstance(outputs, Mapping) or "T_rel" not in outputs:
             return
-        self._records.extend(_records_from_output(outputs))
+        self._records.extend(records_from_output(outputs))
 
     def on_validation_epoch_start(self, trainer: Trainer, pl_module: LightningModule) -> None:
         self._records = []
@@ -192,61 +96,13 @@ class _TrajectoryCollector(Callback):
         self.on_trajectories(trainer, pl_module, stage, chain_predictions(records))
 
     def on_trajectories(
-        self, trainer: Trainer, pl_module: LightningModule, stage: str, trajectories: dict[str, Trajectory]
+        self,
+        trainer: Trainer,
+        pl_module: LightningModule,
+        stage: str,
+        trajectories: dict[str, PredictedTrajectory],
     ) -> None:
         raise NotImplementedError
-
-
-def sequence_metrics(gt: np.ndarray, pred: np.ndarray, rpe_delta: int = 1) -> dict[str, float]:
-    """KITTI t_rel / r_rel and their RMSE variant, RPE and ATE of one predicted trajectory.
-
-    **Convention:** ``t_rel`` (%) and ``r_rel`` (deg / 100 m): the KITTI devkit over 100..800 m
-    sub-sequences (:func:`movo.metrics.kitti_errors`); ``t_rel_rmse`` / ``r_rel_rmse``: the paper
-    authors' RMSE variant (:func:`movo.metrics.kitti_rmse`); both NaN when the trajectory is shorter than
-    100 m (indoor scenes). ``rpe_t`` (m) / ``rpe_r`` (deg): RMSE of the relative pose error over
-    ``rpe_delta`` poses, no alignment (evo's ``evo_rpe``); ``ate`` (m): RMSE of the position error after an
-    SE(3) Umeyama alignment, ``ate_sim3`` after Sim(3) (monocular scale), ``ate_none`` with no alignment
-    (both trajectories start at the identity); an alignment of a degenerate (straight-line) ground truth
-    gives NaN.
-
-    Args:
-        gt: (N, 4, 4) ground-truth ``T_w_c``.
-        pred: (N, 4, 4) predicted ``T_w_c``, same frames.
-        rpe_delta: pose step of the RPE.
-
-    Returns:
-        Metric name -> value (float, possibly NaN).
-
-    Example:
-        >>> gt = np.eye(4)[None].repeat(3, 0); gt[:, 2, 3] = [0.0, 1.0, 2.0]  # 1 m per frame along z
-        >>> pred = gt.copy(); pred[:, 2, 3] *= 2.0  # twice as far
-        >>> values = sequence_metrics(gt, pred)
-        >>> values["rpe_t"], round(values["ate_none"] ** 2, 12)  # every step 1 m too long; errors 0, 1, 2 m
-        (1.0, 1.666666666667)
-        >>> values["ate"]  # a straight line has no unique SE(3) alignment
-        nan
-    """
-    from movo import metrics
-
-    kitti = metrics.kitti_errors(gt, pred)
-    rmse = metrics.kitti_rmse(gt, pred)
-    values = {
-        "t_rel": kitti.t_rel,
-        "r_rel": kitti.r_rel,
-        "t_rel_rmse": rmse.rmse_t,
-        "r_rel_rmse": rmse.rmse_r,
-        "rpe_t": math.nan,
-        "rpe_r": math.nan,
-    }
-    if len(gt) > rpe_delta:
-        rpe = metrics.rpe(gt, pred, delta=rpe_delta, unit="frames")
-        values["rpe_t"], values["rpe_r"] = rpe.translation.rmse, rpe.rotation.rmse
-    for align, name in (("se3", "ate"), ("sim3", "ate_sim3"), ("none", "ate_none")):
-        try:
-            values[name] = metrics.ate(gt, pred, align=align).translation.rmse
-        except ValueError:  # a straight-line ground truth has no unique alignment
-            values[name] = math.nan
-    return {name: float(value) for name, value in values.items()}
 
 
 class TrajectoryMetrics(_TrajectoryCollector):
@@ -256,8 +112,8 @@ class TrajectoryMetrics(_TrajectoryCollector):
     ``(sequence, frame)`` before chaining (:func:`chain_predictions`), so 2 DDP processes give the same
     numbers as 1; the sanity-check epoch is skipped. Per sequence ``<stage>/<sequence>/<metric>`` is logged,
     and the mean over sequences as ``<stage>/<metric>`` (NaN metrics, e.g. ``t_rel`` on indoor sequences
-    shorter than 100 m, are not logged). Metrics: see :func:`sequence_metrics`. With ``save_json`` the
-    numbers also go to ``<log_dir>/trajectory_metrics/<stage>_epoch=<k>.json``.
+    shorter than 100 m, are not logged). Metrics: see :func:`movo.metrics.sequence_metrics`. With
+    ``save_json`` the numbers also go to ``<log_dir>/trajectory_metrics/<stage>_epoch=<k>.json``.
 
     Args:
         stages: "val" and/or "test".
@@ -309,7 +165,7 @@ class TrajectoryMetrics(_TrajectoryCollector):
         folder = _output_dir(trainer, "trajectory_metrics") if self.save_json else None
         if folder is not None and trainer.is_global_zero:
             path = folder / f"{stage}_epoch={trainer.current_epoch}.json"
-            write_text_atomic(path, json.dumps(_json_safe(self.results[stage]), indent=2, sort_keys=True))
+            write_text_atomic(path, json.dumps(json_safe(self.results[stage]), indent=2, sort_keys=True))
         summary = ", ".join(f"{k}={v:.4g}" for k, v in mean.items() if math.isfinite(v))
         rank_zero_info(f"{stage} trajectories ({len(per_sequence)} sequences): {summary}")
 
@@ -347,43 +203,20 @@ class TrajectoryPlots(_TrajectoryCollector):
         if not trainer.is_global_zero:
             return
         for sequence in list(trajectories)[: self.max_sequences]:
-            figure = plot_trajectory(
-                trajectories[sequence], title=f"{stage} {sequence} epoch {trainer.current_epoch}"
+            trajectory = trajectories[sequence]
+            figure = top_view_figure(
+                None if trajectory.gt is None else trajectory.gt[:, :3, 3],
+                {"prediction": trajectory.pred[:, :3, 3]},
+                title=f"{stage} {sequence} epoch {trainer.current_epoch}",
             )
             path = folder / f"{stage}_epoch={trainer.current_epoch}_{_safe_name(sequence)}.png"
-            _save_figure_atomic(figure, path)
+            save_figure(figure, path)
             self.paths.append(path)
             experiment = getattr(trainer.logger, "experiment", None)
             if hasattr(experiment, "add_figure"):
                 experiment.add_figure(
                     f"{stage}/trajectory/{sequence}", figure, global_step=trainer.global_step
                 )
-
-
-def plot_trajectory(trajectory: Trajectory, title: str = "") -> Any:
-    """A matplotlib figure of a trajectory's camera centres in the x-z plane (prediction, ground truth).
-
-    Drawn with the object API on an Agg canvas: no pyplot state, and the user's matplotlib backend is
-    left as it is.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(5, 5), dpi=100)
-    FigureCanvasAgg(figure)
-    axis = figure.add_subplot()
-    if trajectory.gt is not None:
-        axis.plot(trajectory.gt[:, 0, 3], trajectory.gt[:, 2, 3], "k-", label="ground truth")
-    axis.plot(trajectory.pred[:, 0, 3], trajectory.pred[:, 2, 3], "r-", label="prediction")
-    axis.plot([0.0], [0.0], "ko", markersize=4)
-    axis.set_xlabel("x (m)")
-    axis.set_ylabel("z (m)")
-    axis.set_aspect("equal", adjustable="datalim")
-    axis.grid(True, alpha=0.3)
-    axis.legend(loc="best")
-    axis.set_title(title or trajectory.sequence)
-    figure.tight_layout()
-    return figure
 
 
 class PredictionWriter(BasePredictionWriter):
@@ -427,10 +260,8 @@ class PredictionWriter(BasePredictionWriter):
         self.paths: list[Path] = []
 
     def write_on_epoch_end(self, trainer, pl_module, predictions, batch_indices) -> None:
-        from movo.metrics import write_trajectory
-
         outputs = _flatten_predictions(predictions)
-        records = [r for output in outputs for r in _records_from_output(output)]
+        records = [r for output in outputs for r in records_from_output(output)]
         records = gather_records(records, trainer)
         self.paths = []
         folder = Path(self.output_dir) if self.output_dir else _output_dir(trainer, "predictions")
@@ -450,7 +281,9 @@ class PredictionWriter(BasePredictionWriter):
                 write_trajectory(gt_path, trajectory.gt, **options)
         rank_zero_info(f"predicted trajectories written to {folder}")
 
-    def row_times(self, trajectory: Trajectory, dataset_times: np.ndarray | None = None) -> np.ndarray:
+    def row_times(
+        self, trajectory: PredictedTrajectory, dataset_times: np.ndarray | None = None
+    ) -> np.ndarray:
         """The (N + 1,) times (s) of a trajectory's rows for its TUM file (see the class's convention).
 
         Args:
@@ -554,16 +387,3 @@ def _output_dir(trainer: Trainer, name: str) -> Path:
 
 def _safe_name(sequence: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(sequence)) or "sequence"
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def _save_figure_atomic(figure: Any, path: Path) -> None:
-    with atomic_path(path, suffix=".png") as tmp:
-        figure.savefig(tmp, format="png")

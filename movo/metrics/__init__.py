@@ -2,10 +2,14 @@
 
 Every function names the reference tool whose definition it follows (the KITTI odometry devkit,
 kitti-odom-eval, evo / the TUM RGB-D tools, the paper authors' code) and reproduces its numbers in float64.
-``movo eval`` (:mod:`movo.metrics.cli`) prints them for trajectory files.
+``movo eval`` (:mod:`movo.metrics.cli`) prints them for trajectory files; :func:`sequence_metrics` is the
+dictionary training and the experiment tables report.
 """
 
-from movo.metrics._se3 import nearest_rotation, rotation_angle
+import warnings as _warnings
+from typing import Any as _Any
+
+from movo.metrics import _se3
 from movo.metrics.alignment import ALIGNMENTS, align_trajectory, umeyama_alignment
 from movo.metrics.association import (
     ASSOCIATIONS,
@@ -34,6 +38,7 @@ from movo.metrics.kitti import (
     trajectory_distances,
 )
 from movo.metrics.kitti_odom_eval import KittiOdomEvalResult, kitti_odom_eval
+from movo.metrics.sequence import sequence_metrics
 from movo.metrics.trajectory import (
     Trajectory,
     TrajectoryFileError,
@@ -66,13 +71,27 @@ __all__ = [
     "kitti_segments",
     "match_frames",
     "match_trajectories",
-    "nearest_rotation",
     "pool_kitti_errors",
     "read_trajectory",
-    "rotation_angle",
     "rpe",
     "rpe_pairs",
+    "sequence_metrics",
     "trajectory_distances",
     "umeyama_alignment",
     "write_trajectory",
 ]
+
+
+#: internal helpers this package exported before; still importable from here, with a warning.
+_MOVED = {"nearest_rotation": "movo.metrics._se3", "rotation_angle": "movo.metrics._se3"}
+
+
+def __getattr__(name: str) -> _Any:
+    if name in _MOVED:
+        _warnings.warn(
+            f"movo.metrics.{name} is internal and no longer exported; import it from {_MOVED[name]}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(_se3, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -224,8 +224,7 @@ def test_rpe_matches_evo_rpe(data_root, seq, case):
 
 def test_convention_rpe_rotation_is_not_the_arccos_of_raw_matrices(data_root):
     """evo's (and movo's) angle differs from the clamped arccos of the raw 7-digit matrices by ~2 %."""
-    from movo.metrics import rotation_angle
-    from movo.metrics._se3 import rigid_inverse
+    from movo.metrics._se3 import rigid_inverse, rotation_angle
 
     g, p = gt(data_root, "09").poses, estimate(data_root, "example_1", "09").poses
     result = rpe(g, p)

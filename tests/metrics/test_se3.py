@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from movo.metrics import nearest_rotation, rotation_angle
-from movo.metrics._se3 import as_poses, matrix_to_quaternion, quaternion_to_matrix, rigid_inverse
+from movo.metrics._se3 import (
+    as_poses,
+    matrix_to_quaternion,
+    nearest_rotation,
+    quaternion_to_matrix,
+    rigid_inverse,
+    rotation_angle,
+)
 
 
 def rot_z(angle: float) -> np.ndarray:
@@ -103,3 +109,13 @@ def test_nearest_rotation_equals_the_svd_polar_factor_for_any_matrix():
     u[..., :, 2] *= sign[..., None]
     np.testing.assert_allclose(nearest_rotation(m), u @ vt, atol=1e-13)
     assert nearest_rotation(np.eye(3)).shape == (3, 3)
+
+
+def test_internal_helpers_are_no_longer_exported_but_still_importable():
+    import movo.metrics
+
+    assert "rotation_angle" not in movo.metrics.__all__ and "nearest_rotation" not in movo.metrics.__all__
+    with pytest.warns(DeprecationWarning, match="movo.metrics._se3"):
+        assert movo.metrics.rotation_angle is rotation_angle
+    with pytest.warns(DeprecationWarning, match="movo.metrics._se3"):
+        assert movo.metrics.nearest_rotation is nearest_rotation
