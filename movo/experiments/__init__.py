@@ -3,55 +3,57 @@
 See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what they found.
 """
 
+import warnings as _warnings
+from typing import Any as _Any
+
 from movo._lazy import lazy_exports
 
-#: public name -> the module defining it; imported on first use (PEP 562), so that ``movo experiment
-#: --help`` and ``import movo.experiments.spec`` do not import Lightning and torch.
-_EXPORTS: dict[str, str] = {
-    **dict.fromkeys(
-        ["collect_results", "format_cell", "format_table", "summarize", "write_table"],
-        "movo.experiments.aggregate",
-    ),
-    **dict.fromkeys(["PackedDataset", "prepare_benchmark", "realistic_valid"], "movo.experiments.data"),
-    **dict.fromkeys(["evaluate_real", "prepare_real"], "movo.experiments.real"),
-    **dict.fromkeys(
-        [
-            "ExperimentDataModule",
-            "build_task",
-            "path_length",
-            "run_single",
-            "run_status",
-            "run_table",
-            "success_rate",
-        ],
-        "movo.experiments.runner",
-    ),
-    **dict.fromkeys(["Configuration", "RunSpec", "TableSpec", "load_table"], "movo.experiments.spec"),
+#: module -> its public names; each is imported on first use (PEP 562), so that ``movo experiment --help``
+#: and ``import movo.experiments.spec`` do not import Lightning and torch.
+_MODULES: dict[str, list[str]] = {
+    "movo.experiments.aggregate": [
+        "collect_results",
+        "data_version",
+        "format_per_seed_table",
+        "format_table",
+        "summarize",
+        "write_table",
+    ],
+    "movo.experiments.data": [
+        "PackedDataset",
+        "prepare_benchmark",
+        "realistic_valid",
+        "recorded_render_version",
+    ],
+    "movo.experiments.real": ["evaluate_real", "prepare_real"],
+    "movo.experiments.runner": [
+        "ExperimentDataModule",
+        "build_task",
+        "path_length",
+        "run_single",
+        "run_status",
+        "run_table",
+    ],
+    "movo.experiments.spec": ["Configuration", "RunSpec", "TableSpec", "load_table"],
+}
+_EXPORTS: dict[str, str] = {name: module for module, names in _MODULES.items() for name in names}
+#: internal helpers this package exported before: still importable from here, with a warning.
+_MOVED: dict[str, str] = {
+    "format_cell": "movo.experiments.aggregate",
+    "success_rate": "movo.experiments.runner",
 }
 
+_lazy_getattr, __dir__ = lazy_exports(__name__, {**_EXPORTS, **_MOVED}, globals())
 
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
-__all__ = [
-    "Configuration",
-    "ExperimentDataModule",
-    "PackedDataset",
-    "RunSpec",
-    "TableSpec",
-    "build_task",
-    "collect_results",
-    "evaluate_real",
-    "format_cell",
-    "format_table",
-    "load_table",
-    "path_length",
-    "prepare_benchmark",
-    "prepare_real",
-    "realistic_valid",
-    "run_single",
-    "run_status",
-    "run_table",
-    "success_rate",
-    "summarize",
-    "write_table",
-]
+def __getattr__(name: str) -> _Any:
+    if name in _MOVED:
+        _warnings.warn(
+            f"movo.experiments.{name} is internal and no longer exported; import it from {_MOVED[name]}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+    return _lazy_getattr(name)
+
+
+__all__ = sorted(_EXPORTS)

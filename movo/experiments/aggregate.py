@@ -4,7 +4,10 @@ One row per configuration (the table's order: the paper's network on each input,
 ablation, the baselines, the classical solver), one column per protocol metric (the mean over the test
 sequences of a run), each cell ``mean ± std`` over the finished seeds (sample standard deviation, ``n - 1``;
 a single seed shows its value alone), plus the number of seeds and the wall time. Runs not finished show
-"—". Numbers come only from the runs' ``metrics.json`` files.
+"—". Below it, a second table gives every finished run's own values (one row per configuration and seed),
+so a spread can be read seed by seed. The line above the tables names the data version (the renderer
+version the table's data folder records, or "unrecorded" for a folder prepared before it was recorded).
+Numbers come only from the runs' ``metrics.json`` files.
 """
 
 from __future__ import annotations
@@ -17,13 +20,17 @@ from typing import Any
 
 import numpy as np
 
-from movo._atomic import atomic_path, write_text_atomic
-from movo.experiments.data import write_json_atomic
+from movo._atomic import write_text_atomic
+from movo._json import json_safe
+from movo.experiments.data import recorded_render_version, write_json_atomic
 from movo.experiments.spec import METRIC_LABELS, TableSpec
+from movo.metrics.plots import save_figure, top_view_figure
+from movo.metrics.trajectory import read_trajectory
 
 __all__ = [
     "collect_results",
-    "format_cell",
+    "data_version",
+    "format_per_seed_table",
     "format_table",
     "plot_representative",
     "summarize",
@@ -53,21 +60,26 @@ def _metric_names(table: TableSpec) -> list[str]:
 def summarize(
     table: TableSpec, results: dict[str, list[dict[str, Any]]], metrics: list[str] | None = None
 ) -> list[dict[str, Any]]:
-    """Per configuration: label, seeds, and ``{metric: (mean, std, n)}`` over the finite run values.
+    """Per configuration: label, seeds, ``{metric: (mean, std, n)}`` over the finite run values, and
+    ``per_seed``, ``{seed: {metric: value or None}}`` of each finished run.
 
     ``metrics`` defaults to the table's protocol metrics (plus the success rate when it has one).
     """
+    metrics = list(metrics or _metric_names(table))
     rows = []
     for configuration in table.configurations:
-        runs = results.get(configuration.name, [])
+        runs = sorted(results.get(configuration.name, []), key=lambda r: int(r["seed"]))
         row: dict[str, Any] = {
             "name": configuration.name,
             "label": configuration.label,
-            "seeds": sorted(int(r["seed"]) for r in runs),
+            "seeds": [int(r["seed"]) for r in runs],
             "wall_time_s": float(sum(r.get("training", {}).get("wall_time_s") or 0.0 for r in runs)),
             "metrics": {},
+            "per_seed": {
+                int(r["seed"]): {m: _finite(r["test"]["mean"].get(m)) for m in metrics} for r in runs
+            },
         }
-        for metric in metrics or _metric_names(table):
+        for metric in metrics:
             values = [r["test"]["mean"].get(metric) for r in runs]
             finite = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
             mean = float(finite.mean()) if finite.size else math.nan
@@ -111,6 +123,52 @@ def format_table(
     return "\n".join(lines)
 
 
+def format_per_seed_table(
+    table: TableSpec, results: dict[str, list[dict[str, Any]]], metrics: list[str] | None = None
+) -> str:
+    """The Markdown table of every finished run's own values: one row per configuration and seed.
+
+    Values have 4 significant digits ("—" where a run has none); configurations without a finished run
+    are left out. ``metrics`` as in :func:`summarize`.
+
+    Example:
+        >>> from movo.experiments.spec import Configuration, TableSpec
+        >>> table = TableSpec("t", "t", {}, {"metrics": ["ate"], "success": None}, {"seeds": [0, 1]},
+        ...                   (Configuration("a", "A", "gated", "flow"),))
+        >>> runs = [{"seed": s, "test": {"mean": {"ate": v}}} for s, v in ((1, 0.25), (0, None))]
+        >>> print(format_per_seed_table(table, {"a": runs}))
+        | Method | seed | ATE (m) |
+        | --- | ---: | ---: |
+        | A | 0 | — |
+        | A | 1 | 0.25 |
+    """
+    metrics = list(metrics or _metric_names(table))
+    header = ["Method", "seed", *[METRIC_LABELS[m] for m in metrics]]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "| --- | " + " | ".join("---:" for _ in header[1:]) + " |",
+    ]
+    for row in summarize(table, results, metrics):
+        for seed, values in row["per_seed"].items():
+            cells = [row["label"], str(seed)]
+            cells += ["—" if values[m] is None else f"{values[m]:.4g}" for m in metrics]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def data_version(folder: str | os.PathLike) -> str:
+    """The data version a table's data folder records, as the tables print it.
+
+    ``"render version <k>"`` (:data:`movo.data.RENDER_VERSION` when the data was rendered), or
+    ``"unrecorded"`` for a folder prepared before the version was recorded (or not prepared at all).
+    """
+    try:
+        version = recorded_render_version(folder)
+    except FileNotFoundError:
+        return "unrecorded (no prepared data)"
+    return "unrecorded" if version is None else f"render version {version}"
+
+
 def plot_representative(
     table: TableSpec,
     out: str | os.PathLike,
@@ -124,11 +182,6 @@ def plot_representative(
     With ``subfolder`` (e.g. ``"real_kitti"``) the trajectories are read from ``<run>/<subfolder>/`` and
     the plots go to ``<out>/<subfolder>/plots/``; ``title`` replaces the table's title.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from movo.metrics import read_trajectory
-
     out = Path(out)
     chosen = {}
     for run in table.runs():
@@ -146,27 +199,17 @@ def plot_representative(
     paths = []
     for gt_file in sorted((first / "ground_truth").glob("*.txt")):
         sequence = gt_file.stem
-        # The object API on an Agg canvas: no pyplot state, the user's backend is left as it is.
-        figure = Figure(figsize=(6, 6), dpi=100)
-        FigureCanvasAgg(figure)
-        axis = figure.add_subplot()
         gt = read_trajectory(gt_file, format="kitti").poses
-        axis.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", linewidth=2.5, label="ground truth")
+        estimates = {}
         for label, folder in list(chosen.values())[:max_methods]:
             path = folder / f"{sequence}.txt"
             if path.is_file():
-                pred = read_trajectory(path, format="kitti").poses
-                axis.plot(pred[:, 0, 3], pred[:, 2, 3], "-", linewidth=1.2, label=label)
-        axis.set_xlabel("x (m)")
-        axis.set_ylabel("z (m)")
-        axis.set_aspect("equal", adjustable="datalim")
-        axis.grid(True, alpha=0.3)
-        axis.legend(loc="best", fontsize=7)
-        axis.set_title(f"{title or table.title}: test sequence {sequence}", fontsize=9)
-        figure.tight_layout()
+                estimates[label] = read_trajectory(path, format="kitti").poses[:, :3, 3]
+        figure = top_view_figure(
+            gt[:, :3, 3], estimates, title=f"{title or table.title}: test sequence {sequence}"
+        )
         target = (out if subfolder is None else out / subfolder) / "plots" / f"{sequence}.png"
-        with atomic_path(target, suffix=".png") as tmp:
-            figure.savefig(tmp, format="png")
+        save_figure(figure, target)
         paths.append(target)
     return paths
 
@@ -178,6 +221,7 @@ def write_table(table: TableSpec, out: str | os.PathLike, plots: bool = True) ->
     """
     out = Path(out)
     results = collect_results(table, out)
+    version = data_version(out / "data")
     benchmark = table.benchmark
     splits = benchmark["splits"]
     heading = f"### {table.title}" + (f" — profile `{table.profile}`" if table.profile else "")
@@ -189,7 +233,8 @@ def write_table(table: TableSpec, out: str | os.PathLike, plots: bool = True) ->
         f"{benchmark['flow']['params'] or ''}, depth noise {benchmark['depth_noise']}·d², holes "
         f"{benchmark['depth_holes']}, moving objects {benchmark['moving_objects']}; training up to "
         f"{table.training['max_epochs']} epochs, batch {table.training['batch_size']}; loss "
-        f"{table.protocol['loss']}; metrics: mean over the test sequences, mean ± std over seeds."
+        f"{table.protocol['loss']}; metrics: mean over the test sequences, mean ± std over seeds "
+        f"(each seed's values below). Data version: {version}."
     )
     metadata_file = out / "data" / "metadata.json"
     if metadata_file.is_file():
@@ -201,26 +246,38 @@ def write_table(table: TableSpec, out: str | os.PathLike, plots: bool = True) ->
                 f"(pixels visible in both frames): median {info['flow_epe_median_px']:.3g} px, mean "
                 f"{info['flow_epe_mean_px']:.3g} px."
             )
-    markdown = "\n".join([heading, "", data_line, "", format_table(table, results), ""])
+    markdown = "\n".join(
+        [
+            heading,
+            "",
+            data_line,
+            "",
+            format_table(table, results),
+            "",
+            "Per seed:",
+            "",
+            format_per_seed_table(table, results),
+            "",
+        ]
+    )
     write_text_atomic(out / "table.md", markdown)
     rows = summarize(table, results)
-    write_json_atomic(
-        out / "table.json",
-        [
-            {
-                **{k: v for k, v in row.items() if k != "metrics"},
-                "metrics": {
-                    m: {"mean": _finite(a), "std": _finite(b), "n": n}
-                    for m, (a, b, n) in row["metrics"].items()
-                },
-            }
-            for row in rows
-        ],
-    )
+    document = [
+        {
+            **{k: v for k, v in row.items() if k not in ("metrics", "per_seed")},
+            "data_version": version,
+            "metrics": {
+                m: {"mean": _finite(a), "std": _finite(b), "n": n} for m, (a, b, n) in row["metrics"].items()
+            },
+            "per_seed": row["per_seed"],
+        }
+        for row in rows
+    ]
+    write_json_atomic(out / "table.json", json_safe(document))
     if plots:
         plot_representative(table, out)
     return markdown
 
 
-def _finite(value: float) -> float | None:
-    return value if math.isfinite(value) else None
+def _finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None

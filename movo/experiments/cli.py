@@ -19,6 +19,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from movo._atomic import write_text_atomic
+from movo.experiments.spec import load_table
+
 __all__ = ["main"]
 
 
@@ -74,8 +77,6 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _load(args: argparse.Namespace, path: str):
-    from movo.experiments.spec import load_table
-
     profile = "smoke" if args.smoke else args.profile
     return load_table(path, profile=profile, overrides=args.overrides)
 
@@ -92,6 +93,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    # Imported here, not at the top: they import torch and Lightning, which `movo experiment --help` and
+    # argument errors do without (tests/test_cli.py checks it).
     from movo.experiments.aggregate import write_table
     from movo.experiments.runner import build_task, run_status, run_table
 
@@ -110,7 +113,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             print(f"{run.run_id:<32} {run_status(run, out)}")
         return 0
     if getattr(args, "threads", None) is not None:  # run, real
-        import torch
+        import torch  # imported already by the runner above; named here where it is used
 
         torch.set_num_threads(args.threads)
     if args.command == "run":
@@ -121,14 +124,12 @@ def _dispatch(args: argparse.Namespace) -> int:
             print(write_table(table, out))
         return 0
     if args.command == "real":
-        from movo.experiments.real import evaluate_real
+        from movo.experiments.real import evaluate_real  # torch and the readers: see above
 
         print(evaluate_real(table, out, args.dataset, args.root, only=args.only))
         return 0
     markdown = write_table(table, out, plots=not args.no_plots)
     print(markdown)
     if args.output:
-        from movo._atomic import write_text_atomic
-
         write_text_atomic(args.output, markdown)
     return 0

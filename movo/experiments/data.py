@@ -7,6 +7,13 @@ as with ``movo prepare``) and writes one file per sequence, ``<folder>/<split>/<
 ``metadata.json`` recording the settings and the estimator's error against the exact flow. A killed
 preparation resumes at the first missing sequence; a folder made with other settings is refused.
 :class:`PackedDataset` reads a split back into memory, in DESIGN.md's sample schema.
+
+**Data version:** the settings record ``render_version``, the version of the rendered pixels
+(:data:`movo.data.RENDER_VERSION`, bumped by every renderer change that changes a rendered value), so a
+folder rendered by another renderer version is refused like one made with other settings. A folder
+prepared before the version was recorded has no ``render_version``: its version is unknown, so it is
+refused too (never taken for the current version), and tables aggregated from it say "unrecorded"
+(:func:`recorded_render_version`).
 """
 
 from __future__ import annotations
@@ -23,8 +30,9 @@ import torch
 from torch.utils.data import Dataset
 
 from movo._atomic import atomic_path, write_text_atomic
+from movo.data import RENDER_VERSION, SyntheticDataset, build_flow_estimator
 
-__all__ = ["PACK_FORMAT", "PackedDataset", "prepare_benchmark", "realistic_valid"]
+__all__ = ["PACK_FORMAT", "PackedDataset", "prepare_benchmark", "realistic_valid", "recorded_render_version"]
 
 #: version of the packed layout, recorded in ``metadata.json``.
 PACK_FORMAT = 1
@@ -83,6 +91,7 @@ def _dataset_options(benchmark: Mapping[str, Any], split: str) -> dict[str, Any]
 def _settings(benchmark: Mapping[str, Any], estimator: Any) -> dict[str, Any]:
     settings = {
         "format": PACK_FORMAT,
+        "render_version": RENDER_VERSION,
         "splits": {split: _dataset_options(benchmark, split) for split in _SPLITS},
         "flow": estimator.config()
         if hasattr(estimator, "config")
@@ -119,6 +128,48 @@ def check_prepared(folder: Path, settings: dict[str, Any], what: str) -> dict[st
     return existing
 
 
+def recorded_render_version(folder: str | os.PathLike) -> int | None:
+    """The renderer version a prepared data folder records; ``None`` when it records none.
+
+    ``None`` means the folder was prepared before data versions were recorded (or is not prepared): its
+    pixels may come from any renderer version.
+
+    Raises:
+        FileNotFoundError: ``folder`` has no ``metadata.json``.
+
+    Example:
+        >>> import tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> write_json_atomic(folder / "metadata.json", {"settings": {"render_version": 1}})
+        >>> recorded_render_version(folder)
+        1
+        >>> write_json_atomic(folder / "metadata.json", {"settings": {"format": 1}})  # an older folder
+        >>> recorded_render_version(folder) is None
+        True
+    """
+    path = Path(folder) / "metadata.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no prepared data here")
+    return json.loads(path.read_text()).get("settings", {}).get("render_version")
+
+
+def _check_render_version(folder: Path) -> None:
+    """Refuse a prepared folder whose pixels come from another (or an unrecorded) renderer version."""
+    if not (folder / "metadata.json").is_file():
+        return
+    version = recorded_render_version(folder)
+    if version != RENDER_VERSION:
+        recorded = (
+            "records no renderer version (prepared before data versions were recorded)"
+            if version is None
+            else f"was rendered by renderer version {version}"
+        )
+        raise ValueError(
+            f"{folder} {recorded}; this movo renders version {RENDER_VERSION}, and numbers of differently "
+            "rendered data must not be mixed: use another --out folder or delete that one"
+        )
+
+
 def prepare_benchmark(
     benchmark: Mapping[str, Any], folder: str | os.PathLike, progress: bool = False
 ) -> dict[str, Any]:
@@ -134,11 +185,11 @@ def prepare_benchmark(
         against the exact flow (median and mean over valid pixels, px).
 
     Raises:
-        ValueError: ``folder`` holds data made with other settings.
+        ValueError: ``folder`` holds data made with other settings or by another renderer version (or by
+            an unrecorded one: see the module docstring).
     """
-    from movo.data import SyntheticDataset, build_flow_estimator
-
     folder = Path(folder)
+    _check_render_version(folder)
     estimator = build_flow_estimator(benchmark["flow"]["estimator"], **benchmark["flow"]["params"])
     settings = _settings(benchmark, estimator)
     metadata_path = folder / "metadata.json"

@@ -39,8 +39,16 @@ import numpy as np
 import torch
 
 from movo._atomic import atomic_path, write_text_atomic
+from movo._json import json_safe
+from movo.data import KittiOdometry, TumRgbd, build_flow_estimator
+from movo.data.sample import resize_depth, resize_image
+from movo.experiments.aggregate import format_table, plot_representative
 from movo.experiments.data import check_prepared, realistic_valid, write_json_atomic
+from movo.experiments.runner import ExperimentDataModule, build_task, test_and_predict
 from movo.experiments.spec import RunSpec, TableSpec
+from movo.geometry import resize_camera_matrix, rigid_flow
+from movo.lightning.callbacks import PredictionWriter, TrajectoryMetrics
+from movo.lightning.trainer import build_trainer
 
 __all__ = ["REAL_DATASETS", "evaluate_real", "evaluate_run_real", "prepare_real", "write_real_table"]
 
@@ -54,8 +62,6 @@ REAL_FORMAT = 1
 
 
 def _reader(dataset: str, root: Path, stride: int, step: int):
-    from movo.data import KittiOdometry, TumRgbd
-
     if dataset == "kitti":
         return KittiOdometry(root, camera=0, depth="stereo", stride=stride, step=step)
     if dataset == "tum":
@@ -104,10 +110,6 @@ def prepare_real(
         FileNotFoundError: ``root`` does not exist (or lacks the reader's files).
         ValueError: ``folder`` holds data prepared with other settings.
     """
-    from movo.data import build_flow_estimator
-    from movo.data.sample import resize_depth, resize_image
-    from movo.geometry import resize_camera_matrix, rigid_flow
-
     root, folder = Path(root), Path(folder)
     if not root.exists():
         raise FileNotFoundError(f"--root {root}: no such folder")
@@ -200,11 +202,6 @@ def evaluate_run_real(
     with the per-sequence metrics, their mean and the success rate) and the trajectories; a run whose
     file names the same checkpoint and data is skipped.
     """
-    import lightning.pytorch as pl
-
-    from movo.experiments.runner import ExperimentDataModule, _json_safe, build_task, test_and_predict
-    from movo.lightning import PredictionWriter, TrajectoryMetrics
-
     out = Path(out)
     folder = run.folder(out)
     if not (folder / "done.json").is_file():
@@ -228,15 +225,8 @@ def evaluate_run_real(
             return existing
     started = time.perf_counter()
     metrics = TrajectoryMetrics(stages=("test",), rpe_delta=1)
-    trainer = pl.Trainer(
-        accelerator="auto",
-        devices=1,
-        logger=False,
-        callbacks=[metrics, PredictionWriter(output_dir=str(target / "trajectories"), format="kitti")],
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        enable_checkpointing=False,
-        default_root_dir=target,
+    trainer = build_trainer(
+        target, [metrics, PredictionWriter(output_dir=str(target / "trajectories"), format="kitti")]
     )
     datamodule = ExperimentDataModule(
         data_folder, batch_size=1, eval_batch_size=16, num_workers=0, stride=run.table.benchmark["stride"]
@@ -246,7 +236,7 @@ def evaluate_run_real(
         trainer, task, datamodule, ckpt_path, metrics, target / "trajectories", run.table.protocol
     )
     mean = test["mean"]
-    result = _json_safe(
+    result = json_safe(
         {
             "run": run.run_id,
             "dataset": dataset,
@@ -270,8 +260,6 @@ def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plo
     With ``plots``, top views of the sequences (ground truth and seed 0 of the first six methods) go to
     ``<out>/real_<dataset>/plots/``.
     """
-    from movo.experiments.aggregate import format_table
-
     out = Path(out)
     results: dict[str, list[dict[str, Any]]] = {}
     for run in table.runs():
@@ -311,8 +299,6 @@ def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plo
     markdown = "\n".join([heading, "", line, "", format_table(table, results, metrics), ""])
     write_text_atomic(out / f"real_{dataset}" / "table.md", markdown)
     if plots:
-        from movo.experiments.aggregate import plot_representative
-
         plot_representative(
             table, out, subfolder=f"real_{dataset}", title=f"{table.title} models, real {dataset}"
         )

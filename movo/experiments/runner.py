@@ -21,6 +21,7 @@ was in.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 import platform
@@ -29,14 +30,23 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as pl
 import numpy as np
 import torch
 import yaml
+from lightning.pytorch import Callback
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger
 
 from movo._atomic import write_text_atomic
+from movo._json import json_safe
 from movo.experiments.data import PackedDataset, prepare_benchmark, write_json_atomic
 from movo.experiments.spec import RunSpec, TableSpec
+from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
 from movo.lightning.datamodule import VODataModule
+from movo.lightning.task import VisualOdometryTask
+from movo.lightning.trainer import build_trainer
+from movo.metrics.trajectory import read_trajectory
 
 __all__ = [
     "ExperimentDataModule",
@@ -46,7 +56,6 @@ __all__ = [
     "run_single",
     "run_table",
     "run_status",
-    "success_rate",
 ]
 
 
@@ -73,8 +82,6 @@ def build_task(run: RunSpec):
     Raises:
         ValueError: the configuration cannot be built (the message names the configuration).
     """
-    from movo.lightning import VisualOdometryTask
-
     c, protocol, training = run.configuration, run.table.protocol, run.table.training
     kwargs: dict[str, Any] = {
         "network": c.network,
@@ -160,22 +167,16 @@ def _check_config(folder: Path, settings: dict[str, Any]) -> None:
         write_text_atomic(path, yaml.safe_dump(settings, sort_keys=True))
 
 
-class _StartStep:
+class _StartStep(Callback):
     """Records the global step at which ``fit`` started (> 0 when resumed from a checkpoint)."""
 
     def __init__(self) -> None:
-        from lightning.pytorch import Callback
-
-        outer = self
-
-        class _Callback(Callback):
-            def on_train_start(self, trainer, pl_module) -> None:
-                outer.step = int(trainer.global_step)
-                outer.epoch = int(trainer.current_epoch)
-
         self.step = 0
         self.epoch = 0
-        self.callback = _Callback()
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self.step = int(trainer.global_step)
+        self.epoch = int(trainer.current_epoch)
 
 
 def test_and_predict(
@@ -196,8 +197,6 @@ def test_and_predict(
         ``{"mean": ..., "sequences": ..., "path_length_m": ...}``, the mean with the protocol's success
         rate when it has one.
     """
-    from movo.metrics import read_trajectory
-
     trainer.test(task, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
     trainer.predict(task, datamodule=datamodule, ckpt_path=ckpt_path, return_predictions=False)
     test = metrics.results.get("test", {})
@@ -233,12 +232,6 @@ def run_single(
         extra_callbacks: more Lightning callbacks (tests use them to interrupt a run).
         log: where one-line status messages go.
     """
-    import lightning.pytorch as pl
-    from lightning.pytorch.callbacks import ModelCheckpoint
-    from lightning.pytorch.loggers import CSVLogger
-
-    from movo.lightning import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
-
     folder = run.folder(out)
     settings = run.settings()
     if (folder / "done.json").is_file():
@@ -283,21 +276,16 @@ def run_single(
         *extra_callbacks,
     ]
     if task.is_trainable:
-        callbacks += [checkpoint, StopOnLowLR(min_lr=training["min_lr"]), start.callback]
-    trainer = pl.Trainer(
-        accelerator="auto",
-        devices=1,
-        max_epochs=training["max_epochs"],
-        max_steps=training["max_steps"] or -1,
-        max_time=training["max_time"],
-        default_root_dir=folder,
+        callbacks += [checkpoint, StopOnLowLR(min_lr=training["min_lr"]), start]
+    trainer = build_trainer(
+        folder,
+        callbacks,
         logger=CSVLogger(save_dir=folder, name="logs"),  # logs/version_<k>: one per invocation
-        callbacks=callbacks,
-        enable_progress_bar=progress,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-        log_every_n_steps=1,
-        enable_checkpointing=task.is_trainable,
+        progress=progress,
+        checkpointing=task.is_trainable,
+        max_epochs=training["max_epochs"],
+        max_steps=training["max_steps"],
+        max_time=training["max_time"],
     )
     log(f"movo experiment: {run.run_id}: " + (f"resuming from {last}" if resumed_from else "starting"))
     ckpt_path = None
@@ -333,7 +321,7 @@ def run_single(
             },
         }
     )
-    result = RunResult(_json_safe(result))  # NaN -> None, as metrics.json reads back
+    result = RunResult(json_safe(result))  # NaN -> None, as metrics.json reads back
     write_json_atomic(folder / "metrics.json", result)
     write_json_atomic(folder / "done.json", {"run": run.run_id, "finished": time.time(), "wall_time_s": wall})
     result["status"] = "done"
@@ -397,16 +385,4 @@ def _write_table(table: TableSpec, out: Path) -> None:
 
 
 def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
     return json.loads(path.read_text())
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

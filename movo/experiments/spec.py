@@ -4,8 +4,8 @@ A table (``examples/experiments/*.yaml``) names a benchmark (synthetic scene, im
 fixed train / val / test sequence seeds, depth noise and holes, moving objects, the flow estimator run on
 the rendered images), a protocol (loss, metrics, success criterion), a training schedule with its seeds,
 and the list of configurations (network x input representation, or the parameter-free least-squares
-solver). :func:`load_table` reads and checks it; :meth:`TableSpec.runs` expands it into one
-:class:`RunSpec` per (configuration, seed).
+solver). :func:`load_table` reads it and checks it (:mod:`movo.experiments.validation`);
+:meth:`TableSpec.runs` expands it into one :class:`RunSpec` per (configuration, seed).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from typing import Any
 
 import yaml
 
+from movo.experiments.validation import LEAST_SQUARES, METRIC_LABELS, TOP_KEYS, check_table, deep_merge
+
 __all__ = [
     "METRIC_LABELS",
     "Configuration",
@@ -30,68 +32,6 @@ __all__ = [
     "load_table",
     "parse_override",
 ]
-
-#: Column headers of the metrics a protocol may list (``movo.lightning.sequence_metrics`` names).
-METRIC_LABELS: dict[str, str] = {
-    "t_rel": "t_rel (%)",
-    "r_rel": "r_rel (deg/100 m)",
-    "t_rel_rmse": "t_rel RMSE (%)",
-    "r_rel_rmse": "r_rel RMSE (deg/100 m)",
-    "ate": "ATE (m)",
-    "ate_sim3": "ATE Sim(3) (m)",
-    "ate_none": "ATE unaligned (m)",
-    "rpe_t": "RPE_t (m)",
-    "rpe_r": "RPE_r (deg)",
-    "success_rate": "success (%)",
-}
-
-_SPLITS = ("train", "val", "test")
-_LEAST_SQUARES = "least_squares"
-_TOP_KEYS = {
-    "name",
-    "title",
-    "description",
-    "benchmark",
-    "protocol",
-    "training",
-    "configurations",
-    "profiles",
-}
-_BENCHMARK_DEFAULTS: dict[str, Any] = {
-    "scene": "indoor",
-    "image_size": [90, 160],
-    "stride": 1,
-    "step": None,
-    "sequence_length": 100,
-    "splits": {},
-    "depth_noise": 0.0,
-    "depth_holes": 0.0,
-    "moving_objects": 0,
-    "brightness": 0.0,
-    "flow": {"estimator": "dis", "params": {}},
-}
-_PROTOCOL_DEFAULTS: dict[str, Any] = {
-    "loss": "mae",
-    "huber_delta": 1.0,
-    "rotation_weight": 50.0,
-    "translation_weight": 1.0,
-    "metrics": ["ate", "rpe_t", "rpe_r"],
-    "success": None,
-}
-_TRAINING_DEFAULTS: dict[str, Any] = {
-    "seeds": [0, 1, 2],
-    "max_epochs": 100,
-    "max_steps": None,
-    "max_time": None,
-    "batch_size": 128,
-    "eval_batch_size": None,
-    "lr": 1e-3,
-    "lr_factor": 0.5,
-    "lr_patience": 10,
-    "min_lr": 1e-5,
-    "checkpoint_every_n_steps": None,
-    "num_workers": 0,
-}
 
 
 @dataclass(frozen=True)
@@ -120,7 +60,19 @@ class Configuration:
     @property
     def trainable(self) -> bool:
         """Whether the configuration is trained (everything but the least-squares solver)."""
-        return self.network != _LEAST_SQUARES
+        return self.network != LEAST_SQUARES
+
+    def as_dict(self, seeds: bool = True) -> dict[str, Any]:
+        """The configuration as plain data, as in a table YAML (without ``seeds`` if told so)."""
+        entry = {
+            "name": self.name,
+            "label": self.label,
+            "network": self.network,
+            "input": self.input,
+            "network_kwargs": dict(self.network_kwargs),
+            "input_kwargs": dict(self.input_kwargs),
+        }
+        return {**entry, "seeds": list(self.seeds)} if seeds else entry
 
 
 @dataclass(frozen=True)
@@ -140,17 +92,9 @@ class RunSpec:
 
     def settings(self) -> dict[str, Any]:
         """Everything that determines the run's result (written to its ``config.yaml``)."""
-        c = self.configuration
         return {
             "table": self.table.name,
-            "configuration": {
-                "name": c.name,
-                "label": c.label,
-                "network": c.network,
-                "input": c.input,
-                "network_kwargs": dict(c.network_kwargs),
-                "input_kwargs": dict(c.input_kwargs),
-            },
+            "configuration": self.configuration.as_dict(seeds=False),
             "seed": self.seed,
             "benchmark": copy.deepcopy(self.table.benchmark),
             "protocol": copy.deepcopy(self.table.protocol),
@@ -227,34 +171,12 @@ class TableSpec:
             "benchmark": copy.deepcopy(self.benchmark),
             "protocol": copy.deepcopy(self.protocol),
             "training": copy.deepcopy(self.training),
-            "configurations": [
-                {
-                    "name": c.name,
-                    "label": c.label,
-                    "network": c.network,
-                    "input": c.input,
-                    "network_kwargs": dict(c.network_kwargs),
-                    "input_kwargs": dict(c.input_kwargs),
-                    "seeds": list(c.seeds),
-                }
-                for c in self.configurations
-            ],
+            "configurations": [c.as_dict() for c in self.configurations],
         }
 
 
 def _matches(pattern: str, run: RunSpec) -> bool:
     return fnmatch.fnmatchcase(run.configuration.name, pattern) or fnmatch.fnmatchcase(run.run_id, pattern)
-
-
-def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` with ``update`` merged in: nested mappings merge key by key, anything else replaces."""
-    merged = copy.deepcopy(dict(base))
-    for key, value in update.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = deep_merge(merged[key], value)
-        else:
-            merged[key] = copy.deepcopy(value)
-    return merged
 
 
 def parse_override(text: str) -> dict[str, Any]:
@@ -306,9 +228,9 @@ def load_table(
         raise ValueError(f"{path}: not valid YAML ({error})") from error
     if not isinstance(raw, Mapping):
         raise ValueError(f"{path}: an experiment table must be a mapping, got {type(raw).__name__}")
-    unknown = sorted(set(raw) - _TOP_KEYS)
+    unknown = sorted(set(raw) - TOP_KEYS)
     if unknown:
-        raise ValueError(f"{path}: unknown top-level keys {unknown}; allowed: {sorted(_TOP_KEYS)}")
+        raise ValueError(f"{path}: unknown top-level keys {unknown}; allowed: {sorted(TOP_KEYS)}")
     profiles = raw.get("profiles") or {}
     if not isinstance(profiles, Mapping):
         raise ValueError(f"{path}: 'profiles' must be a mapping of name -> overrides")
@@ -318,192 +240,6 @@ def load_table(
             raise ValueError(f"{path}: no profile {profile!r} (profiles: {sorted(profiles)})")
         table = deep_merge(table, profiles[profile])
     table = apply_overrides(table, overrides)
-    return _check_table(table, path, profile)
-
-
-def _fail(path: Path, key: str, message: str) -> ValueError:
-    return ValueError(f"{path}: {key}: {message}")
-
-
-def _section(table: Mapping[str, Any], name: str, defaults: Mapping[str, Any], path: Path) -> dict[str, Any]:
-    given = table.get(name) or {}
-    if not isinstance(given, Mapping):
-        raise _fail(path, name, f"must be a mapping, got {type(given).__name__}")
-    unknown = sorted(set(given) - set(defaults))
-    if unknown:
-        raise _fail(path, name, f"unknown keys {unknown}; allowed: {sorted(defaults)}")
-    return deep_merge(defaults, given)
-
-
-def _int(path: Path, key: str, value: Any, low: int, allow_none: bool = False) -> int | None:
-    if value is None and allow_none:
-        return None
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise _fail(path, key, f"must be an integer >= {low}, got {value!r}")
-    return value
-
-
-def _number(path: Path, key: str, value: Any, low: float, high: float = float("inf")) -> float:
-    if not isinstance(value, int | float) or isinstance(value, bool) or not low <= value <= high:
-        raise _fail(path, key, f"must be a number in [{low}, {high}], got {value!r}")
-    return float(value)
-
-
-def _check_table(table: Mapping[str, Any], path: Path, profile: str | None) -> TableSpec:
-    name = table.get("name")
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\ "):
-        raise _fail(path, "name", f"must be a non-empty string without spaces or slashes, got {name!r}")
-    benchmark = _section(table, "benchmark", _BENCHMARK_DEFAULTS, path)
-    protocol = _section(table, "protocol", _PROTOCOL_DEFAULTS, path)
-    training = _section(table, "training", _TRAINING_DEFAULTS, path)
-
-    if benchmark["scene"] not in ("indoor", "outdoor"):
-        raise _fail(path, "benchmark.scene", f"must be 'indoor' or 'outdoor', got {benchmark['scene']!r}")
-    size = benchmark["image_size"]
-    if not isinstance(size, Sequence) or len(size) != 2 or any(not isinstance(s, int) or s < 8 for s in size):
-        raise _fail(path, "benchmark.image_size", f"must be [H, W] with integers >= 8, got {size!r}")
-    benchmark["image_size"] = [int(size[0]), int(size[1])]
-    _int(path, "benchmark.stride", benchmark["stride"], 1)
-    if benchmark["step"] is None:
-        benchmark["step"] = benchmark["stride"]
-    _int(path, "benchmark.step", benchmark["step"], 1)
-    _int(path, "benchmark.sequence_length", benchmark["sequence_length"], benchmark["stride"] + 1)
-    _number(path, "benchmark.depth_noise", benchmark["depth_noise"], 0.0)
-    _number(path, "benchmark.depth_holes", benchmark["depth_holes"], 0.0, 0.99)
-    _int(path, "benchmark.moving_objects", benchmark["moving_objects"], 0)
-    _number(path, "benchmark.brightness", benchmark["brightness"], 0.0)
-    splits = benchmark["splits"]
-    if not isinstance(splits, Mapping) or sorted(splits) != sorted(_SPLITS):
-        raise _fail(path, "benchmark.splits", f"must have exactly the keys {list(_SPLITS)}, got {splits!r}")
-    seeds_seen: dict[int, str] = {}
-    for split in _SPLITS:
-        entry = splits[split]
-        key = f"benchmark.splits.{split}"
-        if not isinstance(entry, Mapping) or sorted(entry) != ["num_sequences", "seed"]:
-            raise _fail(path, key, f"must be {{seed: int, num_sequences: int}}, got {entry!r}")
-        seed = _int(path, f"{key}.seed", entry["seed"], 0)
-        _int(path, f"{key}.num_sequences", entry["num_sequences"], 1)
-        if seed in seeds_seen:
-            raise _fail(
-                path, f"{key}.seed", f"{seed} is also the seed of {seeds_seen[seed]}: splits must differ"
-            )
-        seeds_seen[seed] = split
-    flow = benchmark["flow"]
-    if not isinstance(flow, Mapping) or not isinstance(flow.get("estimator"), str):
-        raise _fail(path, "benchmark.flow", f"must be {{estimator: name, params: {{...}}}}, got {flow!r}")
-    unknown = sorted(set(flow) - {"estimator", "params"})
-    if unknown:
-        raise _fail(path, "benchmark.flow", f"unknown keys {unknown}")
-    from movo.data import build_flow_estimator
-
-    try:
-        build_flow_estimator(flow["estimator"], **dict(flow.get("params") or {}))
-    except (ValueError, TypeError, ImportError) as error:
-        raise _fail(path, "benchmark.flow", str(error)) from error
-    benchmark["flow"] = {"estimator": flow["estimator"], "params": dict(flow.get("params") or {})}
-
-    from movo.nn import LOSS_KINDS
-
-    if protocol["loss"] not in LOSS_KINDS:
-        raise _fail(path, "protocol.loss", f"must be one of {list(LOSS_KINDS)}, got {protocol['loss']!r}")
-    metrics = protocol["metrics"]
-    if not isinstance(metrics, Sequence) or isinstance(metrics, str) or not metrics:
-        raise _fail(path, "protocol.metrics", f"must be a non-empty list, got {metrics!r}")
-    bad = [m for m in metrics if m not in METRIC_LABELS or m == "success_rate"]
-    if bad:
-        raise _fail(path, "protocol.metrics", f"unknown metrics {bad}; known: {sorted(METRIC_LABELS)}")
-    protocol["metrics"] = list(metrics)
-    success = protocol["success"]
-    if success is not None:
-        if not isinstance(success, Mapping) or sorted(success) != ["max_ate_fraction"]:
-            raise _fail(path, "protocol.success", f"must be {{max_ate_fraction: number}}, got {success!r}")
-        _number(path, "protocol.success.max_ate_fraction", success["max_ate_fraction"], 0.0)
-    for key in ("huber_delta", "rotation_weight", "translation_weight"):
-        _number(path, f"protocol.{key}", protocol[key], 0.0)
-
-    seeds = training["seeds"]
-    if not isinstance(seeds, Sequence) or not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
-        raise _fail(
-            path, "training.seeds", f"must be a non-empty list of non-negative integers, got {seeds!r}"
-        )
-    if len(set(seeds)) != len(seeds):
-        raise _fail(path, "training.seeds", f"repeats a seed: {seeds!r}")
-    training["seeds"] = [int(s) for s in seeds]
-    _int(path, "training.max_epochs", training["max_epochs"], 1)
-    _int(path, "training.max_steps", training["max_steps"], 1, allow_none=True)
-    if training["max_time"] is not None and not isinstance(training["max_time"], str):
-        raise _fail(path, "training.max_time", f"must be 'DD:HH:MM:SS' or null, got {training['max_time']!r}")
-    _int(path, "training.batch_size", training["batch_size"], 1)
-    _int(path, "training.eval_batch_size", training["eval_batch_size"], 1, allow_none=True)
-    _number(path, "training.lr", training["lr"], 1e-12)
-    _number(path, "training.lr_factor", training["lr_factor"], 1e-6, 1.0)
-    _int(path, "training.lr_patience", training["lr_patience"], 0)
-    _number(path, "training.min_lr", training["min_lr"], 0.0)
-    _int(path, "training.checkpoint_every_n_steps", training["checkpoint_every_n_steps"], 1, allow_none=True)
-    _int(path, "training.num_workers", training["num_workers"], 0)
-
-    configurations = _check_configurations(table.get("configurations"), path)
-    title = table.get("title") or name
-    return TableSpec(
-        name=name,
-        title=str(title),
-        benchmark=benchmark,
-        protocol=protocol,
-        training=training,
-        configurations=configurations,
-        source=str(path),
-        profile=profile,
-        description=str(table.get("description") or ""),
-    )
-
-
-def _check_configurations(entries: Any, path: Path) -> tuple[Configuration, ...]:
-    from movo.nn import NETWORKS, REPRESENTATIONS
-
-    if not isinstance(entries, Sequence) or isinstance(entries, str) or not entries:
-        raise _fail(path, "configurations", "must be a non-empty list")
-    allowed = {"name", "label", "network", "input", "network_kwargs", "input_kwargs", "seeds"}
-    networks = sorted({*NETWORKS, _LEAST_SQUARES})
-    result = []
-    names: set[str] = set()
-    for index, entry in enumerate(entries):
-        key = f"configurations[{index}]"
-        if not isinstance(entry, Mapping):
-            raise _fail(path, key, f"must be a mapping, got {entry!r}")
-        unknown = sorted(set(entry) - allowed)
-        if unknown:
-            raise _fail(path, key, f"unknown keys {unknown}; allowed: {sorted(allowed)}")
-        name = entry.get("name")
-        if not isinstance(name, str) or not name or any(c in name for c in "/\\ *?[]"):
-            raise _fail(path, f"{key}.name", f"must be a plain identifier, got {name!r}")
-        if name in names:
-            raise _fail(path, f"{key}.name", f"{name!r} appears twice")
-        names.add(name)
-        network = entry.get("network")
-        if network not in networks:
-            raise _fail(path, f"{key}.network", f"unknown network {network!r}; available: {networks}")
-        representation = entry.get("input")
-        if network != _LEAST_SQUARES and representation not in REPRESENTATIONS:
-            raise _fail(
-                path,
-                f"{key}.input",
-                f"unknown input {representation!r}; available: {sorted(REPRESENTATIONS)}",
-            )
-        for kw in ("network_kwargs", "input_kwargs"):
-            if not isinstance(entry.get(kw) or {}, Mapping):
-                raise _fail(path, f"{key}.{kw}", "must be a mapping")
-        seeds = entry.get("seeds") or ()
-        if not isinstance(seeds, Sequence) or any(not isinstance(s, int) or s < 0 for s in seeds):
-            raise _fail(path, f"{key}.seeds", f"must be a list of non-negative integers, got {seeds!r}")
-        result.append(
-            Configuration(
-                name=name,
-                label=str(entry.get("label") or name),
-                network=network,
-                input=None if network == _LEAST_SQUARES else representation,
-                network_kwargs=dict(entry.get("network_kwargs") or {}),
-                input_kwargs=dict(entry.get("input_kwargs") or {}),
-                seeds=tuple(int(s) for s in seeds),
-            )
-        )
-    return tuple(result)
+    checked = check_table(table, path)
+    configurations = tuple(Configuration(**entry) for entry in checked.pop("configurations"))
+    return TableSpec(**checked, configurations=configurations, source=str(path), profile=profile)

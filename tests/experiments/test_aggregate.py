@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from movo.experiments import format_cell, load_table, write_table
+from movo.experiments import load_table, write_table
+from movo.experiments.aggregate import format_cell
 from movo.experiments.data import write_json_atomic
 
 TABLE = Path(__file__).resolve().parents[2] / "examples" / "experiments" / "indoor.yaml"
@@ -35,10 +36,10 @@ def test_mean_and_sample_std_over_seeds(tmp_path):
     # An unfinished run (no done.json) is not counted.
     _fake_run(tmp_path, runs["gated_flow/seed0"], 9.0, 9.0, 9.0, 0.0, done=False)
     markdown = write_table(table, tmp_path, plots=False)
-    lines = markdown.splitlines()
-    header = next(line for line in lines if line.startswith("| Method"))
+    mean_table, per_seed_table = _tables(markdown)
+    header = mean_table[0]
     assert header == "| Method | ATE (m) | RPE_t (m) | RPE_r (deg) | success (%) | seeds | wall time (min) |"
-    rows = [line for line in lines if line.startswith("| ") and not line.startswith(("| Method", "| ---"))]
+    rows = mean_table[2:]
     assert [row.split(" | ")[0][2:] for row in rows] == [c.label for c in table.configurations]
     mm = next(row for row in rows if row.startswith("| Gated, motion maps (7 ch) |"))
     assert mm == "| Gated, motion maps (7 ch) | 2 ± 1 | 0.2 ± 0.17 | 1.5 ± 0 | 50 ± 0 | 3 | 3.0 |"
@@ -49,6 +50,58 @@ def test_mean_and_sample_std_over_seeds(tmp_path):
     summary = json.loads((tmp_path / "table.json").read_text())
     assert summary[2]["metrics"]["ate"] == {"mean": 2.0, "std": 1.0, "n": 3}
     assert (tmp_path / "table.md").read_text() == markdown
+    # Beside mean ± std, every finished run's own values, seeds ascending; unfinished runs not shown.
+    assert per_seed_table == [
+        "| Method | seed | ATE (m) | RPE_t (m) | RPE_r (deg) | success (%) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "| Gated, motion maps (7 ch) | 0 | 1 | 0.1 | 1.5 | 50 |",
+        "| Gated, motion maps (7 ch) | 1 | 2 | 0.1 | 1.5 | 50 |",
+        "| Gated, motion maps (7 ch) | 2 | 3 | 0.4 | 1.5 | 50 |",
+        f"| {table.configuration('least_squares').label} | 0 | 0.25 | 0.5 | — | 100 |",
+    ]
+    assert summary[2]["per_seed"]["2"]["rpe_t"] == 0.4 and summary[0]["per_seed"] == {}
+    least_squares = next(row for row in summary if row["name"] == "least_squares")
+    assert least_squares["per_seed"] == {
+        "0": {"ate": 0.25, "rpe_t": 0.5, "rpe_r": None, "success_rate": 100.0}
+    }
+    # No data folder here: the data version is unknown and the table says so.
+    assert "Data version: unrecorded" in markdown
+    assert {row["data_version"] for row in summary} == {"unrecorded (no prepared data)"}
+
+
+def _tables(markdown):
+    """The Markdown tables of ``markdown``, each as its list of lines."""
+    tables, current = [], []
+    for line in [*markdown.splitlines(), ""]:
+        if line.startswith("|"):
+            current.append(line)
+        elif current:
+            tables.append(current)
+            current = []
+    return tables
+
+
+def test_tables_name_the_recorded_data_version(tmp_path):
+    table = load_table(TABLE)
+    run = table.runs(["least_squares"])[0]
+    _fake_run(tmp_path, run, 0.25, 0.5, 1.0, 100.0)
+    write_json_atomic(tmp_path / "data" / "metadata.json", {"settings": {"render_version": 7}})
+    markdown = write_table(table, tmp_path, plots=False)
+    assert "Data version: render version 7." in markdown
+    assert json.loads((tmp_path / "table.json").read_text())[0]["data_version"] == "render version 7"
+    # A folder prepared before the version was recorded is "unrecorded", never taken for version 1.
+    write_json_atomic(tmp_path / "data" / "metadata.json", {"settings": {"format": 1}})
+    assert "Data version: unrecorded." in write_table(table, tmp_path, plots=False)
+
+
+def test_internal_helpers_are_no_longer_exported():
+    import pytest
+
+    import movo.experiments
+
+    assert "format_cell" not in movo.experiments.__all__ and "success_rate" not in movo.experiments.__all__
+    with pytest.warns(DeprecationWarning, match="movo.experiments.aggregate"):
+        assert movo.experiments.format_cell is format_cell
 
 
 def test_format_cell():

@@ -20,9 +20,9 @@ from movo.experiments import (
     realistic_valid,
     run_single,
     run_status,
-    success_rate,
 )
 from movo.experiments.data import prepare_benchmark
+from movo.experiments.runner import success_rate
 from movo.metrics import read_trajectory
 
 TABLES = Path(__file__).resolve().parents[2] / "examples" / "experiments"
