@@ -13,9 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from movo._atomic import atomic_path
-from movo.geometry.motion_maps import MOTION_MAP_CHANNELS
+from movo.geometry.motion_maps import MOTION_MAP_CHANNELS, motion_maps
 
 __all__ = ["motion_maps_figure", "plot_motion_maps", "plot_sample"]
 
@@ -84,6 +85,7 @@ def motion_maps_figure(
         >>> len(figure.axes)
         18
     """
+    # matplotlib is imported on first use: importing movo (and movo.viz) does not need it.
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -150,17 +152,14 @@ def motion_maps_figure(
 
 
 def plot_motion_maps(
-    path: str | os.PathLike,
-    flow: Any,
-    depth: Any,
-    maps: Any,
-    valid: Any = None,
-    motion: Sequence[float] | None = None,
-    title: str = "",
-    dpi: int = 110,
+    path: str | os.PathLike, flow: Any, depth: Any, maps: Any, valid: Any = None, *, dpi: int = 110, **options
 ) -> Path:
-    """Write :func:`motion_maps_figure` as a PNG, atomically; returns the path (arguments as there)."""
-    figure = motion_maps_figure(flow, depth, maps, valid=valid, motion=motion, title=title)
+    """Write :func:`motion_maps_figure` as a PNG (or the format of the suffix), atomically.
+
+    ``flow``, ``depth``, ``maps``, ``valid`` and the keyword ``options`` (``motion``, ``title``) are
+    :func:`motion_maps_figure`'s; ``dpi`` the resolution. Returns the path.
+    """
+    figure = motion_maps_figure(flow, depth, maps, valid, **options)
     path = Path(path)
     with atomic_path(path, suffix=path.suffix or ".png") as temporary:
         figure.savefig(temporary, dpi=dpi, format=(path.suffix[1:] or "png"))
@@ -185,10 +184,6 @@ def plot_sample(
     Returns:
         The path written.
     """
-    import torch
-
-    from movo.geometry.motion_maps import motion_maps
-
     missing = [key for key in ("flow", "depth", "camera_matrix") if key not in sample]
     if missing:
         raise KeyError(f"plot_sample needs the sample keys {missing} (e.g. a dataset with a flow estimator)")

@@ -244,7 +244,7 @@ def match_trajectories(
 
 
 def _is_trajectory(value: Any) -> bool:
-    from movo.metrics.trajectory import Trajectory
+    from movo.metrics.trajectory import Trajectory  # here: movo.metrics.trajectory imports this module
 
     return isinstance(value, Trajectory)
 

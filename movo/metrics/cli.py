@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from movo._json import json_safe
 from movo.metrics.association import ASSOCIATIONS
 from movo.metrics.evaluation import (
@@ -29,6 +31,7 @@ from movo.metrics.evaluation import (
     pool_results,
 )
 from movo.metrics.kitti import KITTI_LENGTHS
+from movo.metrics.plots import plot_errors_by_length, plot_top_view
 from movo.metrics.trajectory import (
     TrajectoryFileError,
     TrajectoryFileWarning,
@@ -226,9 +229,6 @@ def _run(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise EvalError(str(error)) from None
     pairs, unevaluated = _pairs(args.gt, args.pred, args.sequences)
-
-    from tqdm import tqdm
-
     results: list[SequenceResult] = []
     notes: list[str] = []
     file_warnings: list[str] = []
@@ -302,8 +302,6 @@ def _run(args: argparse.Namespace) -> int:
         write_text_atomic(args.json, json.dumps(json_safe(document), indent=2) + "\n")
         print(f"\nwrote {args.json}")
     if args.plot is not None:
-        from movo.metrics.plots import plot_errors_by_length, plot_top_view
-
         written = []
         for r in results:
             plane = "xz" if r.kitti is not None else "xy"

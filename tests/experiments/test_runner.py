@@ -12,7 +12,7 @@ import torch
 from lightning.pytorch import Callback
 
 from movo.cli import main as movo_main
-from movo.data import validate_sample
+from movo.data import RENDER_VERSION, build_flow_estimator, validate_sample
 from movo.experiments import (
     PackedDataset,
     load_table,
@@ -21,7 +21,7 @@ from movo.experiments import (
     run_single,
     run_status,
 )
-from movo.experiments.data import prepare_benchmark
+from movo.experiments.data import _settings, prepare_benchmark, write_json_atomic
 from movo.experiments.runner import success_rate
 from movo.metrics import read_trajectory
 
@@ -134,6 +134,7 @@ def test_packed_data_schema_and_realistic_inputs(tmp_path):
     table = load_table(TABLES / "indoor_hard.yaml", profile="smoke")
     metadata = prepare_benchmark(table.benchmark, tmp_path)
     assert metadata["complete"] and metadata["settings"]["flow"]["name"] == "dis"
+    assert metadata["settings"]["render_version"] == RENDER_VERSION
     dataset = PackedDataset(tmp_path, "train")
     sample = dataset[0]
     validate_sample(sample)
@@ -180,3 +181,19 @@ def test_cli_errors_are_clear(tmp_path, capsys, monkeypatch):
         movo_main(["experiment", "run", str(TABLES / "indoor.yaml"), "--smoke", "--only", "resnet"])
     assert "no run" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()  # nothing written for a command that failed
+
+
+@pytest.mark.parametrize("version", [None, RENDER_VERSION + 1])
+def test_data_of_another_or_an_unrecorded_render_version_is_refused(tmp_path, version):
+    """Same settings otherwise, complete: only the renderer version tells the folder apart."""
+    table = load_table(TABLES / "indoor.yaml", profile="smoke")
+    flow = table.benchmark["flow"]
+    settings = _settings(table.benchmark, build_flow_estimator(flow["estimator"], **flow["params"]))
+    if version is None:
+        del settings["render_version"]  # a folder prepared before the version was recorded
+    else:
+        settings["render_version"] = version
+    write_json_atomic(tmp_path / "metadata.json", {"settings": settings, "complete": True, "splits": {}})
+    expected = "records no renderer version" if version is None else f"renderer version {version}"
+    with pytest.raises(ValueError, match=expected):
+        prepare_benchmark(table.benchmark, tmp_path)

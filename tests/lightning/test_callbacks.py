@@ -196,14 +196,30 @@ def test_plot_trajectory_leaves_the_users_backend(svg_backend, tmp_path):
     import matplotlib
     import matplotlib.image
 
-    from movo.lightning.callbacks import _save_figure_atomic, plot_trajectory
+    from movo.metrics.plots import save_figure, top_view_figure
 
     steps = [_translation(0, 0, 1.0), _yaw(0.1, (0.1, 0.0, 1.0))]
     (trajectory,) = chain_predictions([("a", k, step, step) for k, step in enumerate(steps)]).values()
-    figure = plot_trajectory(trajectory, title="a")
-    _save_figure_atomic(figure, tmp_path / "a.png")
+    figure = top_view_figure(trajectory.gt[:, :3, 3], {"prediction": trajectory.pred[:, :3, 3]}, title="a")
+    save_figure(figure, tmp_path / "a.png")
     assert matplotlib.get_backend() == svg_backend
-    assert matplotlib.image.imread(tmp_path / "a.png").shape == (500, 500, 4)  # 5 x 5 in at 100 dpi
+    assert matplotlib.image.imread(tmp_path / "a.png").shape == (600, 600, 4)  # 6 x 6 in at 100 dpi
+    # The x-z plane of the camera centres: the ground truth's line ends at its last centre's (x, z).
+    gt_line = figure.axes[0].get_lines()[0]
+    np.testing.assert_allclose(gt_line.get_xdata(), trajectory.gt[:, 0, 3])
+    np.testing.assert_allclose(gt_line.get_ydata(), trajectory.gt[:, 2, 3])
+
+
+def test_old_trajectory_name_is_deprecated():
+    from movo import metrics
+    from movo.lightning import callbacks
+    from movo.lightning.predictions import PredictedTrajectory
+
+    with pytest.warns(DeprecationWarning, match="PredictedTrajectory"):
+        assert callbacks.Trajectory is PredictedTrajectory
+    assert callbacks.sequence_metrics is metrics.sequence_metrics  # still importable from its old place
+    with pytest.raises(AttributeError):
+        callbacks.NoSuchName  # noqa: B018
 
 
 def _fake_predict(tmp_path, records_output, dataset=None):

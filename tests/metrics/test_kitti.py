@@ -11,11 +11,10 @@ from movo.metrics import (
     kitti_odom_eval,
     kitti_rmse,
     kitti_segments,
-    nearest_rotation,
     pool_kitti_errors,
     trajectory_distances,
 )
-from movo.metrics._se3 import quaternion_to_matrix
+from movo.metrics._se3 import nearest_rotation, quaternion_to_matrix
 
 from ._reference import estimate, gt, reference_values, segment_table
 
