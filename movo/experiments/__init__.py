@@ -3,9 +3,7 @@
 See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what they found.
 """
 
-import warnings as _warnings
-from typing import Any as _Any
-
+from movo._deprecated import deprecated_exports
 from movo._lazy import lazy_exports
 
 #: module -> its public names; each is imported on first use (PEP 562), so that ``movo experiment --help``
@@ -43,17 +41,7 @@ _MOVED: dict[str, str] = {
     "success_rate": "movo.experiments.runner",
 }
 
-_lazy_getattr, __dir__ = lazy_exports(__name__, {**_EXPORTS, **_MOVED}, globals())
-
-
-def __getattr__(name: str) -> _Any:
-    if name in _MOVED:
-        _warnings.warn(
-            f"movo.experiments.{name} is internal and no longer exported; import it from {_MOVED[name]}",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-    return _lazy_getattr(name)
-
+_lazy_getattr, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
+__getattr__ = deprecated_exports(__name__, _MOVED, fallback=_lazy_getattr)
 
 __all__ = sorted(_EXPORTS)

@@ -42,7 +42,7 @@ from movo._atomic import atomic_path, write_text_atomic
 from movo._json import json_safe
 from movo.data import KittiOdometry, TumRgbd, build_flow_estimator
 from movo.data.sample import resize_depth, resize_image
-from movo.experiments.aggregate import format_table, plot_representative
+from movo.experiments.aggregate import data_version, format_per_seed_table, format_table, plot_representative
 from movo.experiments.data import check_prepared, realistic_valid, write_json_atomic
 from movo.experiments.runner import ExperimentDataModule, build_task, test_and_predict
 from movo.experiments.spec import RunSpec, TableSpec
@@ -255,7 +255,8 @@ def evaluate_run_real(
 
 
 def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plots: bool = True) -> str:
-    """``<out>/real_<dataset>/table.md``: mean ± std over seeds of the runs' real-data numbers.
+    """``<out>/real_<dataset>/table.md``: mean ± std over seeds of the runs' real-data numbers, and each
+    seed's values below (the layout of :func:`movo.experiments.aggregate.write_table`).
 
     With ``plots``, top views of the sequences (ground truth and seed 0 of the first six methods) go to
     ``<out>/real_<dataset>/plots/``.
@@ -283,7 +284,8 @@ def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plo
         f"{REAL_DATASETS[dataset]}, resized to {size[0]}x{size[1]}, "
         f"pairs (t, t+{metadata['settings']['stride']}), "
         f"flow {metadata['settings']['flow']}; " + "; ".join(parts) + ". Each trained run's own checkpoint, "
-        "no fine-tuning; the last column is the evaluation's wall time."
+        "no fine-tuning; the last column is the evaluation's wall time. The models were trained on the "
+        f"table's synthetic data, data version: {data_version(out / 'data')}."
     )
     metrics = list(dict.fromkeys([*table.protocol["metrics"], "ate", "rpe_t", "rpe_r"]))
     defined = {
@@ -296,7 +298,20 @@ def write_real_table(table: TableSpec, out: str | os.PathLike, dataset: str, plo
     metrics = [m for m in metrics if m in defined] or metrics  # t_rel / r_rel: undefined below 100 m
     if table.protocol.get("success") is not None:
         metrics.append("success_rate")
-    markdown = "\n".join([heading, "", line, "", format_table(table, results, metrics), ""])
+    markdown = "\n".join(
+        [
+            heading,
+            "",
+            line,
+            "",
+            format_table(table, results, metrics),
+            "",
+            "Per seed:",
+            "",
+            format_per_seed_table(table, results, metrics),
+            "",
+        ]
+    )
     write_text_atomic(out / f"real_{dataset}" / "table.md", markdown)
     if plots:
         plot_representative(

@@ -6,10 +6,7 @@ kitti-odom-eval, evo / the TUM RGB-D tools, the paper authors' code) and reprodu
 dictionary training and the experiment tables report.
 """
 
-import warnings as _warnings
-from typing import Any as _Any
-
-from movo.metrics import _se3
+from movo._deprecated import deprecated_exports
 from movo.metrics.alignment import ALIGNMENTS, align_trajectory, umeyama_alignment
 from movo.metrics.association import (
     ASSOCIATIONS,
@@ -83,15 +80,6 @@ __all__ = [
 
 
 #: internal helpers this package exported before; still importable from here, with a warning.
-_MOVED = {"nearest_rotation": "movo.metrics._se3", "rotation_angle": "movo.metrics._se3"}
-
-
-def __getattr__(name: str) -> _Any:
-    if name in _MOVED:
-        _warnings.warn(
-            f"movo.metrics.{name} is internal and no longer exported; import it from {_MOVED[name]}",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return getattr(_se3, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = deprecated_exports(
+    __name__, {"nearest_rotation": "movo.metrics._se3", "rotation_angle": "movo.metrics._se3"}
+)

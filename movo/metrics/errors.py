@@ -57,8 +57,16 @@ class ErrorStatistics:
         return asdict(self)
 
 
+class _RotationStatistics:
+    """The ``rotation`` statistics (deg) of a result's ``rotation_errors``, computed when first read."""
+
+    @cached_property
+    def rotation(self) -> ErrorStatistics:
+        return ErrorStatistics.from_errors(self.rotation_errors)
+
+
 @dataclass(repr=False)
-class AbsoluteTrajectoryError:
+class AbsoluteTrajectoryError(_RotationStatistics):
     """Result of :func:`ate`.
 
     Attributes:
@@ -100,10 +108,6 @@ class AbsoluteTrajectoryError:
             np.swapaxes(self.aligned[:, :3, :3], 1, 2) @ self.gt[:, :3, :3]
         )  # rotation of inv(P'_i) G_i
         return np.degrees(rotation_angle(relative, "log"))
-
-    @cached_property
-    def rotation(self) -> ErrorStatistics:
-        return ErrorStatistics.from_errors(self.rotation_errors)
 
 
 def ate(
@@ -253,7 +257,7 @@ def rpe_pairs(
 
 
 @dataclass(repr=False)
-class RelativePoseError:
+class RelativePoseError(_RotationStatistics):
     """Result of :func:`rpe`.
 
     Attributes:
@@ -294,10 +298,6 @@ class RelativePoseError:
     @cached_property
     def rotation_errors(self) -> np.ndarray:
         return np.degrees(rotation_angle(self.rotation_matrices, "log"))
-
-    @cached_property
-    def rotation(self) -> ErrorStatistics:
-        return ErrorStatistics.from_errors(self.rotation_errors)
 
 
 def rpe(

@@ -86,7 +86,13 @@ def test_real_kitti_pairs_trajectories_and_table(kitti_out, data_root, capsys):
     assert ls["test"]["mean"]["rpe_r"] < 0.5 * rotation
     markdown = (out / "real_kitti" / "table.md").read_text()
     assert "RPE_r (deg)" in markdown and "t_rel (%)" not in markdown  # 52 m: no 100 m segment
-    assert markdown.count("| 1 |") == 2  # the two evaluated rows, one seed each
+    mean_table, per_seed_table = markdown.split("Per seed:")
+    assert mean_table.count("| 1 |") == 2  # the two evaluated rows, one seed each
+    labels = [table.configuration(name).label for name in ("gated_flow_disparity", "least_squares")]
+    assert [row.split(" | ")[:2] for row in per_seed_table.strip().splitlines()[2:]] == [
+        [f"| {label}", "0"] for label in labels
+    ]
+    assert "data version: render version" in mean_table
     assert [p.name for p in (out / "real_kitti" / "plots").glob("*.png")] == [f"{sequence}.png"]
     capsys.readouterr()
     assert movo_main(args) == 0  # evaluated runs are skipped
