@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 MODULES = ["_se3", "alignment", "association", "errors", "kitti", "kitti_odom_eval", "trajectory",
-           "evaluation", "plots"]  # fmt: skip
+           "evaluation", "plots", "sequence"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODULES)
