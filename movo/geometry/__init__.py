@@ -4,6 +4,7 @@ Pure tensor ops (no file I/O, no Lightning); conventions in DESIGN.md and docs/g
 """
 
 from movo.geometry.camera import (
+    disparity_from_depth,
     from_paper_intrinsics,
     normalized_grid,
     pixel_grid,
@@ -13,7 +14,7 @@ from movo.geometry.camera import (
     unproject_depth,
     valid_depth,
 )
-from movo.geometry.flow import rigid_flow, warp_by_flow
+from movo.geometry.flow import depth_flow, rigid_flow, warp_by_flow
 from movo.geometry.motion_maps import (
     MOTION_MAP_CHANNELS,
     PAPER_4_CHANNELS,
@@ -32,21 +33,21 @@ from movo.geometry.pose import (
     pose_to_vector,
     relative_pose,
 )
-from movo.geometry.pose_solver import solve_pose as solve_pose
+from movo.geometry.pose_solver import solve_pose
 
 __all__ = [
     "MOTION_MAP_CHANNELS",
     "PAPER_4_CHANNELS",
     "MotionMapLayer",
-    "motion_maps",
-    "resolve_channels",
-    "to_paper_convention",
     "accumulate_poses",
     "compose_poses",
+    "depth_flow",
+    "disparity_from_depth",
     "euler_to_matrix",
     "from_paper_intrinsics",
     "inverse_pose",
     "matrix_to_euler",
+    "motion_maps",
     "normalized_grid",
     "pixel_grid",
     "pose_from_vector",
@@ -54,7 +55,10 @@ __all__ = [
     "project_points",
     "relative_pose",
     "resize_camera_matrix",
+    "resolve_channels",
     "rigid_flow",
+    "solve_pose",
+    "to_paper_convention",
     "to_paper_intrinsics",
     "unproject_depth",
     "valid_depth",

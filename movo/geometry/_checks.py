@@ -228,3 +228,34 @@ def check_image_size(value: object, name: str = "image_size", *, minimum: int = 
     if not ok or min(sizes) < minimum:
         raise ValueError(f"{name} must be (H, W) with ints >= {minimum}, got {value!r}")
     return sizes[0], sizes[1]
+
+
+def check_inputs(**specs: tuple[torch.Tensor, Sequence[int | str]]) -> None:
+    """The argument checks of a batched op: floating tensors, shapes, one batch size, one (H, W), one device.
+
+    ``specs`` maps each argument's name to ``(value, pattern)`` (patterns of :func:`check_shape`). The first
+    argument is the reference: every other one with a ``"B"`` in its pattern must have its batch size, and
+    every one ending in ``"H", "W"`` its (H, W) when the first ends so too. Each step checks all arguments
+    before the next step starts (types, then shapes, then sizes, then devices).
+
+    Example:
+        >>> depth, K = torch.ones(2, 1, 4, 5), torch.eye(3)[None]
+        >>> check_inputs(depth=(depth, ["B", 1, "H", "W"]), camera_matrix=(K, ["B", 3, 3]))
+        Traceback (most recent call last):
+        ...
+        ValueError: camera_matrix has batch size 1 but depth has 2
+    """
+    for name, (value, _) in specs.items():
+        check_tensor(value, name)
+    for name, (value, pattern) in specs.items():
+        check_shape(value, name, pattern)
+    (first, (reference, first_pattern)), *others = specs.items()
+    spatial = list(first_pattern[-2:]) == ["H", "W"]
+    for name, (value, pattern) in others:
+        if "B" in pattern:
+            check_batch(name, value, reference.shape[0], first)
+        if spatial and list(pattern[-2:]) == ["H", "W"] and value.shape[-2:] != reference.shape[-2:]:
+            raise ValueError(
+                f"{name} is {tuple(value.shape[-2:])} (H, W) but {first} is {tuple(reference.shape[-2:])}"
+            )
+    check_same_device(**{name: value for name, (value, _) in specs.items()})

@@ -14,10 +14,10 @@ from kornia.geometry.depth import depth_to_3d_v2
 from movo.geometry._checks import (
     MAX_DEPTH,
     MAX_NORMALIZED_COORDINATE,
-    check_batch,
+    check_image_size,
+    check_inputs,
     check_intrinsics,
     check_min_depth,
-    check_same_device,
     check_shape,
     check_tensor,
     compute_dtype,
@@ -31,6 +31,7 @@ __all__ = [
     "to_paper_intrinsics",
     "from_paper_intrinsics",
     "valid_depth",
+    "disparity_from_depth",
     "unproject_depth",
     "project_points",
 ]
@@ -176,7 +177,7 @@ def to_paper_intrinsics(camera_matrix: torch.Tensor, image_size: tuple[int, int]
     """
     check_tensor(camera_matrix, "camera_matrix")
     check_shape(camera_matrix, "camera_matrix", ["...", 3, 3])
-    height, width = _image_size(image_size)
+    height, width = check_image_size(image_size)
     fx, fy, cx, cy = _intrinsics(camera_matrix)
     return torch.stack((fx / width, fy / height, cx / width, cy / height), dim=-1)
 
@@ -197,21 +198,11 @@ def from_paper_intrinsics(params: torch.Tensor, image_size: tuple[int, int]) -> 
     """
     check_tensor(params, "params")
     check_shape(params, "params", ["...", 4])
-    height, width = _image_size(image_size)
+    height, width = check_image_size(image_size)
     fx, fy, cx, cy = params.unbind(-1)
     zero, one = torch.zeros_like(fx), torch.ones_like(fx)
     rows = ((fx * width, zero, cx * width), (zero, fy * height, cy * height), (zero, zero, one))
     return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
-
-
-def _image_size(image_size: tuple[int, int]) -> tuple[int, int]:
-    try:
-        height, width = (int(s) for s in image_size)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"image_size must be (H, W), got {image_size!r}") from err
-    if height < 1 or width < 1:
-        raise ValueError(f"image_size must be positive (H, W), got {image_size!r}")
-    return height, width
 
 
 def valid_depth(depth: torch.Tensor) -> torch.Tensor:
@@ -233,14 +224,26 @@ def valid_depth(depth: torch.Tensor) -> torch.Tensor:
     return (depth > 0) & (depth <= MAX_DEPTH)  # NaN fails both
 
 
-def _check_depth_and_camera(depth: torch.Tensor, camera_matrix: torch.Tensor) -> None:
-    check_tensor(depth, "depth")
-    check_tensor(camera_matrix, "camera_matrix")
-    check_shape(depth, "depth", ["B", 1, "H", "W"])
-    check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
-    check_batch("camera_matrix", camera_matrix, depth.shape[0], "depth")
-    check_same_device(depth=depth, camera_matrix=camera_matrix)
-    check_intrinsics(camera_matrix, image_size=tuple(depth.shape[-2:]))
+def disparity_from_depth(depth: torch.Tensor) -> torch.Tensor:
+    """Disparity 1 / depth, 0 where depth is invalid (0, negative, NaN, inf or beyond ``MAX_DEPTH``).
+
+    Convention:
+        - DESIGN.md: "disparity inputs mean 1/depth (0 where depth is invalid)"; the depth is replaced
+          before the division, so the value and the gradient are finite everywhere.
+
+    Args:
+        depth: metric z-depth, any shape (``(B, 1, H, W)`` in the sample schema).
+
+    Returns:
+        disparity in 1/metres, the shape of ``depth``.
+
+    Example:
+        >>> disparity_from_depth(torch.tensor([[[[2.0, 0.0]]]]))
+        tensor([[[[0.5000, 0.0000]]]])
+    """
+    valid = valid_depth(depth)
+    safe = torch.where(valid, depth, torch.ones_like(depth))
+    return torch.where(valid, 1.0 / safe, torch.zeros_like(depth))
 
 
 def unproject_depth(depth: torch.Tensor, camera_matrix: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -268,7 +271,8 @@ def unproject_depth(depth: torch.Tensor, camera_matrix: torch.Tensor) -> tuple[t
         >>> points[0, :, 1, 1]
         tensor([2., 2., 2.])
     """
-    _check_depth_and_camera(depth, camera_matrix)
+    check_inputs(depth=(depth, ["B", 1, "H", "W"]), camera_matrix=(camera_matrix, ["B", 3, 3]))
+    check_intrinsics(camera_matrix, image_size=tuple(depth.shape[-2:]))
     out_dtype = torch.promote_types(depth.dtype, camera_matrix.dtype)
     dtype = compute_dtype(depth, camera_matrix)
     valid = valid_depth(depth)
@@ -307,12 +311,7 @@ def project_points(
         >>> pixels.flatten()
         tensor([100.,  20.])
     """
-    check_tensor(points, "points")
-    check_tensor(camera_matrix, "camera_matrix")
-    check_shape(points, "points", ["B", 3, "H", "W"])
-    check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
-    check_batch("camera_matrix", camera_matrix, points.shape[0], "points")
-    check_same_device(points=points, camera_matrix=camera_matrix)
+    check_inputs(points=(points, ["B", 3, "H", "W"]), camera_matrix=(camera_matrix, ["B", 3, 3]))
     check_intrinsics(camera_matrix)
     check_min_depth(min_depth)
     out_dtype = torch.promote_types(points.dtype, camera_matrix.dtype)

@@ -1,4 +1,4 @@
-"""Rigid flow of a camera motion over a depth map, and warping an image by a flow.
+"""Rigid flow of a camera motion over a depth map, warping an image by a flow, and the depth flow.
 
 Conventions (DESIGN.md): forward flow t -> t+1 in pixels, ``(B, 2, H, W)``, channel 0 = du, channel 1 = dv;
 pixel ``p`` of frame t is seen at ``p + flow(p)`` in frame t+1. ``T_rel`` is the pose of camera t+1 in
@@ -10,18 +10,10 @@ from __future__ import annotations
 import torch
 from kornia.geometry import remap
 
-from movo.geometry._checks import (
-    check_batch,
-    check_min_depth,
-    check_same_device,
-    check_shape,
-    check_tensor,
-    compute_dtype,
-    upcast,
-)
-from movo.geometry.camera import pixel_grid, project_points, unproject_depth
+from movo.geometry._checks import check_inputs, check_min_depth, compute_dtype, upcast
+from movo.geometry.camera import pixel_grid, project_points, unproject_depth, valid_depth
 
-__all__ = ["rigid_flow", "warp_by_flow"]
+__all__ = ["depth_flow", "rigid_flow", "warp_by_flow"]
 
 #: Sample positions of warp_by_flow are clamped to this many pixels around the image.
 _SAMPLE_BAND = 1e6
@@ -64,15 +56,11 @@ def rigid_flow(
         >>> flow[0, :, 2, 2].round(decimals=4)
         tensor([-1.,  0.])
     """
-    check_tensor(depth, "depth")
-    check_tensor(T_rel, "T_rel")
-    check_tensor(camera_matrix, "camera_matrix")
-    check_shape(depth, "depth", ["B", 1, "H", "W"])
-    check_shape(T_rel, "T_rel", ["B", 4, 4])
-    check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
-    check_batch("T_rel", T_rel, depth.shape[0], "depth")
-    check_batch("camera_matrix", camera_matrix, depth.shape[0], "depth")
-    check_same_device(depth=depth, T_rel=T_rel, camera_matrix=camera_matrix)
+    check_inputs(
+        depth=(depth, ["B", 1, "H", "W"]),
+        T_rel=(T_rel, ["B", 4, 4]),
+        camera_matrix=(camera_matrix, ["B", 3, 3]),
+    )
     check_min_depth(min_depth)
     out_dtype = torch.promote_types(torch.promote_types(depth.dtype, T_rel.dtype), camera_matrix.dtype)
     dtype = compute_dtype(depth, T_rel, camera_matrix)
@@ -129,14 +117,7 @@ def warp_by_flow(
         tensor([[1., 2., 0.],
                 [4., 5., 0.]])
     """
-    check_tensor(image, "image")
-    check_tensor(flow, "flow")
-    check_shape(image, "image", ["B", "C", "H", "W"])
-    check_shape(flow, "flow", ["B", 2, "H", "W"])
-    check_batch("flow", flow, image.shape[0], "image")
-    if flow.shape[-2:] != image.shape[-2:]:
-        raise ValueError(f"flow is {tuple(flow.shape[-2:])} (H, W) but image is {tuple(image.shape[-2:])}")
-    check_same_device(image=image, flow=flow)
+    check_inputs(image=(image, ["B", "C", "H", "W"]), flow=(flow, ["B", 2, "H", "W"]))
     dtype = compute_dtype(image, flow)
     height, width = image.shape[-2:]
     finite = torch.isfinite(flow).all(dim=1)  # B x H x W
@@ -156,3 +137,49 @@ def warp_by_flow(
         upcast(image, dtype), map_x, map_y, mode=mode, padding_mode=padding_mode, align_corners=True
     )
     return warped.to(image.dtype)
+
+
+def depth_flow(
+    depth: torch.Tensor, depth_next: torch.Tensor, flow: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Depth flow of 3D-Flow / L-VO: depth of t+1 sampled at p + flow(p), minus depth of t.
+
+    .. math:: \Delta d(p) = d_{t+1}(p + f(p)) - d_t(p)
+
+    Convention:
+        - bilinear sampling through :func:`warp_by_flow` (Kornia ``remap``, align_corners=True),
+          mask-aware: only pixels whose four neighbours at p + flow have valid depth of t+1, and whose
+          depth of t is valid, are valid; invalid pixels are 0. Non-finite flow counts as 0.
+        - computed in the dtype of ``flow``.
+
+    Args:
+        depth: depth of frame t, (B, 1, H, W).
+        depth_next: depth of frame t+1, (B, 1, H, W).
+        flow: forward flow t -> t+1 in pixels, (B, 2, H, W).
+
+    Returns:
+        depth flow (B, 1, H, W) in metres, and its validity (B, 1, H, W) bool.
+
+    Example:
+        >>> flow = torch.zeros(1, 2, 1, 3)
+        >>> flow[:, 0] = 1.0  # each pixel moves one column to the right
+        >>> delta, valid = depth_flow(torch.ones(1, 1, 1, 3), torch.tensor([[[[2.0, 3.0, 4.0]]]]), flow)
+        >>> delta[0, 0, 0], valid[0, 0, 0]
+        (tensor([2., 3., 0.]), tensor([ True,  True, False]))
+    """
+    check_inputs(
+        depth=(depth, ["B", 1, "H", "W"]),
+        depth_next=(depth_next, ["B", 1, "H", "W"]),
+        flow=(flow, ["B", 2, "H", "W"]),
+    )
+    flow = torch.where(torch.isfinite(flow), flow, torch.zeros_like(flow))
+    valid_next = valid_depth(depth_next).to(flow.dtype)
+    safe_next = torch.where(valid_next > 0, depth_next.to(flow.dtype), torch.zeros_like(valid_next))
+    sampled = warp_by_flow(torch.cat([safe_next, valid_next], dim=1), flow)  # B x 2 x H x W
+    weight = sampled[:, 1:2]
+    valid = (weight > 1.0 - 1e-4) & valid_depth(depth)
+    safe_weight = torch.where(valid, weight, torch.ones_like(weight))
+    difference = sampled[:, :1] / safe_weight - torch.where(
+        valid, depth.to(flow.dtype), torch.zeros_like(weight)
+    )
+    return torch.where(valid, difference, torch.zeros_like(difference)), valid

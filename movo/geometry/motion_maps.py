@@ -16,8 +16,8 @@ from movo.geometry._checks import (
     MAX_DEPTH,
     MAX_NORMALIZED_COORDINATE,
     MAX_NORMALIZED_FLOW,
-    check_batch,
     check_eps,
+    check_inputs,
     check_intrinsics,
     check_same_device,
     check_shape,
@@ -155,17 +155,11 @@ def motion_maps(
         >>> maps[0, 0, 2, 2]
         tensor(0.1000)
     """
-    check_tensor(flow, "flow")
-    check_tensor(depth, "depth")
-    check_tensor(camera_matrix, "camera_matrix")
-    check_shape(flow, "flow", ["B", 2, "H", "W"])
-    check_shape(depth, "depth", ["B", 1, "H", "W"])
-    check_shape(camera_matrix, "camera_matrix", ["B", 3, 3])
-    check_batch("depth", depth, flow.shape[0], "flow")
-    check_batch("camera_matrix", camera_matrix, flow.shape[0], "flow")
-    if depth.shape[-2:] != flow.shape[-2:]:
-        raise ValueError(f"depth is {tuple(depth.shape[-2:])} (H, W) but flow is {tuple(flow.shape[-2:])}")
-    check_same_device(flow=flow, depth=depth, camera_matrix=camera_matrix)
+    check_inputs(
+        flow=(flow, ["B", 2, "H", "W"]),
+        depth=(depth, ["B", 1, "H", "W"]),
+        camera_matrix=(camera_matrix, ["B", 3, 3]),
+    )
     check_intrinsics(camera_matrix, image_size=tuple(flow.shape[-2:]))
     if grid is not None:
         check_tensor(grid, "grid")
@@ -189,7 +183,9 @@ def motion_maps(
     K = camera_matrix.to(dtype)
     fx, fy = K[:, 0, 0].view(batch, 1, 1, 1), K[:, 1, 1].view(batch, 1, 1, 1)
     if grid is None:
-        # Separable: x depends on the column only (B x 1 x 1 x W), y on the row only (B x 1 x H x 1).
+        # Not normalized_grid: without a cached grid (torch.compile, tracing, learned K) this runs in every
+        # call, and x depends on the column only (B x 1 x 1 x W), y on the row only (B x 1 x H x 1), so
+        # W + H values broadcast in the formulas where the full grid would be 2·H·W (same values).
         u = torch.arange(width, device=flow.device, dtype=dtype).view(1, 1, 1, width)
         v = torch.arange(height, device=flow.device, dtype=dtype).view(1, 1, height, 1)
         x = (u - K[:, 0, 2].view(batch, 1, 1, 1)) / fx

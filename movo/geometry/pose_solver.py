@@ -13,26 +13,21 @@ import math
 import torch
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
+from movo.geometry._checks import check_inputs
+from movo.geometry.camera import normalized_grid, pixel_grid
+
 __all__ = ["pose_prior_residual", "reprojection_residuals", "solve_pose"]
 
 
 def _check_inputs(
     flow: torch.Tensor, depth: torch.Tensor, camera_matrix: torch.Tensor, valid: torch.Tensor | None
 ) -> None:
-    for name, value in (("flow", flow), ("depth", depth), ("camera_matrix", camera_matrix)):
-        if not isinstance(value, torch.Tensor):
-            raise TypeError(f"{name} must be a tensor, got {type(value).__name__}")
-        if not value.is_floating_point():
-            raise TypeError(f"{name} must be a floating tensor, got {value.dtype}")
-    if flow.ndim != 4 or flow.shape[1] != 2:
-        raise ValueError(f"flow must have shape (B, 2, H, W), got {tuple(flow.shape)}")
+    check_inputs(
+        flow=(flow, ["B", 2, "H", "W"]),
+        depth=(depth, ["B", 1, "H", "W"]),
+        camera_matrix=(camera_matrix, ["B", 3, 3]),
+    )
     batch, _, height, width = flow.shape
-    if depth.shape != (batch, 1, height, width):
-        raise ValueError(
-            f"depth must have shape {(batch, 1, height, width)} to match flow, got {tuple(depth.shape)}"
-        )
-    if camera_matrix.shape != (batch, 3, 3):
-        raise ValueError(f"camera_matrix must have shape {(batch, 3, 3)}, got {tuple(camera_matrix.shape)}")
     if valid is not None:
         if not isinstance(valid, torch.Tensor) or valid.shape != (batch, 1, height, width):
             shape = tuple(valid.shape) if isinstance(valid, torch.Tensor) else type(valid).__name__
@@ -60,31 +55,22 @@ def _points_and_targets(
     With ``sample_stride`` s > 1 only the pixels (s//2 + i·s, s//2 + j·s) are used (in full-image pixel
     coordinates, so residuals and the Huber threshold keep their meaning).
     """
-    batch = flow.shape[0]
-    dtype, device = flow.dtype, flow.device
-    first = sample_stride // 2
-    flow = flow[:, :, first::sample_stride, first::sample_stride]
-    depth = depth[:, :, first::sample_stride, first::sample_stride]
-    height, width = flow.shape[-2:]
-    v, u = torch.meshgrid(
-        torch.arange(height, dtype=dtype, device=device) * sample_stride + first,
-        torch.arange(width, dtype=dtype, device=device) * sample_stride + first,
-        indexing="ij",
-    )
-    pixels = torch.stack([u, v], dim=-1).reshape(1, -1, 2)  # 1 x N x 2
+    batch, _, height, width = flow.shape
+    sampled = slice(sample_stride // 2, None, sample_stride)  # rows and columns used
+    dtype = torch.promote_types(flow.dtype, camera_matrix.dtype)
+    pixels = pixel_grid(height, width, flow.device, flow.dtype)[:, sampled, sampled]  # 1 x h x w x 2
+    normalized = normalized_grid(height, width, camera_matrix.to(dtype))[:, sampled, sampled]  # B x h x w x 2
+    pixels, normalized = pixels.reshape(1, -1, 2), normalized.reshape(batch, -1, 2)  # 1 | B x N x 2
+    flow, depth = flow[..., sampled, sampled], depth[..., sampled, sampled]
     d = depth.reshape(batch, -1)  # B x N
     f = flow.reshape(batch, 2, -1).transpose(1, 2)  # B x N x 2
     mask = torch.isfinite(d) & (d > 0) & torch.isfinite(f).all(dim=-1)
     if valid is not None:
-        valid = valid[:, :, first::sample_stride, first::sample_stride]
+        valid = valid[..., sampled, sampled]
         mask = mask & valid.reshape(batch, -1).bool()
     d = torch.where(mask, d, torch.ones_like(d))
     f = torch.where(mask[..., None], f, torch.zeros_like(f))
-    fx, fy = camera_matrix[:, 0, 0, None], camera_matrix[:, 1, 1, None]  # B x 1
-    cx, cy = camera_matrix[:, 0, 2, None], camera_matrix[:, 1, 2, None]
-    x = (pixels[..., 0] - cx) / fx  # B x N
-    y = (pixels[..., 1] - cy) / fy
-    points = torch.stack([x * d, y * d, d], dim=-1)  # B x N x 3
+    points = torch.cat([normalized * d[..., None], d[..., None]], dim=-1)  # B x N x 3
     return points, pixels + f, mask
 
 

@@ -2,10 +2,11 @@
 representations, pose losses, the photometric (self-supervised) loss and the classical least-squares
 reference."""
 
+from movo._moved import moved_names
 from movo.nn.baselines import LSVO, FlowDepthFlowNet, RTNPose
 from movo.nn.classical import LeastSquaresPose
 from movo.nn.gated import GatedConv2d, gated_conv2d
-from movo.nn.losses import LOSS_KINDS, PoseLoss, pose_loss, pose_loss_terms
+from movo.nn.losses import LOSS_KINDS, PoseLoss, pose_loss
 from movo.nn.photometric import PhotometricLoss, photometric_error, photometric_loss
 from movo.nn.registry import NETWORKS, build_network
 from movo.nn.regressor import ConvEncoder, PoseHead, PoseNetwork, PoseRegressor
@@ -18,10 +19,6 @@ from movo.nn.representations import (
     MotionMapRepresentation,
     RGBDRepresentation,
     build_representation,
-    depth_flow,
-    disparity_from_depth,
-    normalize_per_sample,
-    resize_batch,
 )
 
 __all__ = [
@@ -47,13 +44,20 @@ __all__ = [
     "RTNPose",
     "build_network",
     "build_representation",
-    "depth_flow",
-    "disparity_from_depth",
     "gated_conv2d",
-    "normalize_per_sample",
     "photometric_error",
     "photometric_loss",
     "pose_loss",
-    "pose_loss_terms",
-    "resize_batch",
 ]
+
+# Internals and ops that moved out of movo.nn: the old attributes warn and name the new place.
+__getattr__ = moved_names(
+    __name__,
+    {
+        "depth_flow": "movo.geometry:depth_flow",
+        "disparity_from_depth": "movo.geometry:disparity_from_depth",
+        "normalize_per_sample": "movo.nn.representations:normalize_per_sample",
+        "pose_loss_terms": "movo.nn.losses:pose_loss_terms",
+        "resize_batch": "movo.sample:resize_sample",
+    },
+)

@@ -16,9 +16,9 @@ from kornia.metrics import ssim
 from torch import nn
 
 from movo.geometry._checks import check_batch, check_shape, check_tensor
-from movo.geometry.camera import unproject_depth
+from movo.geometry.camera import pixel_grid, unproject_depth
 from movo.geometry.flow import rigid_flow, warp_by_flow
-from movo.nn.representations import resize_batch
+from movo.sample import resize_sample
 
 __all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
 
@@ -148,8 +148,8 @@ def photometric_loss(
         measured = torch.isfinite(depth) & (depth > 0)
         if valid is not None:
             measured = measured & valid.to(torch.bool)
-        u = torch.arange(width, dtype=dtype, device=image.device).view(1, 1, 1, width) + flow[:, :1]
-        v = torch.arange(height, dtype=dtype, device=image.device).view(1, 1, height, 1) + flow[:, 1:]
+        grid = pixel_grid(height, width, image.device, dtype).permute(0, 3, 1, 2)  # 1 x 2 x H x W
+        u, v = (grid + flow).split(1, dim=1)  # B x 1 x H x W each
         inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
         geometric = measured & front & inside
     warped = warp_by_flow(image_next, flow)
@@ -229,9 +229,9 @@ class PhotometricLoss(nn.Module):
         auto_mask: Monodepth2's automatic mask against static / co-moving pixels.
         depth_weight: weight of the depth-consistency term with ``depth_next`` (0 = off).
         scales: number of pyramid levels (1 = full resolution only); level ``s`` evaluates the loss on the
-            batch resized by 1 / 2**s (``movo.nn.resize_batch``: antialiased images, mask-aware depth,
-            intrinsics by the pixel-centre rule) and the loss is the mean over levels. Coarse levels widen
-            the basin of a pose that is several pixels off.
+            batch resized by 1 / 2**s (:func:`movo.sample.resize_sample`: antialiased images, nearest
+            depth and ``valid``, intrinsics by the pixel-centre rule) and the loss is the mean over levels.
+            Coarse levels widen the basin of a pose that is several pixels off.
         use_valid: honour the batch's ``valid`` mask (pixels whose flow and depth are trustworthy; on by
             default). Off, only the measured depth and the geometry decide.
         min_depth: smallest z counted in front of camera t+1.
@@ -287,7 +287,7 @@ class PhotometricLoss(nn.Module):
         total = 0.0
         for level in range(self.scales):
             size = (max(1, height >> level), max(1, width >> level))
-            scaled = batch if level == 0 else resize_batch(_pyramid_keys(batch), size)
+            scaled = batch if level == 0 else resize_sample(_pyramid_keys(batch), size)
             result = photometric_loss(
                 scaled["image"],
                 scaled["image_next"],

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from movo.geometry._checks import check_image_size
 from movo.nn.gated import GatedConv2d
 
 __all__ = [
@@ -23,16 +24,6 @@ __all__ = [
 PAPER_CHANNELS: tuple[int, ...] = (64, 64, 64, 64, 64, 64)
 PAPER_KERNELS: tuple[int, ...] = (7, 5, 3, 3, 3, 3)
 PAPER_STRIDES: tuple[int, ...] = (2, 1, 4, 1, 2, 1)
-
-
-def _check_size(input_size: Sequence[int]) -> tuple[int, int]:
-    try:
-        height, width = (int(s) for s in input_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"input_size must be (H, W), got {input_size!r}") from None
-    if height < 1 or width < 1:
-        raise ValueError(f"input_size must be positive, got {input_size!r}")
-    return height, width
 
 
 class PoseNetwork(nn.Module):
@@ -53,7 +44,7 @@ class PoseNetwork(nn.Module):
         if not isinstance(in_channels, int) or isinstance(in_channels, bool) or in_channels < 1:
             raise ValueError(f"in_channels must be a positive integer, got {in_channels!r}")
         self.in_channels = in_channels
-        self.input_size = _check_size(input_size)
+        self.input_size = check_image_size(input_size, "input_size")
 
     def check_input(self, x: torch.Tensor) -> None:
         """Raise a ``ValueError`` naming ``x`` when its shape is not (B, in_channels, *input_size)."""
@@ -113,7 +104,7 @@ class ConvEncoder(nn.Sequential):
 
     def output_size(self, size: Sequence[int]) -> tuple[int, int]:
         """Spatial size (H, W) of the encoder output for an input of spatial size ``size``."""
-        out = _check_size(size)
+        out = check_image_size(size, "size")
         for layer in self:
             out = layer.output_size(out)
         return out

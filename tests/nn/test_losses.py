@@ -3,7 +3,8 @@
 import pytest
 import torch
 
-from movo.nn import PoseLoss, pose_loss, pose_loss_terms
+from movo.nn import PoseLoss, pose_loss
+from movo.nn.losses import pose_loss_terms
 from movo.testing import assert_close
 
 PRED = torch.tensor([[1.0, -2.0, 0.0, 0.1, 0.0, -0.2], [3.0, 0.0, 0.5, 0.0, 0.0, 0.2]])

@@ -174,12 +174,12 @@ def test_module_equals_functional_and_reads_the_batch():
 
 def test_pyramid_is_the_mean_of_the_levels_on_resized_batches():
     from movo.data import SyntheticDataset
-    from movo.nn import resize_batch
+    from movo.sample import resize_sample
 
     batch = _batch(SyntheticDataset("indoor", sequence_length=3, image_size=(24, 40), seed=3)[0])
     T_rel = _perturbed(batch["T_rel"], 4, 0.05)
     single = PhotometricLoss()
-    half = resize_batch(
+    half = resize_sample(
         {k: batch[k] for k in ("image", "image_next", "depth", "valid", "camera_matrix")}, (12, 20)
     )
     expected = (single(batch, T_rel) + single(half, T_rel)) / 2

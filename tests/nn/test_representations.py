@@ -5,17 +5,16 @@ import math
 import pytest
 import torch
 
-from movo.geometry import motion_maps, pose_from_vector, rigid_flow
+from movo.geometry import depth_flow, disparity_from_depth, motion_maps, pose_from_vector, rigid_flow
 from movo.nn import (
     REPRESENTATIONS,
     FlowRepresentation,
     MotionMapRepresentation,
     PoseRegressor,
     build_representation,
-    depth_flow,
-    disparity_from_depth,
-    resize_batch,
 )
+from movo.nn.representations import normalize_per_sample
+from movo.sample import resize_sample
 from movo.testing import assert_close
 
 K = torch.tensor([[[40.0, 0.0, 7.5], [0.0, 30.0, 5.5], [0.0, 0.0, 1.0]]], dtype=torch.float64)
@@ -164,7 +163,7 @@ def test_convention_resize_scales_flow_and_intrinsics():
     batch["depth"][..., :, 5:9] = 0.0  # invalid stripe
     batch["depth"][..., :, :5] = 5.0
     batch["depth"][..., :, 9:] = 5.0
-    resized = resize_batch(batch, (4, 4))
+    resized = resize_sample(batch, (4, 4))
     assert_close(
         resized["flow"], torch.tensor([1.0, -1.0], dtype=torch.float64).view(1, 2, 1, 1).expand(1, 2, 4, 4)
     )
@@ -175,7 +174,7 @@ def test_convention_resize_scales_flow_and_intrinsics():
     assert ((depth == 0) | ((depth - 5.0).abs() < 1e-9)).all()  # no blend of valid and invalid depth
     assert (depth == 0).any() and (depth > 0).any()
     assert resized["image"].shape == (1, 3, 4, 4) and resized["valid"].dtype == torch.bool
-    same = resize_batch(batch, (8, 16))
+    same = resize_sample(batch, (8, 16))
     assert same["flow"] is batch["flow"]
 
 
@@ -186,6 +185,42 @@ def test_convention_resized_motion_maps_keep_the_defining_property():
     maps = build_representation("motion_maps", input_size=(6, 10))(batch)
     assert maps.shape == (1, 7, 6, 10)
     assert_close(maps[:, 0], torch.full((1, 6, 10), 0.3, dtype=torch.float64), atol=1e-9, rtol=0)
+
+
+def test_convention_resized_motion_maps_keep_the_defining_property_at_depth_edges():
+    # Two planes, 2 m and 6 m, and a pure t_x: the flow jumps where the depth does. A resized pixel is one
+    # input pixel's (flow, depth), so the t_x map is still t_x everywhere; flow and depth interpolated
+    # separately would mix the planes at the edge (t_x of a mix is not the mix of t_x).
+    depth = torch.full((1, 1, 24, 32), 2.0, dtype=torch.float64)
+    depth[..., 13:] = 6.0
+    batch = _rigid_batch([0.3, 0, 0, 0, 0, 0], height=24, width=32, depth=depth)
+    assert batch["valid"].all()
+    for size in ((10, 12), (12, 16), (30, 40)):
+        maps = build_representation("motion_maps", channels=["t_x", "t_y"], input_size=size)(batch)
+        assert_close(maps[:, 0], torch.full((1, *size), 0.3, dtype=torch.float64), atol=1e-9, rtol=0)
+        assert_close(maps[:, 1], torch.zeros(1, *size, dtype=torch.float64), atol=1e-9, rtol=0)
+
+
+def test_a_pair_gets_the_same_input_resized_by_its_reader_or_by_its_representation(tmp_path):
+    # One resize policy: the reader's image_size and the representation's input_size give the network
+    # the same numbers for the same pair.
+    from torch.utils.data import DataLoader
+
+    from movo.data import KittiOdometry, SyntheticDataset, write_kitti
+
+    write_kitti(
+        tmp_path, SyntheticDataset("indoor", sequence_length=3, image_size=(24, 32), seed=2, depth_holes=0.3)
+    )
+    size = (10, 12)
+    native = next(iter(DataLoader(KittiOdometry(tmp_path, camera=2, flow="files"), batch_size=2)))
+    small = next(
+        iter(DataLoader(KittiOdometry(tmp_path, camera=2, flow="files", image_size=size), batch_size=2))
+    )
+    assert (native["depth"] == 0).any()  # holes: unknown depth must stay unknown
+    for name in ("flow", "flow_disparity", "motion_maps", "rgbd", "flow_depth_flow"):
+        resized = build_representation(name, input_size=size)(native)
+        direct = build_representation(name)(small)
+        assert_close(resized, direct, atol=1e-5, rtol=1e-5)  # K: the reader rescales it in float64
 
 
 def test_convention_normalize_per_sample():
@@ -325,19 +360,21 @@ def test_onnx_export_of_resizing_motion_maps_matches_pytorch(tmp_path):
     assert_close(torch.from_numpy(out), model(*args), rtol=1e-4, atol=1e-4)
 
 
-def test_antialias_switch_changes_only_resized_inputs():
+def test_antialias_switch_changes_only_resized_images():
     batch = _batch(height=24, width=32)
-    smooth = build_representation("flow", input_size=(6, 8))(batch)
-    sharp = build_representation("flow", input_size=(6, 8), antialias=False)(batch)
-    assert not torch.allclose(smooth, sharp)
+    smooth = build_representation("rgbd", input_size=(6, 8))(batch)
+    sharp = build_representation("rgbd", input_size=(6, 8), antialias=False)(batch)
+    assert not torch.allclose(smooth[:, :6], sharp[:, :6])  # the two images
+    assert torch.equal(smooth[:, 6:], sharp[:, 6:])  # depths and grids: never filtered
+    flow = build_representation("flow", input_size=(6, 8))
+    assert torch.equal(flow(batch), build_representation("flow", input_size=(6, 8), antialias=False)(batch))
     # without resizing the switch does nothing
     assert torch.equal(
-        build_representation("flow", antialias=False)(batch), build_representation("flow")(batch)
+        build_representation("rgbd", antialias=False)(batch), build_representation("rgbd")(batch)
     )
 
 
 def test_gradcheck_float64():
-    from movo.nn import normalize_per_sample
     from movo.testing import gradcheck
 
     generator = torch.Generator().manual_seed(5)
