@@ -4,28 +4,7 @@ The schema lives in :mod:`movo.sample`, which both :mod:`movo.data` and :mod:`mo
 keeps the names at the path the readers have always used.
 """
 
-from movo.sample import (
-    OPTIONAL_KEYS,
-    REQUIRED_KEYS,
-    SAMPLE_SHAPES,
-    SPATIAL_KEYS,
-    check_batch,
-    resize_depth,
-    resize_flow,
-    resize_image,
-    resize_sample,
-    validate_sample,
-)
+from movo import sample as _schema
+from movo.sample import *  # noqa: F403 (exactly the names of movo.sample.__all__)
 
-__all__ = [
-    "OPTIONAL_KEYS",
-    "REQUIRED_KEYS",
-    "SAMPLE_SHAPES",
-    "SPATIAL_KEYS",
-    "check_batch",
-    "resize_depth",
-    "resize_flow",
-    "resize_image",
-    "resize_sample",
-    "validate_sample",
-]
+__all__ = list(_schema.__all__)

@@ -22,6 +22,17 @@ def _check(pred: torch.Tensor, target: torch.Tensor) -> None:
         raise ValueError(f"target must have the shape of pred {tuple(pred.shape)}, got {tuple(target.shape)}")
 
 
+def _check_options(kind: str, delta: float, **weights: float) -> None:
+    """``ValueError`` naming the option: ``kind`` unknown, ``delta`` or a weight not a finite number >= 0."""
+    if kind not in LOSS_KINDS:
+        raise ValueError(f"kind must be one of {LOSS_KINDS}, got {kind!r}")
+    for name, value in {"delta": delta, **weights}.items():
+        if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
+    if kind == "huber" and delta <= 0:
+        raise ValueError(f"delta must be positive for the Huber loss, got {delta!r}")
+
+
 def pose_loss_terms(
     pred: torch.Tensor, target: torch.Tensor, kind: str = "mae", delta: float = 1.0
 ) -> torch.Tensor:
@@ -113,17 +124,7 @@ class PoseLoss(nn.Module):
         translation_weight: float = 1.0,
     ) -> None:
         super().__init__()
-        if kind not in LOSS_KINDS:
-            raise ValueError(f"kind must be one of {LOSS_KINDS}, got {kind!r}")
-        for name, value in (
-            ("delta", delta),
-            ("rotation_weight", rotation_weight),
-            ("translation_weight", translation_weight),
-        ):
-            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
-        if kind == "huber" and delta <= 0:
-            raise ValueError(f"delta must be positive for the Huber loss, got {delta!r}")
+        _check_options(kind, delta, rotation_weight=rotation_weight, translation_weight=translation_weight)
         self.kind = kind
         self.delta = float(delta)
         self.rotation_weight = float(rotation_weight)
@@ -134,8 +135,7 @@ class PoseLoss(nn.Module):
         return pose_loss_terms(pred, target, self.kind, self.delta)
 
     def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        terms = self.terms(pred, target)
-        return self.translation_weight * terms[:3].sum() + self.rotation_weight * terms[3:].sum()
+        return pose_loss(pred, target, self.kind, self.delta, self.rotation_weight, self.translation_weight)
 
     def extra_repr(self) -> str:
         return (

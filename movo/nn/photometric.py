@@ -136,8 +136,7 @@ def photometric_loss(
     check_batch("T_rel", T_rel, image.shape[0], "image")
     if valid is not None and valid.shape != depth.shape:
         raise ValueError(f"valid must be {tuple(depth.shape)} like depth, got {tuple(valid.shape)}")
-    if not 0.0 <= alpha <= 1.0:
-        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    _check_options(alpha, window_size, depth_weight)
     height, width = image.shape[-2:]
     dtype = torch.promote_types(torch.promote_types(image.dtype, image_next.dtype), depth.dtype)
     image, image_next = image.to(dtype), image_next.to(dtype)
@@ -182,6 +181,15 @@ def photometric_loss(
     if return_maps:
         return loss, {"error": error, "mask": mask, "geometric": geometric, "warped": warped}
     return loss
+
+
+def _check_options(alpha: float, window_size: int, depth_weight: float) -> None:
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    if int(window_size) < 1 or int(window_size) % 2 == 0:
+        raise ValueError(f"window_size must be a positive odd integer, got {window_size}")
+    if depth_weight < 0:
+        raise ValueError(f"depth_weight must be >= 0, got {depth_weight}")
 
 
 def _depth_consistency(
@@ -258,13 +266,8 @@ class PhotometricLoss(nn.Module):
         super().__init__()
         if not isinstance(scales, int) or scales < 1:
             raise ValueError(f"scales must be a positive integer, got {scales!r}")
+        _check_options(alpha, window_size, depth_weight)
         self.scales = scales
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha must be in [0, 1], got {alpha}")
-        if int(window_size) < 1 or int(window_size) % 2 == 0:
-            raise ValueError(f"window_size must be a positive odd integer, got {window_size}")
-        if depth_weight < 0:
-            raise ValueError(f"depth_weight must be >= 0, got {depth_weight}")
         self.alpha = float(alpha)
         self.window_size = int(window_size)
         self.auto_mask = bool(auto_mask)
