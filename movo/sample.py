@@ -73,7 +73,7 @@ SPATIAL_KEYS = ("image", "image_next", "depth", "depth_next", "flow", "valid")
 
 def _check_shapes(sample: Mapping[str, Any], keys: Sequence[str], lead: int, label: str) -> None:
     """Shapes of ``keys`` against :data:`SAMPLE_SHAPES` with ``lead`` batch dimensions, one B, one (H, W)."""
-    first: dict[str, tuple[str, tuple[int, ...]]] = {}  # "B" / "HW" -> (key, size) of the first key seen
+    first: dict[str, tuple[str, Any]] = {}  # "batch size" / "spatial size" -> (key, size) of the first key
     for key in keys:
         value, pattern = sample[key], SAMPLE_SHAPES[key]
         if not isinstance(value, torch.Tensor):
@@ -81,19 +81,15 @@ def _check_shapes(sample: Mapping[str, Any], keys: Sequence[str], lead: int, lab
         shape = tuple(value.shape)
         fixed_ok = all(isinstance(p, str) or s == p for s, p in zip(shape[lead:], pattern))
         if len(shape) != lead + len(pattern) or not fixed_ok:
-            expected = ", ".join(["B"] * lead + [str(p) for p in pattern])
-            raise ValueError(f"{label}[{key!r}] must have shape ({expected}), got {shape}")
-        sizes = {"B": shape[:lead]}
+            wanted = ", ".join(["B"] * lead + [str(p) for p in pattern])
+            raise ValueError(f"{label}[{key!r}] must have shape ({wanted}), got {shape}")
+        sizes = [("batch size", shape[0])] if lead else []
         if key in SPATIAL_KEYS:
-            sizes["HW"] = shape[-2:]
-        for what, size in sizes.items():
-            reference, expected_size = first.setdefault(what, (key, size))
-            if size != expected_size:
-                name = "batch size" if what == "B" else "spatial size"
-                size, expected_size = (size[0], expected_size[0]) if what == "B" else (size, expected_size)
-                raise ValueError(
-                    f"{label}[{key!r}] has {name} {size}, {label}[{reference!r}] has {expected_size}"
-                )
+            sizes.append(("spatial size", shape[-2:]))
+        for what, size in sizes:
+            reference, expected = first.setdefault(what, (key, size))
+            if size != expected:
+                raise ValueError(f"{label}[{key!r}] has {what} {size}, {label}[{reference!r}] has {expected}")
 
 
 def validate_sample(sample: Mapping[str, Any], batched: bool = False) -> None:
