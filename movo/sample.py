@@ -259,8 +259,9 @@ def resize_flow(
         The resized flow, and the resized ``valid`` mask (bool) when one is given.
 
     Example:
-        >>> resize_flow(torch.tensor([4.0, 2.0]).view(2, 1, 1).expand(2, 2, 4), (1, 2))[:, 0, 0]
-        tensor([2., 2.])
+        >>> flow = torch.tensor([4.0, 2.0]).view(2, 1, 1).expand(2, 2, 4)
+        >>> resize_flow(flow, (1, 2))[:, 0, 0]  # du x 2/4, dv x 1/2
+        tensor([2., 1.])
     """
     size = check_image_size(size, "size")
     x, unbatched = _as_batch(flow, "flow")

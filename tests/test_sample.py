@@ -198,3 +198,12 @@ def test_validate_sample_checks_batch_sizes_of_batches():
     validate_sample(batch, batched=True)
     with pytest.raises(ValueError, match=r"sample\['T_rel'\] has batch size 2, sample\['image'\] has 1"):
         validate_sample({**batch, "T_rel": torch.eye(4).expand(2, 4, 4)}, batched=True)
+
+
+def test_docstring_examples():
+    import doctest
+
+    import movo.sample
+
+    result = doctest.testmod(movo.sample, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0

@@ -121,8 +121,10 @@ def photometric_loss(
     Example:
         >>> K = torch.tensor([[[20.0, 0.0, 7.5], [0.0, 20.0, 7.5], [0.0, 0.0, 1.0]]])
         >>> image = torch.rand(1, 3, 16, 16)
-        >>> photometric_loss(image, image, torch.ones(1, 1, 16, 16), torch.eye(4)[None], K, auto_mask=False)
-        tensor(0.)
+        >>> depth, T_rel = torch.ones(1, 1, 16, 16), torch.eye(4)[None]
+        >>> loss = photometric_loss(image, image, depth, T_rel, K, auto_mask=False)
+        >>> loss.item() < 1e-6  # SSIM of an image with itself: 1 up to rounding
+        True
     """
     for name, value in (("image", image), ("image_next", image_next)):
         check_tensor(value, name)
@@ -249,8 +251,8 @@ class PhotometricLoss(nn.Module):
         >>> image = torch.rand(2, 3, 16, 16)
         >>> batch = {"image": image, "image_next": image, "depth": torch.ones(2, 1, 16, 16),
         ...          "camera_matrix": K.expand(2, 3, 3)}
-        >>> PhotometricLoss(auto_mask=False)(batch, torch.eye(4).expand(2, 4, 4))
-        tensor(0.)
+        >>> PhotometricLoss(auto_mask=False)(batch, torch.eye(4).expand(2, 4, 4)).item() < 1e-6
+        True
     """
 
     def __init__(

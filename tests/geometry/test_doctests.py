@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["camera", "flow", "motion_maps", "pose"]
+MODULES = ["_checks", "camera", "flow", "motion_maps", "pose"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -13,6 +13,7 @@ MODULES = [
     "movo.nn.losses",
     "movo.nn.registry",
     "movo.nn.classical",
+    "movo.nn.photometric",
     "movo.geometry.pose_solver",
 ]
 
