@@ -184,7 +184,7 @@ def motion_maps(
     if grid is None:
         # Not normalized_grid: without a cached grid (torch.compile, tracing, learned K) this runs in every
         # call, and x depends on the column only (B x 1 x 1 x W), y on the row only (B x 1 x H x 1), so
-        # W + H values broadcast in the formulas where the full grid would be 2·H·W (same values).
+        # W + H values broadcast in the formulas where the full grid would be 2·H·W (the same formula).
         u = torch.arange(width, device=flow.device, dtype=dtype).view(1, 1, 1, width)
         v = torch.arange(height, device=flow.device, dtype=dtype).view(1, 1, height, 1)
         x = (u - K[:, 0, 2].view(batch, 1, 1, 1)) / fx
