@@ -16,9 +16,9 @@ from kornia.metrics import ssim
 from torch import nn
 
 from movo.geometry._checks import check_batch, check_shape, check_tensor
-from movo.geometry.camera import unproject_depth
+from movo.geometry.camera import pixel_grid, unproject_depth
 from movo.geometry.flow import rigid_flow, warp_by_flow
-from movo.nn.representations import resize_batch
+from movo.sample import resize_sample
 
 __all__ = ["PhotometricLoss", "photometric_error", "photometric_loss"]
 
@@ -121,8 +121,10 @@ def photometric_loss(
     Example:
         >>> K = torch.tensor([[[20.0, 0.0, 7.5], [0.0, 20.0, 7.5], [0.0, 0.0, 1.0]]])
         >>> image = torch.rand(1, 3, 16, 16)
-        >>> photometric_loss(image, image, torch.ones(1, 1, 16, 16), torch.eye(4)[None], K, auto_mask=False)
-        tensor(0.)
+        >>> depth, T_rel = torch.ones(1, 1, 16, 16), torch.eye(4)[None]
+        >>> loss = photometric_loss(image, image, depth, T_rel, K, auto_mask=False)
+        >>> loss.item() < 1e-6  # SSIM of an image with itself: 1 up to rounding
+        True
     """
     for name, value in (("image", image), ("image_next", image_next)):
         check_tensor(value, name)
@@ -136,8 +138,7 @@ def photometric_loss(
     check_batch("T_rel", T_rel, image.shape[0], "image")
     if valid is not None and valid.shape != depth.shape:
         raise ValueError(f"valid must be {tuple(depth.shape)} like depth, got {tuple(valid.shape)}")
-    if not 0.0 <= alpha <= 1.0:
-        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    _check_options(alpha, window_size, depth_weight)
     height, width = image.shape[-2:]
     dtype = torch.promote_types(torch.promote_types(image.dtype, image_next.dtype), depth.dtype)
     image, image_next = image.to(dtype), image_next.to(dtype)
@@ -148,8 +149,8 @@ def photometric_loss(
         measured = torch.isfinite(depth) & (depth > 0)
         if valid is not None:
             measured = measured & valid.to(torch.bool)
-        u = torch.arange(width, dtype=dtype, device=image.device).view(1, 1, 1, width) + flow[:, :1]
-        v = torch.arange(height, dtype=dtype, device=image.device).view(1, 1, height, 1) + flow[:, 1:]
+        grid = pixel_grid(height, width, image.device, dtype).permute(0, 3, 1, 2)  # 1 x 2 x H x W
+        u, v = (grid + flow).split(1, dim=1)  # B x 1 x H x W each
         inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
         geometric = measured & front & inside
     warped = warp_by_flow(image_next, flow)
@@ -182,6 +183,15 @@ def photometric_loss(
     if return_maps:
         return loss, {"error": error, "mask": mask, "geometric": geometric, "warped": warped}
     return loss
+
+
+def _check_options(alpha: float, window_size: int, depth_weight: float) -> None:
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    if int(window_size) < 1 or int(window_size) % 2 == 0:
+        raise ValueError(f"window_size must be a positive odd integer, got {window_size}")
+    if depth_weight < 0:
+        raise ValueError(f"depth_weight must be >= 0, got {depth_weight}")
 
 
 def _depth_consistency(
@@ -229,9 +239,9 @@ class PhotometricLoss(nn.Module):
         auto_mask: Monodepth2's automatic mask against static / co-moving pixels.
         depth_weight: weight of the depth-consistency term with ``depth_next`` (0 = off).
         scales: number of pyramid levels (1 = full resolution only); level ``s`` evaluates the loss on the
-            batch resized by 1 / 2**s (``movo.nn.resize_batch``: antialiased images, mask-aware depth,
-            intrinsics by the pixel-centre rule) and the loss is the mean over levels. Coarse levels widen
-            the basin of a pose that is several pixels off.
+            batch resized by 1 / 2**s (:func:`movo.sample.resize_sample`: antialiased images, nearest
+            depth and ``valid``, intrinsics by the pixel-centre rule) and the loss is the mean over levels.
+            Coarse levels widen the basin of a pose that is several pixels off.
         use_valid: honour the batch's ``valid`` mask (pixels whose flow and depth are trustworthy; on by
             default). Off, only the measured depth and the geometry decide.
         min_depth: smallest z counted in front of camera t+1.
@@ -241,8 +251,8 @@ class PhotometricLoss(nn.Module):
         >>> image = torch.rand(2, 3, 16, 16)
         >>> batch = {"image": image, "image_next": image, "depth": torch.ones(2, 1, 16, 16),
         ...          "camera_matrix": K.expand(2, 3, 3)}
-        >>> PhotometricLoss(auto_mask=False)(batch, torch.eye(4).expand(2, 4, 4))
-        tensor(0.)
+        >>> PhotometricLoss(auto_mask=False)(batch, torch.eye(4).expand(2, 4, 4)).item() < 1e-6
+        True
     """
 
     def __init__(
@@ -258,13 +268,8 @@ class PhotometricLoss(nn.Module):
         super().__init__()
         if not isinstance(scales, int) or scales < 1:
             raise ValueError(f"scales must be a positive integer, got {scales!r}")
+        _check_options(alpha, window_size, depth_weight)
         self.scales = scales
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha must be in [0, 1], got {alpha}")
-        if int(window_size) < 1 or int(window_size) % 2 == 0:
-            raise ValueError(f"window_size must be a positive odd integer, got {window_size}")
-        if depth_weight < 0:
-            raise ValueError(f"depth_weight must be >= 0, got {depth_weight}")
         self.alpha = float(alpha)
         self.window_size = int(window_size)
         self.auto_mask = bool(auto_mask)
@@ -287,7 +292,7 @@ class PhotometricLoss(nn.Module):
         total = 0.0
         for level in range(self.scales):
             size = (max(1, height >> level), max(1, width >> level))
-            scaled = batch if level == 0 else resize_batch(_pyramid_keys(batch), size)
+            scaled = batch if level == 0 else resize_sample(_pyramid_keys(batch), size)
             result = photometric_loss(
                 scaled["image"],
                 scaled["image_next"],
