@@ -101,8 +101,9 @@ def _checkpoint_of(config: Path, path: Path) -> Path:
 
     from movo.lightning import VisualOdometryTask
 
-    args = yaml.safe_load(config.read_text())["model"]["init_args"]
-    task = VisualOdometryTask(network=args["network"], input=args["input"], input_size=args["input_size"])
+    text = yaml.safe_load(config.read_text())
+    args, size = text["model"]["init_args"], text["data"]["init_args"]["image_size"]  # the CLI links them
+    task = VisualOdometryTask(network=args["network"], input=args["input"], input_size=size)
     torch.save({"state_dict": task.state_dict()}, path)
     return path
 

@@ -15,7 +15,6 @@ model:
   init_args:
     network: gated
     input: flow
-    input_size: [48, 160]
     loss: photometric
     photometric_kwargs: {alpha: 0.85, auto_mask: true}
     init_checkpoint: null    # a trained checkpoint: --model.init_checkpoint
@@ -35,7 +34,7 @@ data:
     depth: stereo
     flow: dis
     flow_kwargs: {preset: medium}
-    image_size: [48, 160]
+    image_size: [48, 160]    # also the network input size: model.input_size follows it
     stride: 1
     batch_size: 8
 trainer:

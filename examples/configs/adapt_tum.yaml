@@ -16,7 +16,6 @@ model:
   init_args:
     network: gated
     input: flow
-    input_size: [90, 160]
     loss: photometric
     photometric_kwargs: {alpha: 0.85, auto_mask: true}
     init_checkpoint: null    # a trained checkpoint: --model.init_checkpoint
@@ -34,7 +33,7 @@ data:
     frames: {train: [0, 149], val: [0, 149], test: [150, 199]}
     flow: dis
     flow_kwargs: {preset: medium}
-    image_size: [90, 160]
+    image_size: [90, 160]    # also the network input size: model.input_size follows it
     stride: 2
     batch_size: 8
 trainer:

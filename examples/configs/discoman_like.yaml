@@ -13,7 +13,6 @@ model:
   init_args:
     network: gated
     input: motion_maps_4
-    input_size: [90, 160]
     loss: huber
     huber_delta: 1.0
     rotation_weight: 50.0
@@ -22,7 +21,7 @@ data:
   class_path: movo.lightning.SyntheticDataModule
   init_args:
     scene: indoor
-    image_size: [90, 160]
+    image_size: [90, 160]    # also the network input size: model.input_size follows it
     train_sequences: 64
     val_sequences: 8
     test_sequences: 8

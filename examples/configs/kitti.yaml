@@ -14,7 +14,6 @@ model:
   init_args:
     network: gated
     input: motion_maps
-    input_size: [96, 320]
     loss: mae
 data:
   class_path: movo.lightning.KittiDataModule
@@ -25,7 +24,7 @@ data:
     test_sequences: ["09"]
     camera: 2                # 0, 1 grayscale; 2, 3 colour (left, right)
     flow: dis
-    image_size: [96, 320]
+    image_size: [96, 320]    # also the network input size: model.input_size follows it
     batch_size: 128
     num_workers: 2
 trainer:

@@ -11,7 +11,6 @@ model:
   init_args:
     network: gated
     input: motion_maps
-    input_size: [96, 320]
     loss: mae
     rotation_weight: 50.0
     translation_weight: 1.0
@@ -19,7 +18,7 @@ data:
   class_path: movo.lightning.SyntheticDataModule
   init_args:
     scene: outdoor
-    image_size: [96, 320]
+    image_size: [96, 320]    # also the network input size: model.input_size follows it
     train_sequences: 32
     val_sequences: 4
     test_sequences: 4

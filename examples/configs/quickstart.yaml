@@ -15,14 +15,13 @@ model:
   init_args:
     network: gated            # the paper's network: 6 gated convolutions, two 3-layer FC branches
     input: motion_maps        # 7 motion maps computed on the fly from exact flow + depth
-    input_size: [48, 80]
     loss: mae                 # per-DoF L1; rotation terms weighted 50
     # optimizer / lr_scheduler: the paper's defaults (Adam amsgrad lr 1e-3; ReduceLROnPlateau 0.5 / 10)
 data:
   class_path: movo.lightning.SyntheticDataModule
   init_args:
     scene: indoor
-    image_size: [48, 80]
+    image_size: [48, 80]    # also the network input size: model.input_size follows it
     train_sequences: 4
     val_sequences: 2
     test_sequences: 1

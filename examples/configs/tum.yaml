@@ -12,7 +12,6 @@ model:
   init_args:
     network: gated
     input: motion_maps
-    input_size: [96, 128]
     loss: huber
 data:
   class_path: movo.lightning.TumDataModule
@@ -22,7 +21,7 @@ data:
     val_sequences: []
     test_sequences: []
     flow: dis
-    image_size: [96, 128]
+    image_size: [96, 128]    # also the network input size: model.input_size follows it
     batch_size: 32
     num_workers: 2
 trainer:

@@ -3,7 +3,8 @@
 from movo._lazy import lazy_exports
 
 #: public name -> the module defining it; imported on first use (PEP 562), so that ``movo export --help``
-#: and the modules that need only part of the package do not import Lightning.
+#: and the modules that need only part of the package do not import Lightning. The data modules' sampler
+#: and in-memory dataset are not user API: import them from ``movo.lightning.datamodule`` if needed.
 _EXPORTS: dict[str, str] = {
     **dict.fromkeys(
         [
@@ -18,18 +19,11 @@ _EXPORTS: dict[str, str] = {
         "movo.lightning.callbacks",
     ),
     **dict.fromkeys(
-        [
-            "DiscomanDataModule",
-            "EpochShuffleSampler",
-            "FolderDataModule",
-            "InMemoryDataset",
-            "KittiDataModule",
-            "SyntheticDataModule",
-            "TumDataModule",
-            "VODataModule",
-        ],
-        "movo.lightning.datamodule",
+        ["DiscomanDataModule", "FolderDataModule", "KittiDataModule", "RealDataModule", "TumDataModule"],
+        "movo.lightning.datamodule_real",
     ),
+    **dict.fromkeys(["SyntheticDataModule"], "movo.lightning.datamodule_synthetic"),
+    **dict.fromkeys(["VODataModule"], "movo.lightning.datamodule_base"),
     **dict.fromkeys(["VisualOdometryTask"], "movo.lightning.task"),
 }
 
@@ -38,10 +32,9 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "DiscomanDataModule",
-    "EpochShuffleSampler",
     "FolderDataModule",
-    "InMemoryDataset",
     "KittiDataModule",
+    "RealDataModule",
     "PredictionWriter",
     "StopOnLowLR",
     "SyntheticDataModule",

@@ -10,6 +10,11 @@ under their own keys: ``trajectory_metrics``, ``trajectory_plots``, ``prediction
 (Lightning alone would look only in the new run's empty ``version_N`` and silently start from scratch):
 ``movo fit`` resumes it and logs into the same ``version_N`` folder; without such a checkpoint the command
 stops with an error naming the checkpoints there are.
+
+``model.input_size`` follows ``data.image_size`` (a link: configs give the size once, under ``data``). With
+``data.image_size: null`` (the source's own size) the network keeps ``model.input_size`` (the task's
+default 96 x 320 unless the config sets it) and the representation resizes the batches to it. Setting
+``model.input_size`` to another size than a given ``data.image_size`` is an error, not silently overridden.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import os
 import re
 import sys
 import warnings
+import inspect
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,10 +36,49 @@ from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMe
 from movo.lightning.datamodule import VODataModule
 from movo.lightning.task import VisualOdometryTask
 
-__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main"]
+__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size"]
 
 _VERSION = re.compile(r"version_(\d+)")
 _LAST = re.compile(rf"^{ModelCheckpoint.CHECKPOINT_NAME_LAST}(-v?\d+)?$")
+#: ``VisualOdometryTask``'s own ``input_size`` default: the value a config that does not set it holds.
+_DEFAULT_INPUT_SIZE = tuple(inspect.signature(VisualOdometryTask).parameters["input_size"].default)
+
+
+def network_input_size(
+    image_size: Sequence[int] | None, input_size: Sequence[int] | None
+) -> tuple[int, int] | None:
+    """The ``model.input_size`` the CLI gives the task: the data module's ``image_size`` when it has one.
+
+    **Convention:** ``image_size`` ``None`` (the source's own size) keeps ``input_size`` (the config's, or
+    the task's default), which the representation resizes the batches to. An ``input_size`` other than the
+    task's default that differs from a given ``image_size`` is a contradiction in the configuration.
+
+    Args:
+        image_size: ``data.image_size``, (H, W) or ``None``.
+        input_size: ``model.input_size`` as parsed so far, (H, W).
+
+    Returns:
+        The (H, W) of the network input (``input_size`` unchanged when ``image_size`` is ``None``).
+
+    Raises:
+        ValueError: ``input_size`` was set to a size other than ``image_size``.
+
+    Example:
+        >>> network_input_size((48, 80), (96, 320))  # the task's default follows the data
+        (48, 80)
+        >>> network_input_size(None, (96, 320))
+        (96, 320)
+    """
+    if image_size is None:
+        return None if input_size is None else tuple(input_size)
+    image_size = tuple(image_size)
+    if input_size is not None and tuple(input_size) not in (_DEFAULT_INPUT_SIZE, image_size):
+        raise ValueError(
+            f"model.input_size={list(input_size)} contradicts data.image_size={list(image_size)}: the CLI "
+            "sets model.input_size from data.image_size; leave model.input_size out (or set data.image_size "
+            "to null to deliver the source's size and let the representation resize it to model.input_size)"
+        )
+    return image_size
 
 
 def _last_in(folder: Path) -> Path | None:
@@ -88,11 +133,20 @@ def find_last_checkpoint(root: str | os.PathLike) -> tuple[Path, str]:
 class MovoCLI(LightningCLI):
     """``LightningCLI`` with movo's callbacks and defaults (synthetic data, seed 0, configs overwritten).
 
+    ``model.input_size`` is linked to ``data.image_size`` (:func:`network_input_size`).
+
     ``--ckpt_path last`` is resolved to the run's newest ``last.ckpt`` before the subcommand runs (see the
     module docstring); ``fit`` then logs into that checkpoint's ``version_N`` folder.
     """
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        # The link reads its own target too, to see a model.input_size that the config set (the link would
+        # otherwise overwrite it without a word).
+        parser.link_arguments(
+            ("data.init_args.image_size", "model.init_args.input_size"),
+            "model.init_args.input_size",
+            compute_fn=network_input_size,
+        )
         parser.add_lightning_class_args(TrajectoryMetrics, "trajectory_metrics")
         parser.add_lightning_class_args(TrajectoryPlots, "trajectory_plots")
         parser.add_lightning_class_args(PredictionWriter, "prediction_writer")

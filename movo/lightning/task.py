@@ -6,13 +6,27 @@ module owns the data, the callbacks own whole-trajectory evaluation.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
 from lightning.pytorch import LightningModule
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import nn
+
+from movo.data import MissingGroundTruthError
+from movo.geometry import pose_from_vector, pose_to_vector
+from movo.geometry._checks import check_image_size
+from movo.nn import (
+    NETWORKS,
+    REPRESENTATIONS,
+    LeastSquaresPose,
+    PhotometricLoss,
+    PoseLoss,
+    build_network,
+    build_representation,
+)
 
 __all__ = [
     "DOF_NAMES",
@@ -46,14 +60,10 @@ def reduce_on_plateau(optimizer: torch.optim.Optimizer) -> torch.optim.lr_schedu
 
 
 def _available_networks() -> list[str]:
-    from movo.nn import NETWORKS
-
     return sorted({*NETWORKS, LEAST_SQUARES})
 
 
 def _available_representations() -> list[str]:
-    from movo.nn import REPRESENTATIONS
-
     return sorted(REPRESENTATIONS)
 
 
@@ -79,7 +89,8 @@ class VisualOdometryTask(LightningModule):
             "3dflow", "rtn", or "least_squares" (the parameter-free classical reference; it cannot be fit).
         input: registry name of the input representation (``movo.nn.build_representation``): "flow",
             "flow_disparity", "motion_maps", "motion_maps_4", "rgbd", "flow_depth_flow".
-        input_size: (H, W) of the network input; the CLI links it to the data module's ``image_size``.
+        input_size: (H, W) of the network input; ``movo fit`` sets it from ``data.image_size``
+            (:func:`movo.lightning.cli.network_input_size`).
         in_channels: expected channels of the representation; ``None`` takes the representation's own
             ``out_channels``. Given and different, the task refuses to build (a config error).
         network_kwargs: extra keyword arguments of the network (e.g. ``{"batch_norm": true}``).
@@ -129,12 +140,10 @@ class VisualOdometryTask(LightningModule):
         self.save_hyperparameters(ignore=["optimizer", "lr_scheduler"])
         self.optimizer_factory = optimizer
         self.scheduler_factory = lr_scheduler
-        self.input_size = _check_input_size(input_size)
+        self.input_size = check_image_size(input_size, "model.input_size")
         self.representation, self.network = self._build(
             network, input, in_channels, dict(network_kwargs or {}), dict(input_kwargs or {})
         )
-        from movo.nn import PhotometricLoss, PoseLoss
-
         if photometric_kwargs and loss != PHOTOMETRIC:
             raise ValueError(
                 f"model.photometric_kwargs is given but model.loss is {loss!r}, not 'photometric'"
@@ -158,8 +167,6 @@ class VisualOdometryTask(LightningModule):
         network_kwargs: dict[str, Any],
         input_kwargs: dict[str, Any],
     ) -> tuple[nn.Module, nn.Module]:
-        from movo import nn as movo_nn
-
         if not isinstance(network, str) or network not in _available_networks():
             raise ValueError(
                 f"model.network: unknown network {network!r}; available: {', '.join(_available_networks())}"
@@ -167,7 +174,8 @@ class VisualOdometryTask(LightningModule):
         if network == LEAST_SQUARES:
             if in_channels is not None:
                 raise ValueError("model.in_channels: the least_squares model takes no network input channels")
-            return nn.Identity(), movo_nn.LeastSquaresPose(**network_kwargs)
+            # The solver reads the batch itself: the identity representation hands it over unchanged.
+            return nn.Identity(), LeastSquaresPose(**network_kwargs)
         if not isinstance(input, str) or input not in _available_representations():
             raise ValueError(
                 f"model.input: unknown input representation {input!r}; available: "
@@ -175,14 +183,14 @@ class VisualOdometryTask(LightningModule):
             )
         # The representation resizes batches of another size to the network's (intrinsics and flow too).
         input_kwargs.setdefault("input_size", self.input_size)
-        representation = movo_nn.build_representation(input, **input_kwargs)
+        representation = build_representation(input, **input_kwargs)
         channels = int(representation.out_channels)
         if in_channels is not None and in_channels != channels:
             raise ValueError(
                 f"model.in_channels={in_channels} does not match the input representation {input!r}, "
                 f"which produces {channels} channels (drop in_channels or set it to {channels})"
             )
-        pose_network = movo_nn.build_network(
+        pose_network = build_network(
             network, in_channels=channels, input_size=self.input_size, **network_kwargs
         )
         return representation, pose_network
@@ -194,8 +202,6 @@ class VisualOdometryTask(LightningModule):
             FileNotFoundError: ``path`` is not a file.
             ValueError: the file holds no such weights, or they do not fit this task's architecture.
         """
-        from pathlib import Path
-
         file = Path(path).expanduser()
         if not file.is_file():
             raise FileNotFoundError(f"model.init_checkpoint: no checkpoint file {str(path)!r}")
@@ -224,19 +230,15 @@ class VisualOdometryTask(LightningModule):
         return any(p.requires_grad for p in self.parameters())
 
     # ------------------------------------------------------------------ forward
-    def network_input(self, batch: Mapping[str, Any]) -> torch.Tensor:
-        """The representation of a batch: (B, C, H, W)."""
+    def network_input(self, batch: Mapping[str, Any]) -> Any:
+        """The representation of a batch: (B, C, H, W) (the batch itself for the least-squares solver)."""
         return self.representation(batch)
 
     def forward(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """Relative poses of a batch as 6-DoF vectors, (B, 6)."""
-        if self.hparams.network == LEAST_SQUARES:
-            return self.network(batch)
         return self.network(self.network_input(batch))
 
     def _forward_train(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor | None]:
-        if self.hparams.network == LEAST_SQUARES:
-            return self.network(batch), None
         x = self.network_input(batch)
         if hasattr(self.network, "forward_train"):
             return self.network.forward_train(x)
@@ -247,10 +249,9 @@ class VisualOdometryTask(LightningModule):
         if self.photometric is not None:
             return self._photometric_step(batch, pose, auxiliary, stage), pose
         target = _ground_truth(batch, stage).to(pose.dtype)
-        terms = self.criterion.terms(pose, target)
-        # PoseLoss's weighted sum of its terms, without computing them a second time.
-        criterion = self.criterion
-        loss = criterion.translation_weight * terms[:3].sum() + criterion.rotation_weight * terms[3:].sum()
+        loss = self.criterion(pose, target)
+        with torch.no_grad():  # the per-DoF terms are logged, not trained on
+            terms = self.criterion.terms(pose, target)
         batch_size = pose.shape[0]
         on_step = stage == "train"
         if auxiliary is not None and stage == "train":
@@ -279,8 +280,6 @@ class VisualOdometryTask(LightningModule):
     def _photometric_step(
         self, batch: Mapping[str, Any], pose: torch.Tensor, auxiliary: torch.Tensor | None, stage: str
     ) -> torch.Tensor:
-        from movo.geometry import pose_from_vector
-
         loss = self.photometric(batch, pose_from_vector(pose))
         batch_size = pose.shape[0]
         if auxiliary is not None and stage == "train":
@@ -348,8 +347,6 @@ class VisualOdometryTask(LightningModule):
 
 
 def _prediction_record(batch: Mapping[str, Any], pose: torch.Tensor) -> dict[str, Any]:
-    from movo.geometry import pose_from_vector
-
     pose = pose.detach()
     record: dict[str, Any] = {
         "sequence": _as_list(batch.get("sequence"), pose.shape[0], default="0"),
@@ -369,13 +366,8 @@ def _ground_truth(batch: Mapping[str, Any], stage: str) -> torch.Tensor:
     if "pose" in batch:
         return batch["pose"]
     if "T_rel" in batch:
-        from movo.geometry import pose_to_vector
-
         return pose_to_vector(batch["T_rel"])
-    from movo import data as movo_data
-
-    error = getattr(movo_data, "MissingGroundTruthError", ValueError)
-    raise error(
+    raise MissingGroundTruthError(
         f"the {stage} batch has no ground truth ('pose' / 'T_rel' are missing; it has {sorted(batch)}): a "
         "supervised loss needs ground-truth poses; train on data without them with "
         "model.loss=photometric"
@@ -395,12 +387,3 @@ def _frames(value: Any, batch_size: int, device: torch.device) -> torch.Tensor:
         return torch.full((batch_size,), -1, dtype=torch.int64, device=device)
     return torch.as_tensor(value, dtype=torch.int64).reshape(-1).to(device)
 
-
-def _check_input_size(input_size: Sequence[int]) -> tuple[int, int]:
-    try:
-        height, width = (int(s) for s in input_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"model.input_size must be (H, W), got {input_size!r}") from None
-    if height < 1 or width < 1:
-        raise ValueError(f"model.input_size must be positive, got {input_size!r}")
-    return height, width

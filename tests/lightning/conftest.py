@@ -28,7 +28,7 @@ def tiny_config(
         "seed_everything": 0,
         "model": {
             "class_path": "movo.lightning.VisualOdometryTask",
-            "init_args": {"network": network, "input": input, "input_size": list(TINY), **(model or {})},
+            "init_args": {"network": network, "input": input, **(model or {})},
         },
         "data": {
             "class_path": data_class,
