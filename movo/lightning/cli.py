@@ -19,11 +19,11 @@ default 96 x 320 unless the config sets it) and the representation resizes the b
 
 from __future__ import annotations
 
+import inspect
 import os
 import re
 import sys
 import warnings
-import inspect
 from collections.abc import Sequence
 from pathlib import Path
 

@@ -81,7 +81,8 @@ class RealDataModule(VODataModule):
         super().__init__(**kwargs)
         if flow == "files" and not self.has_flow_files:
             raise ValueError(
-                f"data.flow: the {self.dataset_name} layout holds no flow files; name an estimator ('dis', ...)"
+                f"data.flow: the {self.dataset_name} layout holds no flow files; "
+                "name an estimator ('dis', ...)"
             )
         self.frames = _check_frames(frames)
         if cache is not None and not Path(cache).expanduser().is_dir():

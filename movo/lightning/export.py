@@ -19,6 +19,7 @@ from torch import nn
 
 from movo._atomic import atomic_path, write_text_atomic
 from movo.lightning.export_cli import main  # the command line, kept apart so that its --help imports no torch
+from movo.lightning.task import LEAST_SQUARES, VisualOdometryTask
 
 __all__ = ["ExportedPoseModel", "example_inputs", "export_onnx", "export_torchscript", "main"]
 
@@ -134,17 +135,15 @@ def export_torchscript(model: ExportedPoseModel, path: str | Path, inputs: tuple
 
 def onnx_outputs(path: str | Path, names: Sequence[str], inputs: Sequence[torch.Tensor]) -> torch.Tensor:
     """The ONNX model's ``pose`` output under onnxruntime (CPU)."""
-    import onnxruntime
+    import onnxruntime  # an optional dependency (the "onnx" extra), needed only by the ONNX check
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     feed = {name: tensor.numpy() for name, tensor in zip(names, inputs, strict=True)}
     return torch.from_numpy(session.run(["pose"], feed)[0])
 
 
-def load_task(checkpoint: str | Path) -> Any:
+def load_task(checkpoint: str | Path) -> VisualOdometryTask:
     """The ``VisualOdometryTask`` of a Lightning checkpoint, on CPU, in eval mode."""
-    from movo.lightning.task import VisualOdometryTask
-
     path = Path(checkpoint)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: no file {str(path)!r}")
@@ -152,7 +151,7 @@ def load_task(checkpoint: str | Path) -> Any:
 
 
 def export_task(
-    task: Any,
+    task: VisualOdometryTask,
     output_dir: str | Path,
     formats: Sequence[str] = ("onnx", "torchscript"),
     opset: int = 17,
@@ -179,8 +178,6 @@ def export_task(
     Raises:
         ValueError: an unknown format, a model that cannot be exported, or a failed parity check.
     """
-    from movo.lightning.task import LEAST_SQUARES
-
     unknown = [f for f in formats if f not in ("onnx", "torchscript")]
     if unknown or not formats:
         raise ValueError(f"--format: choose from 'onnx', 'torchscript', got {list(formats)}")

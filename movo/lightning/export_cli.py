@@ -41,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> Mapping[str, Any]:
         The report of :func:`export_task` (also written to ``DIR/model.json``).
     """
     args = _parser().parse_args(None if argv is None else list(argv))
-    from movo.lightning.export import export_task, load_task
+    from movo.lightning.export import export_task, load_task  # here, not on top: --help imports no torch
 
     task = load_task(args.checkpoint)
     report = export_task(task, args.output_dir, args.formats, args.opset, args.tolerance, not args.no_check)

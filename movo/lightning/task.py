@@ -386,4 +386,3 @@ def _frames(value: Any, batch_size: int, device: torch.device) -> torch.Tensor:
     if value is None:
         return torch.full((batch_size,), -1, dtype=torch.int64, device=device)
     return torch.as_tensor(value, dtype=torch.int64).reshape(-1).to(device)
-

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from movo.cli import main as movo_main
 from movo.lightning.cli import lightning_main
@@ -103,6 +104,33 @@ def test_print_config_shows_the_defaults(make_config, capsys):
         "min_lr: 1.0e-05",
     ):
         assert text in out, text
+
+
+def test_model_input_size_follows_data_image_size(make_config, capsys):
+    config = make_config(data={"image_size": [48, 80]})  # the tiny configs give no model.input_size
+    cli = lightning_main(["--config", str(config)], run=False)
+    assert cli.model.input_size == (48, 80) and cli.model.network.input_size == (48, 80)
+    assert cli.datamodule.image_size == (48, 80)
+    cli = lightning_main(["--config", str(config), "--data.image_size=[16, 32]"], run=False)
+    assert cli.model.input_size == (16, 32)
+    # the same size given twice is no contradiction; another one is, and says which keys
+    cli = lightning_main(["--config", str(config), "--model.input_size=[48, 80]"], run=False)
+    assert cli.model.input_size == (48, 80)
+    with pytest.raises(SystemExit):
+        lightning_main(["--config", str(config), "--model.input_size=[16, 32]"], run=False)
+    assert "model.input_size=[16, 32] contradicts data.image_size=[48, 80]" in capsys.readouterr().err
+    # data at the source's own size: the network keeps model.input_size, the representation resizes
+    argv = ["--config", str(config), "--data.image_size=null", "--model.input_size=[16, 32]"]
+    cli = lightning_main(argv, run=False)
+    assert cli.datamodule.image_size is None and cli.model.input_size == (16, 32)
+    cli = lightning_main(["--config", str(config), "--data.image_size=null"], run=False)
+    assert cli.model.input_size == (96, 320)  # the task's default
+    # --print_config shows the size once, under data (a link target is not printed)
+    with pytest.raises(SystemExit):
+        lightning_main(["fit", "--config", str(config), "--print_config"])
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert "input_size" not in printed["model"]["init_args"]
+    assert printed["data"]["init_args"]["image_size"] == [48, 80]
 
 
 def test_convention_unknown_network_is_named(make_config):

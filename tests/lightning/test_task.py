@@ -10,6 +10,7 @@ from torch import nn
 
 from movo.geometry import pose_from_vector
 from movo.lightning import SyntheticDataModule, VisualOdometryTask
+from movo.nn import LeastSquaresPose, PoseLoss
 
 TINY = (32, 64)  # the CLI tests' size: the paper's network reduces it 16x to 2 x 4
 
@@ -124,6 +125,60 @@ def test_logged_loss_is_the_pose_loss():
         expected = task.criterion(task(batch), batch["pose"])
     assert len(dm.dataset("val")) <= dm.eval_batch_size  # one batch: the epoch mean is that batch's loss
     torch.testing.assert_close(trainer.callback_metrics["val/loss"], expected)
+
+
+@pytest.mark.parametrize("loss", ["mae", "huber", "mse"])
+def test_step_loss_is_pose_loss_and_logs_its_terms(loss):
+    dm = _datamodule()
+    batch = _batch(dm)
+    weights = dict(rotation_weight=20.0, translation_weight=3.0)
+    task = VisualOdometryTask(
+        network="gated", input="flow", input_size=TINY, loss=loss, huber_delta=0.05, **weights
+    ).eval()
+    logged = {}
+    task.log = lambda name, value, **kwargs: logged.__setitem__(name, value)
+    task.log_dict = lambda values, **kwargs: logged.update(values)
+    with torch.no_grad():
+        pose = task(batch)
+        step_loss, _ = task._shared_step(batch, "val")
+    error = pose - batch["pose"].to(pose.dtype)
+    by_hand = {
+        "mae": error.abs(),
+        "mse": error.square(),
+        "huber": torch.where(error.abs() <= 0.05, 0.5 * error.square(), 0.05 * (error.abs() - 0.025)),
+    }[loss].mean(dim=0)
+    expected = 3.0 * by_hand[:3].sum() + 20.0 * by_hand[3:].sum()
+    torch.testing.assert_close(step_loss, expected)
+    torch.testing.assert_close(step_loss, PoseLoss(loss, delta=0.05, **weights)(pose, batch["pose"]))
+    torch.testing.assert_close(logged["val/loss"], expected)
+    for k, name in enumerate(("t_x", "t_y", "t_z", "r_x", "r_y", "r_z")):
+        torch.testing.assert_close(logged[f"val/loss_{name}"], by_hand[k])
+
+
+def test_least_squares_task_is_the_solver_and_validates_and_tests():
+    dm = _datamodule()
+    dm.setup(None)
+    task = VisualOdometryTask(network="least_squares")
+    assert not task.is_trainable and isinstance(task.network, LeastSquaresPose)
+    trainer = pl.Trainer(
+        accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False, callbacks=[]
+    )
+    for run, stage, loader in (
+        (trainer.validate, "val", dm.val_dataloader),
+        (trainer.test, "test", dm.test_dataloader),
+    ):
+        batch = next(iter(loader()))
+        assert len(dm.dataset(stage)) <= dm.eval_batch_size  # one batch: the epoch mean is its loss
+        with torch.no_grad():
+            solved = LeastSquaresPose()(batch)
+            torch.testing.assert_close(task(batch), solved)
+            expected = PoseLoss("mae")(solved, batch["pose"])
+        # exact synthetic flow and depth: the solver recovers the motion, far below a learnt model's loss
+        assert float(expected) < 1e-3
+        (metrics,) = run(task, datamodule=dm, verbose=False)
+        assert metrics[f"{stage}/loss"] == pytest.approx(float(expected), abs=1e-6)
+    predictions = trainer.predict(task, datamodule=dm)
+    torch.testing.assert_close(predictions[0]["T_rel"], pose_from_vector(predictions[0]["pose"]))
 
 
 # ---------------------------------------------------------------- training without ground truth
