@@ -35,6 +35,12 @@ class EpochShuffleSampler(Sampler[int]):
     Args:
         num_samples: length of the dataset.
         seed: base seed.
+
+    Example:
+        >>> sampler = EpochShuffleSampler(5, seed=0)
+        >>> sampler.set_epoch(3); order = list(sampler)
+        >>> sampler.set_epoch(3); list(sampler) == order, sorted(order)
+        (True, [0, 1, 2, 3, 4])
     """
 
     def __init__(self, num_samples: int, seed: int = 0) -> None:
@@ -87,8 +93,9 @@ class VODataModule(LightningDataModule):
     **Convention:** every split yields DESIGN.md's sample schema; training batches are shuffled with
     :class:`EpochShuffleSampler`, the other splits keep the dataset order (pairs of a sequence in frame
     order, which is how the trajectory callbacks chain them). ``image_size`` is the size the datasets
-    deliver; the task's representation resizes to the network's input size if it differs. The base class
-    has no data: subclasses implement :meth:`build_dataset`.
+    deliver, and in ``movo fit`` also the network's input size (the CLI links ``model.input_size`` to it);
+    the task's representation resizes batches of another size. The base class has no data: subclasses
+    implement :meth:`build_dataset`.
 
     Args:
         image_size: (H, W) of the delivered images, depth and flow; ``None`` keeps the source's size.

@@ -185,14 +185,7 @@ class KittiDataModule(RealDataModule):
         stereo_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
-        super().__init__(
-            root=root,
-            train_sequences=train_sequences,
-            val_sequences=val_sequences,
-            test_sequences=test_sequences,
-            flow=flow,
-            **kwargs,
-        )
+        super().__init__(root, train_sequences, val_sequences, test_sequences, flow=flow, **kwargs)
         if camera not in (0, 1, 2, 3) or isinstance(camera, bool):
             raise ValueError(f"data.camera must be 0, 1 (grayscale) or 2, 3 (colour), got {camera!r}")
         if depth not in ("auto", "stereo", "files", None):

@@ -246,14 +246,22 @@ class VisualOdometryTask(LightningModule):
 
     def _shared_step(self, batch: Mapping[str, Any], stage: str) -> tuple[torch.Tensor, torch.Tensor]:
         pose, auxiliary = self._forward_train(batch) if stage == "train" else (self(batch), None)
-        if self.photometric is not None:
-            return self._photometric_step(batch, pose, auxiliary, stage), pose
-        target = _ground_truth(batch, stage).to(pose.dtype)
-        loss = self.criterion(pose, target)
-        with torch.no_grad():  # the per-DoF terms are logged, not trained on
-            terms = self.criterion.terms(pose, target)
         batch_size = pose.shape[0]
-        on_step = stage == "train"
+        on_step, sync_dist = stage == "train", stage != "train"
+        if self.photometric is not None:
+            loss = self.photometric(batch, pose_from_vector(pose))
+        else:
+            target = _ground_truth(batch, stage).to(pose.dtype)
+            loss = self.criterion(pose, target)
+            with torch.no_grad():  # the per-DoF terms are logged, not trained on
+                terms = self.criterion.terms(pose, target)
+            self.log_dict(
+                {f"{stage}/loss_{name}": term for name, term in zip(DOF_NAMES, terms, strict=True)},
+                on_step=False,
+                on_epoch=True,
+                batch_size=batch_size,
+                sync_dist=sync_dist,
+            )
         if auxiliary is not None and stage == "train":
             self.log(
                 f"{stage}/auxiliary_loss", auxiliary, on_step=on_step, on_epoch=True, batch_size=batch_size
@@ -266,35 +274,9 @@ class VisualOdometryTask(LightningModule):
             on_epoch=True,
             prog_bar=True,
             batch_size=batch_size,
-            sync_dist=stage != "train",
-        )
-        self.log_dict(
-            {f"{stage}/loss_{name}": term for name, term in zip(DOF_NAMES, terms, strict=True)},
-            on_step=False,
-            on_epoch=True,
-            batch_size=batch_size,
-            sync_dist=stage != "train",
+            sync_dist=sync_dist,
         )
         return loss, pose
-
-    def _photometric_step(
-        self, batch: Mapping[str, Any], pose: torch.Tensor, auxiliary: torch.Tensor | None, stage: str
-    ) -> torch.Tensor:
-        loss = self.photometric(batch, pose_from_vector(pose))
-        batch_size = pose.shape[0]
-        if auxiliary is not None and stage == "train":
-            self.log(f"{stage}/auxiliary_loss", auxiliary, on_step=True, on_epoch=True, batch_size=batch_size)
-            loss = loss + self.hparams.auxiliary_loss_weight * auxiliary
-        self.log(
-            f"{stage}/loss",
-            loss,
-            on_step=stage == "train",
-            on_epoch=True,
-            prog_bar=True,
-            batch_size=batch_size,
-            sync_dist=stage != "train",
-        )
-        return loss
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
         if not self.is_trainable:

@@ -8,6 +8,8 @@ import pytest
 MODULES = [
     "movo.lightning.task",
     "movo.lightning.datamodule",
+    "movo.lightning.datamodule_base",
+    "movo.lightning.datamodule_synthetic",
     "movo.lightning.callbacks",
     "movo.lightning.cli",
 ]
