@@ -74,9 +74,10 @@ def network_input_size(
     image_size = tuple(image_size)
     if input_size is not None and tuple(input_size) not in (_DEFAULT_INPUT_SIZE, image_size):
         raise ValueError(
-            f"model.input_size={list(input_size)} contradicts data.image_size={list(image_size)}: the CLI "
-            "sets model.input_size from data.image_size; leave model.input_size out (or set data.image_size "
-            "to null to deliver the source's size and let the representation resize it to model.input_size)"
+            f"model.input_size={list(input_size)} (from the config, the command line or the --ckpt_path "
+            f"checkpoint) contradicts data.image_size={list(image_size)}: the CLI sets model.input_size from "
+            f"data.image_size; leave model.input_size out, give data.image_size={list(input_size)}, or set "
+            "data.image_size to null (the source's size, resized to model.input_size by the representation)"
         )
     return image_size
 
