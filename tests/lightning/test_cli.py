@@ -118,7 +118,8 @@ def test_model_input_size_follows_data_image_size(make_config, capsys):
     assert cli.model.input_size == (48, 80)
     with pytest.raises(SystemExit):
         lightning_main(["--config", str(config), "--model.input_size=[16, 32]"], run=False)
-    assert "contradicts data.image_size=[48, 80]" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "model.input_size=[16, 32]" in err and "contradicts data.image_size=[48, 80]" in err
     # data at the source's own size: the network keeps model.input_size, the representation resizes
     argv = ["--config", str(config), "--data.image_size=null", "--model.input_size=[16, 32]"]
     cli = lightning_main(argv, run=False)
