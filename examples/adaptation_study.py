@@ -109,7 +109,7 @@ def _collate(samples: list[dict]) -> dict:
 
 def _evaluate(task, samples: list[dict]) -> dict:
     from movo.geometry import accumulate_poses, pose_from_vector
-    from movo.lightning.callbacks import sequence_metrics
+    from movo.metrics import sequence_metrics
 
     task.eval()
     with torch.no_grad():
