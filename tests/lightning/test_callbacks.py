@@ -104,9 +104,20 @@ def test_validate_writes_plots_and_metrics_json(make_config, tmp_path):
 
 
 def test_sanity_check_is_not_evaluated(make_config, tmp_path):
-    config = make_config(trainer={"max_steps": 1, "limit_val_batches": 0, "num_sanity_val_steps": 2})
-    lightning_main(["fit", "--config", str(config)])
+    # A real sanity check (2 validation batches of 2 pairs) and no validation epoch after it
+    # (check_val_every_n_epoch=2 with 1 epoch): whatever trajectory output exists came from the sanity check.
+    trainer = {"max_epochs": 1, "check_val_every_n_epoch": 2, "num_sanity_val_steps": 2}
+    config = make_config(data={"val_sequences": 2}, trainer=trainer)
+    cli = lightning_main(["fit", "--config", str(config)])
+    assert cli.trainer.num_sanity_val_batches == [2]  # the sanity check did run on validation batches
     assert not list(tmp_path.rglob("trajectory_metrics/*.json"))
+    assert not list(tmp_path.rglob("trajectory_plots/*.png"))
+    logged = {*cli.trainer.callback_metrics, *cli.trainer.logged_metrics}
+    assert not [name for name in logged if name.startswith("val/")], sorted(logged)
+    # a validation epoch with the same settings is evaluated: the absence above is the guard's doing
+    validated = lightning_main(["validate", "--config", str(config)])
+    assert list(tmp_path.rglob("trajectory_metrics/*.json"))
+    assert "val/ate_none" in validated.trainer.callback_metrics
 
 
 def test_predict_writes_files_movo_eval_reads(make_config, tmp_path):
