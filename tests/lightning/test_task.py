@@ -3,6 +3,8 @@ predicts relative poses with their sequence and frame."""
 
 from __future__ import annotations
 
+import warnings
+
 import lightning.pytorch as pl
 import pytest
 import torch
@@ -85,6 +87,39 @@ def test_predict_step_returns_poses_with_sequence_and_frame():
         first = dataset[0]
         direct = task({k: (v[None] if torch.is_tensor(v) else [v]) for k, v in first.items()})
     torch.testing.assert_close(predictions[0]["pose"][0], direct[0])
+
+
+@pytest.mark.parametrize("loss", ["mae", "photometric"])
+def test_lsvo_auxiliary_loss_is_added_with_its_weight(loss):
+    batch = _batch(_datamodule())
+    torch.manual_seed(0)
+    task = VisualOdometryTask(
+        network="lsvo", input="flow", input_size=TINY, loss=loss, auxiliary_loss_weight=2.0
+    )
+    pose, auxiliary = task.network.forward_train(task.network_input(batch))
+    if loss == "photometric":
+        base = task.photometric(batch, pose_from_vector(pose))
+    else:
+        base = task.criterion(pose, batch["pose"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log outside a Trainer is a no-op with a warning
+        total = task.training_step(batch, 0)
+    assert auxiliary.item() > 0
+    torch.testing.assert_close(total, base + 2.0 * auxiliary)
+    # d total / d theta = d base / d theta + 2 d auxiliary / d theta for every parameter; the decoder only
+    # serves the reconstruction, so without the auxiliary term its gradient would be zero.
+    params = [p for p in task.parameters() if p.requires_grad]
+
+    def gradients(value: torch.Tensor) -> list[torch.Tensor]:
+        return torch.autograd.grad(
+            value, params, retain_graph=True, allow_unused=True, materialize_grads=True
+        )
+
+    expected = [b + 2.0 * a for b, a in zip(gradients(base), gradients(auxiliary), strict=True)]
+    actual = gradients(total)
+    assert sum(float(a.abs().sum()) for a in gradients(auxiliary)) > 0
+    for got, want in zip(actual, expected, strict=True):
+        torch.testing.assert_close(got, want)
 
 
 def test_lsvo_auxiliary_loss_is_logged_and_added():
