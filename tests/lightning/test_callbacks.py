@@ -120,26 +120,43 @@ def test_sanity_check_is_not_evaluated(make_config, tmp_path):
     assert "val/ate_none" in validated.trainer.callback_metrics
 
 
+def _pose_from_vector_by_hand(vector: np.ndarray) -> np.ndarray:
+    """DESIGN.md's 6-DoF vector (t_x, t_y, t_z, r_x, r_y, r_z) -> 4x4 with R = Rz Ry Rx, in numpy."""
+    (cx, cy, cz), (sx, sy, sz) = np.cos(vector[3:]), np.sin(vector[3:])
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = rz @ ry @ rx
+    T[:3, 3] = vector[:3]
+    return T
+
+
 def test_predict_writes_files_movo_eval_reads(make_config, tmp_path):
-    from movo.geometry import accumulate_poses, pose_from_vector
     from movo.metrics import read_trajectory
 
     out = tmp_path / "predictions"
     config = make_config()
     cli = lightning_main(["predict", "--config", str(config), f"--prediction_writer.output_dir={out}"])
     predictions = cli.trainer.predict_loop.predictions
-    poses = torch.cat([p["pose"] for p in predictions]).double()
-    frames = torch.cat([p["frame"] for p in predictions])
+    poses = torch.cat([p["pose"] for p in predictions]).double().numpy()
+    frames = torch.cat([p["frame"] for p in predictions]).numpy()
     (sequence,) = {s for p in predictions for s in p["sequence"]}
-    order = torch.argsort(frames)
-    expected = accumulate_poses(pose_from_vector(poses[order])).numpy()
+    order = np.argsort(frames)
+    np.testing.assert_array_equal(frames[order], np.arange(len(frames)))  # stride 1 pairs (k, k + 1)
+    # T_0 = I, T_k+1 = T_k @ T_rel,k, chained here one 4x4 product at a time
+    expected = [np.eye(4)]
+    for vector in poses[order]:
+        expected.append(expected[-1] @ _pose_from_vector_by_hand(vector))
     written = read_trajectory(out / f"{sequence}.txt")
-    np.testing.assert_allclose(written.poses, expected, atol=1e-6)
-    gt = torch.cat([p["T_rel_gt"] for p in predictions]).double()[order]
+    assert len(written.poses) == len(frames) + 1
+    np.testing.assert_allclose(written.poses, np.stack(expected), atol=1e-5)
+    # the ground truth file is the dataset's trajectory moved to start at the identity: inv(T_w_0) T_w_k
+    trajectory = cli.datamodule.dataset("predict").trajectory(sequence)[: len(frames) + 1]
     np.testing.assert_allclose(
         read_trajectory(out / "ground_truth" / f"{sequence}.txt").poses,
-        accumulate_poses(gt).numpy(),
-        atol=1e-6,
+        np.linalg.inv(trajectory[0]) @ trajectory,
+        atol=1e-5,
     )
 
 
