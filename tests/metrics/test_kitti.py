@@ -86,16 +86,20 @@ def test_segment_errors_are_invariant_to_rigid_motion_of_either_trajectory():
     rng = np.random.default_rng(0)
     gt_poses = straight(400)
     gt_poses[:, 0, 3] = np.cumsum(rng.normal(0, 0.1, 400))
+    gt_poses[:, :3, :3] = [rot_y(a) for a in np.cumsum(rng.normal(0, 0.01, 400))]
     pred = gt_poses.copy()
     pred[:, :3, 3] += rng.normal(0, 0.05, (400, 3))
+    pred[:, :3, :3] = [rot_y(a) @ r for a, r in zip(rng.normal(0, 0.002, 400), pred[:, :3, :3], strict=True)]
     moved = np.eye(4)
     moved[:3, :3] = quaternion_to_matrix(np.array([0.1, 0.2, 0.3, 0.9]))
     moved[:3, 3] = [5, -3, 2]
     a = kitti_errors(gt_poses, pred)
     b = kitti_errors(moved @ gt_poses, pred)
     c = kitti_errors(gt_poses, moved @ pred)
-    np.testing.assert_allclose(b.t_err, a.t_err, rtol=1e-9)
-    np.testing.assert_allclose(c.t_err, a.t_err, rtol=1e-9)
+    assert a.num_segments > 0 and np.all(a.r_err > 0) and np.all(a.t_err > 0)
+    for moved_errors in (b, c):
+        np.testing.assert_allclose(moved_errors.t_err, a.t_err, rtol=1e-9)
+        np.testing.assert_allclose(moved_errors.r_err, a.r_err, rtol=1e-7)
 
 
 def test_partial_estimates_skip_segments_without_both_ends():
