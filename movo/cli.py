@@ -12,6 +12,8 @@ import os
 import sys
 from collections.abc import Sequence
 
+from movo import __version__
+
 #: subcommand -> (module, function, one-line help). The function takes the remaining arguments.
 SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "fit": ("movo.lightning.cli", "lightning_main", "train a pose network (LightningCLI)"),
@@ -50,8 +52,6 @@ def main(args: Sequence[str] | None = None) -> object:
             raise SystemExit(2)
         return None
     if argv[0] in ("-V", "--version"):
-        from movo import __version__
-
         print(f"movo {__version__}")
         return None
     command, rest = argv[0], argv[1:]

@@ -56,6 +56,7 @@ def synthetic_scene(
 
     ``dtype`` defaults to float64.
     """
+    # torch is imported on first use, so that `movo demo --help` does not import it
     import torch
 
     from movo.geometry.camera import from_paper_intrinsics, normalized_grid
@@ -81,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     height, width = args.size
     if height < 2 or width < 2:
         _parser().error(f"--size must be at least 2 x 2, got {height} x {width}")
+    # torch after the command line is parsed: `movo demo --help` stays instant
     import torch
 
     from movo.geometry.flow import rigid_flow
@@ -122,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     print(_conclusion(motion[0].tolist(), exact, MOTION_MAP_CHANNELS))
     if args.plot:
-        from movo.viz import plot_motion_maps
+        from movo.viz import plot_motion_maps  # matplotlib, only when a figure is asked for
 
         path = plot_motion_maps(
             args.plot,

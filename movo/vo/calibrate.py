@@ -18,6 +18,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from movo.data import SyntheticDataset, build_flow_estimator
+from movo.vo.hybrid import calibrate_prior
+from movo.vo.methods import NetworkMethod, load_checkpoint
+
 __all__ = ["main"]
 
 #: seed of the validation scenes: the tables' splits use 11000-13999 (indoor) and 31000-33999 (outdoor).
@@ -49,10 +53,6 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the calibration; returns 0, or 2 on a user error."""
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    from movo.data import SyntheticDataset, build_flow_estimator
-    from movo.vo.hybrid import calibrate_prior
-    from movo.vo.methods import NetworkMethod, load_checkpoint
-
     try:
         network = NetworkMethod(load_checkpoint(args.checkpoint), args.checkpoint)
     except (FileNotFoundError, ValueError) as error:

@@ -21,11 +21,21 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from tqdm import tqdm
+
+import movo.data as data
+from movo import __version__
+from movo._atomic import atomic_path, write_text_atomic
 from movo._json import json_safe
+from movo.metrics import read_trajectory
+from movo.metrics.evaluation import EvaluationSettings, evaluate_sequence, pool_results
+from movo.metrics.plots import plot_top_view
 from movo.vo import outputs
 from movo.vo.outputs import OdometryError
 
@@ -112,10 +122,6 @@ def _depth_mode(args: argparse.Namespace, needs_depth: bool) -> str | None:
 
 
 def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
-    import warnings
-
-    import movo.data as data
-
     root = args.root
     if not root.exists():
         raise OdometryError(f"--root {root}: no such folder")
@@ -177,8 +183,6 @@ def _has_ground_truth(dataset: Any, sequence: str) -> bool:
 
 # -- protocol and partial state -----------------------------------------------------------------------
 def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
-    from movo import __version__
-
     protocol = {
         "movo": __version__,
         "dataset": args.dataset,
@@ -199,22 +203,15 @@ def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
 
 
 def _save_partial(out: Path, stem: str, sequence: str, poses: Any) -> None:
-    import numpy as np
-
-    from movo._atomic import atomic_path
-
     with atomic_path(outputs.partial_path(out, stem)) as temporary:
         np.save(temporary, poses)
     if after_save is not None:
         after_save(sequence, poses)
 
 
-# -- outputs -----------------------------------------------------------------------------------------
-
-
 # -- the run -----------------------------------------------------------------------------------------
 def _method(args: argparse.Namespace) -> Any:
-    from movo.vo.pipeline import build_method
+    from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
 
     if args.method == "least_squares" and args.checkpoint is not None:
         raise OdometryError("--checkpoint: method least_squares uses no network (did you mean hybrid?)")
@@ -262,9 +259,7 @@ def _run(args: argparse.Namespace) -> int:
     depth = _depth_mode(args, method.needs_depth)
     dataset = _build_dataset(args, image_size, depth)
 
-    from movo.data import build_flow_estimator
-
-    flow = build_flow_estimator(args.flow)
+    flow = data.build_flow_estimator(args.flow)
     if depth is None and args.dataset == "folder" and method.needs_depth:
         modes = {str(s): dataset.depth_mode(s) for s in dataset.sequences if hasattr(dataset, "depth_mode")}
         depth = f"auto: {modes}" if modes else "auto"
@@ -276,12 +271,7 @@ def _run(args: argparse.Namespace) -> int:
     for key, value in protocol.items():
         print(f"  {key}: {value}")
 
-    from tqdm import tqdm
-
-    from movo.metrics import read_trajectory
-    from movo.metrics.evaluation import EvaluationSettings, evaluate_sequence, pool_results
-    from movo.metrics.plots import plot_top_view
-    from movo.vo.pipeline import _timestamps, relative_poses, to_trajectory
+    from movo.vo.pipeline import _timestamps, relative_poses, to_trajectory  # torch: see _method
 
     save_every = -(-args.save_every // args.batch_size) * args.batch_size  # a multiple of the batch size
     sequences = list(dataset.sequences)
@@ -291,8 +281,6 @@ def _run(args: argparse.Namespace) -> int:
     speed = json.loads(speed_path.read_text()) if speed_path.is_file() else {}
     settings = EvaluationSettings(align=args.align)
     results = []
-    from movo._atomic import write_text_atomic
-
     try:
         for sequence in sequences:
             bar.set_postfix_str(sequence)

@@ -39,6 +39,7 @@ import torch
 
 from movo._atomic import write_text_atomic
 from movo.geometry import pose_from_vector, pose_to_vector
+from movo.vo.frames import collate_pairs
 from movo.vo.methods import LeastSquaresMethod
 
 __all__ = ["DEFAULT_WEIGHTS", "HybridMethod", "PriorCalibration", "calibrate_prior", "prior_information"]
@@ -181,8 +182,6 @@ def calibrate_prior(
     Returns:
         A :class:`PriorCalibration`.
     """
-    from movo.vo.frames import collate_pairs
-
     solver = solver if solver is not None else LeastSquaresMethod()
     batches, truths = [], []
     for first in range(0, len(dataset), batch_size):

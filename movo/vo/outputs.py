@@ -10,6 +10,11 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from movo._atomic import atomic_path, write_text_atomic
+from movo.metrics import Trajectory, write_trajectory
+
 __all__ = [
     "OdometryError",
     "check_protocol",
@@ -38,8 +43,6 @@ def sha256(path: Path) -> str:
 
 def check_protocol(out: Path, protocol: dict[str, Any]) -> None:
     """Write ``out/protocol.json``, or refuse (``OdometryError``) when it holds another protocol."""
-    from movo._atomic import write_text_atomic
-
     path = out / "protocol.json"
     if path.is_file():
         try:
@@ -68,8 +71,6 @@ def partial_path(out: Path, stem: str) -> Path:
 
 def load_partial(out: Path, stem: str) -> Any:
     """The relative poses (k, 4, 4) of an interrupted run of a sequence, or ``None``."""
-    import numpy as np
-
     path = partial_path(out, stem)
     if not path.is_file():
         return None
@@ -81,10 +82,6 @@ def load_partial(out: Path, stem: str) -> Any:
 
 def ground_truth(dataset: Any, sequence: str, estimate: Any) -> Any:
     """The ground truth of a sequence as a trajectory of the estimate's kind (timestamps or frame ids)."""
-    import numpy as np
-
-    from movo.metrics import Trajectory
-
     poses = dataset.trajectory(sequence)
     if estimate.timestamps is not None:
         return Trajectory(poses=poses, timestamps=estimate.timestamps.copy(), format="tum")
@@ -93,8 +90,6 @@ def ground_truth(dataset: Any, sequence: str, estimate: Any) -> Any:
 
 def write(path: Path, trajectory: Any) -> None:
     """Write a trajectory as TUM where it has timestamps, else as KITTI 12 columns (atomically)."""
-    from movo.metrics import write_trajectory
-
     if trajectory.timestamps is not None:
         write_trajectory(path, trajectory.poses, "tum", timestamps=trajectory.timestamps)
     else:
@@ -103,10 +98,9 @@ def write(path: Path, trajectory: Any) -> None:
 
 def plot_estimate(path: Path, positions: Any, title: str) -> None:
     """Top view (x-z, the camera's ground plane) of an estimate without ground truth."""
+    # matplotlib is imported on first use: it is slow to import and only the figures need it
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from movo._atomic import atomic_path
 
     figure = Figure(figsize=(6, 6))
     FigureCanvasAgg(figure)
