@@ -17,6 +17,7 @@ from typing import Any
 import torch
 
 from movo.geometry import pose_from_vector, solve_pose
+from movo.vo.fusion import fuse_gated_convolutions
 
 __all__ = ["DEFAULT_MAX_PIXELS", "LeastSquaresMethod", "NetworkMethod", "auto_stride", "load_checkpoint"]
 
@@ -155,6 +156,7 @@ def load_checkpoint(path: str | os.PathLike) -> Any:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path} (movo never downloads checkpoints)")
+    # Lightning is imported only to load a checkpoint: the least-squares method runs without it
     from movo.lightning.task import VisualOdometryTask
 
     try:
@@ -182,8 +184,6 @@ class NetworkMethod:
     name = "checkpoint"
 
     def __init__(self, task: Any, checkpoint: str | os.PathLike | None = None, fuse: bool = True) -> None:
-        from movo.vo.fusion import fuse_gated_convolutions
-
         self.task = task.eval()
         self.fused = fuse and task.hparams.get("network") != "least_squares"
         self._network = fuse_gated_convolutions(task.network) if self.fused else None

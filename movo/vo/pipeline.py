@@ -14,10 +14,13 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
 from movo.vo.frames import PairStream, collate_pairs
+from movo.vo.hybrid import HybridMethod, PriorCalibration
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
 
 __all__ = ["METHODS", "build_method", "odometry", "relative_poses", "to_trajectory"]
@@ -60,8 +63,6 @@ def build_method(
                 f"method 'checkpoint' runs no solver; got solver settings {sorted(solver_kwargs)}"
             )
         return network
-    from movo.vo.hybrid import HybridMethod, PriorCalibration
-
     if prior is None:
         raise ValueError(
             "method 'hybrid' needs a prior: a calibration file from 'python -m movo.vo.calibrate' "
@@ -214,13 +215,9 @@ def odometry(
     if isinstance(method, str):
         method = build_method(method, checkpoint=checkpoint, prior=prior, **solver_kwargs)
     if isinstance(flow, str):
-        from movo.data import build_flow_estimator
-
         flow = build_flow_estimator(flow)
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=dataset.num_frames(sequence) - 1, desc=f"movo odometry {sequence}", unit="pair")
     try:
         T_rel = relative_poses(
