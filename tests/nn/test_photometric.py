@@ -127,6 +127,43 @@ def test_masks_pass_no_gradient_from_pixels_without_depth_or_outside_the_image()
     assert again.item() == pytest.approx(loss.item(), abs=1e-7)
 
 
+@pytest.mark.parametrize("axis, shift", [(0, 2), (0, -2), (1, 2), (1, -2)])
+def test_convention_pixels_landing_beyond_the_last_column_or_row_are_outside(axis, shift):
+    # Fronto-parallel plane at 2 m, f = 20: a camera translation of -0.1 * shift m along x (axis 0) or y
+    # (axis 1) moves every pixel by exactly `shift` px. Pixel centres run 0 .. W-1 (0 .. H-1): a pixel
+    # that lands on W (H) or beyond, or below 0, is outside the image.
+    height, width = 10, 16
+    image = _smooth_image(height, width)
+    T_rel = torch.eye(4)[None]
+    T_rel[0, axis, 3] = -0.1 * shift
+    depth = torch.full((1, 1, height, width), 2.0)
+    _, maps = photometric_loss(
+        image, image, depth, T_rel, _camera(height, width), auto_mask=False, return_maps=True
+    )
+    index = torch.arange(width if axis == 0 else height)
+    inside = (index + shift >= 0) & (index + shift <= len(index) - 1)
+    expected = (inside.view(1, 1, 1, width) if axis == 0 else inside.view(1, 1, height, 1)).expand(
+        1, 1, height, width
+    )
+    assert torch.equal(maps["geometric"], expected)
+
+
+def test_convention_invalid_pixels_count_as_pixels_without_depth():
+    height, width = 12, 16
+    image = _smooth_image(height, width)
+    image_next = _smooth_image(height, width).roll(1, dims=-1)
+    depth = 2.0 + 0.1 * _smooth_image(height, width)[:, :1]
+    valid = torch.ones(1, 1, height, width, dtype=torch.bool)
+    valid[..., 2:7, 3:11] = False
+    T_rel = pose_from_vector(torch.tensor([[-0.08, 0.01, 0.0, 0.0, 0.0, 0.01]]))
+    K = _camera(height, width)
+    loss, maps = photometric_loss(image, image_next, depth, T_rel, K, valid, return_maps=True)
+    assert not maps["geometric"][~valid].any()
+    without_depth = photometric_loss(image, image_next, torch.where(valid, depth, 0.0), T_rel, K)
+    assert loss.item() == pytest.approx(without_depth.item(), rel=1e-6)
+    assert loss.item() != pytest.approx(photometric_loss(image, image_next, depth, T_rel, K).item(), rel=1e-3)
+
+
 def test_gradcheck_pose_float64():
     height, width = 8, 10
     image = _smooth_image(height, width, torch.float64)
