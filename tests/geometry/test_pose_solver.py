@@ -38,6 +38,20 @@ def test_convention_exact_flow_and_depth_recover_the_pose():
     assert_close(estimate, T_rel, rtol=0, atol=1e-9)
 
 
+def test_convention_gauss_newton_converges_quadratically_on_exact_data():
+    # The update G <- exp(xi) G matches the Jacobian of the left perturbation: Newton-like convergence,
+    # the error roughly squaring per step (about 1e-1, 1e-2, 1e-5, 1e-9, 1e-14 here); an update applied
+    # on the other side still converges, but only linearly (about 1e-5 after five steps).
+    flow, depth, camera_matrix, valid, T_rel = _scene()
+
+    def error_after(steps: int) -> float:
+        estimate = solve_pose(flow, depth, camera_matrix, valid, iterations=steps, tolerance=0.0)
+        return (estimate - T_rel).abs().max().item()
+
+    assert error_after(2) > 1e-4  # two steps are not enough: the test sees the rate, not only the limit
+    assert error_after(5) < 1e-10
+
+
 def test_convention_pure_translation_by_hand():
     # Fronto-parallel plane at 10 m, f = 100: a camera moving 0.1 m right sees every pixel move by
     # -f * t_x / Z = -1 pixel.
