@@ -109,6 +109,20 @@ def test_least_squares_result_does_not_depend_on_the_batch(synthetic):
     assert together.dtype == torch.float64 and torch.equal(together, alone)
 
 
+def test_convention_least_squares_starts_at_initial(synthetic):
+    batch = collate_pairs([synthetic[i] for i in range(2)])
+    truth = batch["T_rel"].double()
+    start = truth.clone()
+    start[:, :3, 3] += 0.05
+    # no iteration: the start itself (the identity without one); one step moves it towards the truth
+    # (the start is a float32 pose: its rigid inverse, taken twice, is itself to about 1e-8)
+    assert_close(LeastSquaresMethod(iterations=0).solve(batch, initial=start), start, rtol=0, atol=1e-7)
+    identity = torch.eye(4, dtype=torch.float64).expand(2, 4, 4)
+    assert_close(LeastSquaresMethod(iterations=0).solve(batch), identity, rtol=0, atol=1e-12)
+    one_step = LeastSquaresMethod(iterations=1).solve(batch, initial=start)
+    assert (one_step - truth).abs().max() < 0.1 * (start - truth).abs().max()
+
+
 def test_auto_stride_keeps_the_pixel_budget():
     for size in ((240, 320), (480, 640), (376, 1241), (96, 320), (24, 32)):
         stride = auto_stride(size, 10_000)
