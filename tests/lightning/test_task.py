@@ -161,6 +161,16 @@ def test_logged_loss_is_the_pose_loss():
     torch.testing.assert_close(trainer.callback_metrics["val/loss"], expected)
 
 
+def test_convention_target_from_T_rel_when_the_batch_has_no_pose_vector():
+    batch = _batch(_datamodule(), "val")
+    task = VisualOdometryTask(network="plain", input="flow", input_size=TINY).eval()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log outside a Trainer is a no-op with a warning
+        with_pose = task.validation_step(batch, 0)["loss"]
+        from_T_rel = task.validation_step({k: v for k, v in batch.items() if k != "pose"}, 0)["loss"]
+    torch.testing.assert_close(from_T_rel, with_pose)
+
+
 # ---------------------------------------------------------------- training without ground truth
 
 
