@@ -55,6 +55,13 @@ def test_convention_evo_searches_unsorted_stamps_exhaustively():
     assert pairs(associate_timestamps(gt, [0.99, 2.01, 5.0], 0.02, method="evo")) == [(2, 0), (0, 1)]
 
 
+def test_convention_unique_takes_the_closest_candidates_first():
+    # associate.py sorts all candidate pairs by their difference: 0.003 s before 0.012 s
+    assert pairs(associate_timestamps([0.0, 0.015], [0.012], method="unique")) == [(1, 0)]
+    # 1.01 ~ 1.009 (0.001 s) first; then 1.0 ~ 1.018 (0.018 s) is the only candidate left; sorted by row
+    assert pairs(associate_timestamps([1.0, 1.01], [1.009, 1.018], method="unique")) == [(0, 1), (1, 0)]
+
+
 def test_default_tolerances_and_bad_arguments():
     assert DEFAULT_MAX_DIFFERENCE == {"unique": 0.02, "evo": 0.01}
     assert pairs(associate_timestamps([1.0], [1.015])) == [(0, 0)]  # unique: 0.02 s
