@@ -204,6 +204,20 @@ def test_stop_on_low_lr_stops_after_the_epoch(make_config):
     assert cli.trainer.current_epoch == 2  # lr 1e-3 >= 1e-5: no early stop
 
 
+def test_convention_stop_on_low_lr_waits_for_every_parameter_group():
+    from types import SimpleNamespace
+
+    def trainer(*rates: float) -> SimpleNamespace:
+        optimizer = SimpleNamespace(param_groups=[{"lr": rate} for rate in rates])
+        return SimpleNamespace(optimizers=[optimizer], should_stop=False)
+
+    callback = StopOnLowLR(min_lr=1e-5)
+    for rates, stops in (((1e-6, 1e-3), False), ((1e-6, 2e-6), True), ((1e-5,), False)):
+        state = trainer(*rates)
+        callback.on_train_epoch_end(state, None)
+        assert state.should_stop is stops, rates
+
+
 def test_convention_stop_on_low_lr_rejects_bad_threshold():
     with pytest.raises(ValueError, match="min_lr"):
         StopOnLowLR(min_lr=-1.0)
