@@ -104,6 +104,22 @@ def test_convention_kitti_resize_updates_the_intrinsics(tmp_path):
     assert torch.allclose(sample["flow"][1][sample["valid"][0]], torch.tensor(-2.0 * sy))
 
 
+def test_convention_kitti_camera_uses_its_own_projection_matrix_and_partner(tmp_path):
+    seq = _write_kitti(tmp_path)
+    # Stereo partners 0-1 and 2-3: baselines from the x offsets of the P matrices (0, -0.5, 0.06, -0.47 m;
+    # the layout has no image_3 folder, so camera 3 itself is not built).
+    for camera, baseline in ((0, 0.5), (1, 0.5), (2, 0.53)):
+        assert KittiOdometry(tmp_path, camera=camera, depth=None).baseline("00") == pytest.approx(baseline)
+    # A colour camera with intrinsics of its own (KITTI raw rigs): camera 2's K is read from P2, not P0.
+    K2 = np.array([[52.0, 0.0, 20.5], [0.0, 51.0, 12.0], [0.0, 0.0, 1.0]])
+    lines = (seq / "calib.txt").read_text().splitlines()
+    lines[2] = "P2: " + " ".join(f"{x:.12e}" for x in np.hstack([K2, (K2 @ T_C2_C0)[:, None]]).ravel())
+    (seq / "calib.txt").write_text("\n".join(lines) + "\n")
+    ds = KittiOdometry(tmp_path, camera=2, depth=None)
+    np.testing.assert_allclose(ds[0]["camera_matrix"].numpy(), K2, rtol=1e-6)
+    assert ds.baseline("00") == pytest.approx(0.53, rel=1e-9)
+
+
 def test_kitti_calib_with_and_without_labels(tmp_path):
     labelled = read_kitti_calib(_write_kitti(tmp_path / "a", labels=True) / "calib.txt")
     plain = read_kitti_calib(_write_kitti(tmp_path / "b", labels=False) / "calib.txt")
