@@ -28,6 +28,28 @@ def _batch(dm: SyntheticDataModule, split: str = "train") -> dict:
     return next(iter(dm.train_dataloader() if split == "train" else dm.val_dataloader()))
 
 
+def test_convention_synthetic_splits_render_their_own_scenes():
+    dm = _datamodule()
+    dm.setup(None)
+    image = {split: dm.dataset(split)[0]["image"] for split in ("train", "val", "test", "predict")}
+    for a, b in (("train", "val"), ("train", "test"), ("val", "test")):
+        assert not torch.equal(image[a], image[b]), (a, b)
+    assert torch.equal(image["predict"], image["test"])  # predict runs on the test split
+
+
+def test_convention_training_order_is_a_new_permutation_every_epoch():
+    from movo.lightning.datamodule import EpochShuffleSampler
+
+    sampler = EpochShuffleSampler(50, seed=3)
+    orders = []
+    for epoch in (0, 1, 0):
+        sampler.set_epoch(epoch)
+        orders.append(list(sampler))
+    assert sorted(orders[0]) == list(range(50)) and orders[0] != list(range(50))
+    assert orders[1] != orders[0] and orders[2] == orders[0]  # depends on (seed, epoch) only
+    assert list(EpochShuffleSampler(50, seed=4)) != orders[0]
+
+
 def test_overfits_a_tiny_batch():
     torch.manual_seed(0)
     batch = _batch(_datamodule())
