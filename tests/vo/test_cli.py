@@ -82,6 +82,19 @@ def test_least_squares_outputs_match_the_library_and_movo_eval(kind, kitti_seq, 
     assert metrics["sequences"][sequence]["ate_m"]["rmse"] < (2.5 if kind == "kitti" else 0.05)
 
 
+def test_align_reaches_metrics_json(kitti_seq, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["--dataset", "kitti", "--root", kitti_seq, "--method", "least_squares", *KITTI_SIZE]
+    assert _run(*argv, "--align", "sim3", "--out", out) == 0
+    capsys.readouterr()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "--align sim3" in metrics["command"]
+    sequence = kitti_seq.name
+    sim3 = _eval_numbers(capsys, out / "ground_truth", out, align="sim3", tmp=tmp_path)[sequence]
+    se3 = _eval_numbers(capsys, out / "ground_truth", out, align="se3", tmp=tmp_path)[sequence]
+    assert metrics["sequences"][sequence] == sim3 and sim3["ate_m"] != se3["ate_m"]
+
+
 def test_checkpoint_and_hybrid(tum_seq, tiny_checkpoint, tmp_path, capsys):
     from movo.vo import PriorCalibration
 
