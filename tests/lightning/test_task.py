@@ -3,6 +3,8 @@ predicts relative poses with their sequence and frame."""
 
 from __future__ import annotations
 
+import warnings
+
 import lightning.pytorch as pl
 import pytest
 import torch
@@ -25,6 +27,28 @@ def _datamodule(**kwargs) -> SyntheticDataModule:
 def _batch(dm: SyntheticDataModule, split: str = "train") -> dict:
     dm.setup(None)
     return next(iter(dm.train_dataloader() if split == "train" else dm.val_dataloader()))
+
+
+def test_convention_synthetic_splits_render_their_own_scenes():
+    dm = _datamodule()
+    dm.setup(None)
+    image = {split: dm.dataset(split)[0]["image"] for split in ("train", "val", "test", "predict")}
+    for a, b in (("train", "val"), ("train", "test"), ("val", "test")):
+        assert not torch.equal(image[a], image[b]), (a, b)
+    assert torch.equal(image["predict"], image["test"])  # predict runs on the test split
+
+
+def test_convention_training_order_is_a_new_permutation_every_epoch():
+    from movo.lightning.datamodule import EpochShuffleSampler
+
+    sampler = EpochShuffleSampler(50, seed=3)
+    orders = []
+    for epoch in (0, 1, 0):
+        sampler.set_epoch(epoch)
+        orders.append(list(sampler))
+    assert sorted(orders[0]) == list(range(50)) and orders[0] != list(range(50))
+    assert orders[1] != orders[0] and orders[2] == orders[0]  # depends on (seed, epoch) only
+    assert list(EpochShuffleSampler(50, seed=4)) != orders[0]
 
 
 def test_overfits_a_tiny_batch():
@@ -86,6 +110,39 @@ def test_predict_step_returns_poses_with_sequence_and_frame():
         first = dataset[0]
         direct = task({k: (v[None] if torch.is_tensor(v) else [v]) for k, v in first.items()})
     torch.testing.assert_close(predictions[0]["pose"][0], direct[0])
+
+
+@pytest.mark.parametrize("loss", ["mae", "photometric"])
+def test_lsvo_auxiliary_loss_is_added_with_its_weight(loss):
+    batch = _batch(_datamodule())
+    torch.manual_seed(0)
+    task = VisualOdometryTask(
+        network="lsvo", input="flow", input_size=TINY, loss=loss, auxiliary_loss_weight=2.0
+    )
+    pose, auxiliary = task.network.forward_train(task.network_input(batch))
+    if loss == "photometric":
+        base = task.photometric(batch, pose_from_vector(pose))
+    else:
+        base = task.criterion(pose, batch["pose"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log outside a Trainer is a no-op with a warning
+        total = task.training_step(batch, 0)
+    assert auxiliary.item() > 0
+    torch.testing.assert_close(total, base + 2.0 * auxiliary)
+    # d total / d theta = d base / d theta + 2 d auxiliary / d theta for every parameter; the decoder only
+    # serves the reconstruction, so without the auxiliary term its gradient would be zero.
+    params = [p for p in task.parameters() if p.requires_grad]
+
+    def gradients(value: torch.Tensor) -> list[torch.Tensor]:
+        return torch.autograd.grad(
+            value, params, retain_graph=True, allow_unused=True, materialize_grads=True
+        )
+
+    expected = [b + 2.0 * a for b, a in zip(gradients(base), gradients(auxiliary), strict=True)]
+    actual = gradients(total)
+    assert sum(float(a.abs().sum()) for a in gradients(auxiliary)) > 0
+    for got, want in zip(actual, expected, strict=True):
+        torch.testing.assert_close(got, want)
 
 
 def test_lsvo_auxiliary_loss_is_logged_and_added():
@@ -179,6 +236,16 @@ def test_least_squares_task_is_the_solver_and_validates_and_tests():
         assert metrics[f"{stage}/loss"] == pytest.approx(float(expected), abs=1e-6)
     predictions = trainer.predict(task, datamodule=dm)
     torch.testing.assert_close(predictions[0]["T_rel"], pose_from_vector(predictions[0]["pose"]))
+
+
+def test_convention_target_from_T_rel_when_the_batch_has_no_pose_vector():
+    batch = _batch(_datamodule(), "val")
+    task = VisualOdometryTask(network="plain", input="flow", input_size=TINY).eval()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # self.log outside a Trainer is a no-op with a warning
+        with_pose = task.validation_step(batch, 0)["loss"]
+        from_T_rel = task.validation_step({k: v for k, v in batch.items() if k != "pose"}, 0)["loss"]
+    torch.testing.assert_close(from_T_rel, with_pose)
 
 
 # ---------------------------------------------------------------- training without ground truth
