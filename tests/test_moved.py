@@ -4,7 +4,7 @@ import doctest
 
 import pytest
 
-import movo._moved
+import movo._deprecated
 import movo.geometry
 import movo.nn
 import movo.nn.losses
@@ -37,5 +37,5 @@ def test_unknown_names_still_raise_attribute_error():
 
 
 def test_docstring_examples():
-    result = doctest.testmod(movo._moved)
+    result = doctest.testmod(movo._deprecated)
     assert result.attempted > 0 and result.failed == 0

@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from movo.metrics._inputs import pair_inputs
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import _align
-from movo.metrics.association import Matching, _pair_inputs
+from movo.metrics.association import Matching
 
 __all__ = [
     "AbsoluteTrajectoryError",
@@ -148,7 +149,7 @@ def ate(
         >>> round(ate(g, p, align="sim3").rmse, 12), round(ate(g, p, align="sim3").scale, 12)
         (0.0, 2.0)
     """
-    gt, pred, _, matching = _pair_inputs(gt, pred, max_difference=max_difference, association=association)
+    gt, pred, _, matching = pair_inputs(gt, pred, max_difference=max_difference, association=association)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     aligned, transform, scale = _align(gt, pred, align)
@@ -348,7 +349,7 @@ def rpe(
         >>> r.translation.n, round(r.translation.mean, 12), r.rotation.max
         (4, 0.1, 0.0)
     """
-    gt, pred, _, matching = _pair_inputs(gt, pred, max_difference=max_difference, association=association)
+    gt, pred, _, matching = pair_inputs(gt, pred, max_difference=max_difference, association=association)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if pairs_from not in ("pred", "gt"):

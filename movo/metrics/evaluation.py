@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE, _pair_inputs
+from movo.metrics._inputs import pair_inputs
+from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE
 from movo.metrics.errors import AbsoluteTrajectoryError, ErrorStatistics, RelativePoseError, ate, rpe
 from movo.metrics.kitti import (
     KITTI_LENGTHS,
@@ -226,7 +227,7 @@ def evaluate_sequence(
     """
     if settings.protocol == "kitti-odom-eval" and gt.frames is None:
         raise ValueError(f"sequence {name}: protocol kitti-odom-eval needs KITTI files (frame ids)")
-    _, pred_m, _, matching = _pair_inputs(
+    _, pred_m, _, matching = pair_inputs(
         gt,
         pred,
         per_frame=gt.frames is not None,

@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from movo.metrics._inputs import pair_inputs
 from movo.metrics._se3 import as_poses, rotation_angle
-from movo.metrics.association import Matching, _pair_inputs
+from movo.metrics.association import Matching
 
 __all__ = [
     "KITTI_LENGTHS",
@@ -204,7 +205,7 @@ def kitti_errors(
         >>> e.num_segments, round(e.t_rel, 9), e.r_rel
         (10, 1.01, 0.0)
     """
-    gt, pred, frames, matching = _pair_inputs(gt, pred, frames=frames, per_frame=True)
+    gt, pred, frames, matching = pair_inputs(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     row_of_frame, lengths, first, last, length = _matched_segments(gt, pred, frames, lengths, step)
@@ -312,7 +313,7 @@ def kitti_rmse(
         >>> round(r.rmse_t, 9), r.per_length[100.0][2]  # (2.02 + 2.01) / 2; starts 0..199
         (2.015, 200)
     """
-    gt, pred, frames, matching = _pair_inputs(gt, pred, frames=frames, per_frame=True)
+    gt, pred, frames, matching = pair_inputs(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     row_of_frame, lengths, first, last, length = _matched_segments(gt, pred, frames, lengths, step)

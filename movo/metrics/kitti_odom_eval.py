@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from movo.metrics._inputs import pair_inputs
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import umeyama_alignment
-from movo.metrics.association import Matching, _pair_inputs
+from movo.metrics.association import Matching
 from movo.metrics.kitti import KITTI_LENGTHS, KittiErrors, kitti_errors
 
 __all__ = ["KITTI_ODOM_EVAL_ALIGNMENTS", "KittiOdomEvalResult", "kitti_odom_eval"]
@@ -131,7 +132,7 @@ def kitti_odom_eval(
     if align not in KITTI_ODOM_EVAL_ALIGNMENTS:
         raise ValueError(f"align must be one of {sorted(KITTI_ODOM_EVAL_ALIGNMENTS)}, got {align!r}")
     mode = KITTI_ODOM_EVAL_ALIGNMENTS[align]
-    gt, pred, frames, matching = _pair_inputs(gt, pred, frames=frames, per_frame=True)
+    gt, pred, frames, matching = pair_inputs(gt, pred, frames=frames, per_frame=True)
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if frames is None:

@@ -2,7 +2,7 @@
 representations, pose losses, the photometric (self-supervised) loss and the classical least-squares
 reference."""
 
-from movo._moved import moved_names
+from movo._deprecated import deprecated_exports
 from movo.nn.baselines import LSVO, FlowDepthFlowNet, RTNPose
 from movo.nn.classical import LeastSquaresPose
 from movo.nn.gated import GatedConv2d, gated_conv2d
@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 # Internals and ops that moved out of movo.nn: the old attributes warn and name the new place.
-__getattr__ = moved_names(
+__getattr__ = deprecated_exports(
     __name__,
     {
         "depth_flow": "movo.geometry:depth_flow",

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from movo import sample as schema
-from movo._moved import moved_names
+from movo._deprecated import deprecated_exports
 from movo.geometry import (
     PAPER_4_CHANNELS,
     MotionMapLayer,
@@ -318,4 +318,4 @@ def build_representation(name: str, **kwargs) -> InputRepresentation:
 
 
 # depth_flow, disparity_from_depth (movo.geometry's now) stay importable from here: imported above.
-__getattr__ = moved_names(__name__, {"resize_batch": "movo.sample:resize_sample"})
+__getattr__ = deprecated_exports(__name__, {"resize_batch": "movo.sample:resize_sample"})

@@ -10,7 +10,8 @@ import torch
 
 from movo.lightning import VisualOdometryTask
 from movo.lightning.cli import lightning_main
-from movo.lightning.export import example_inputs, export_task, main
+from movo.lightning.export import example_inputs, export_task
+from movo.lightning.export_cli import main
 
 TINY = (32, 64)
 
