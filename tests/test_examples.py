@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import warnings
 from pathlib import Path
@@ -159,3 +160,39 @@ def test_convention_real_configs_need_a_root(name, tmp_path):
     argv = ["fit", "--config", str(EXAMPLES / "configs" / name), f"--trainer.default_root_dir={tmp_path}"]
     with pytest.raises((ValueError, FileNotFoundError), match=r"data\.root"):
         lightning_main(argv)
+
+
+def test_adaptation_table_means_changes_and_per_seed_values(tmp_path):
+    table = _load(EXAMPLES / "adaptation_table.py").table
+
+    def record(route, seed, ate, rpe_t, rpe_r, checkpoint_seed=None, wall=10.0):
+        (tmp_path / f"{route}_seed{seed}.json").write_text(
+            json.dumps(
+                {
+                    "route": route,
+                    "seed": seed,
+                    "checkpoint_seed": checkpoint_seed,
+                    "test": {"ate": ate, "rpe_t": rpe_t, "rpe_r": rpe_r},
+                    "wall_time_s": wall,
+                }
+            )
+        )
+
+    record("synthetic", 0, 1.0, 0.02, 4.0)
+    record("synthetic", 1, 3.0, 0.04, 2.0)
+    record("photometric", 0, 0.5, 0.01, 1.0)  # ratios 0.5 and 0.25 to synthetic seed 0
+    record("photometric", 1, 1.5, 0.03, 2.0)  # ratios 0.75 and 1.0 to synthetic seed 1
+    record("least_squares", 0, 0.1, 0.015, 0.6, checkpoint_seed=0)  # 0.015 / 0.03, 0.6 / 3.0
+    lines = table(tmp_path).splitlines()
+    assert (
+        lines[2]
+        == "| synthetic only (table checkpoint) | 0,1 | 2.0000 ± 1.4142 | 0.0300 ± 0.0141 | 3.00 ± 1.41 "
+        "|  | 20 |"
+    )
+    # mean ratio 0.625 -> -38 % (rounded half to even: -37.5), RPE_r mean ratio 0.625 as well
+    assert (
+        lines[3] == "| photometric adaptation | 0,1 | 1.0000 ± 0.7071 | 0.0200 ± 0.0141 | 1.50 ± 0.71 "
+        "| -38 % / -38 % | 20 |"
+    )
+    assert lines[4] == "| least squares (no training) | 0 | 0.1000 | 0.0150 | 0.60 | -50 % / -80 % | 10 |"
+    assert "| photometric adaptation | 1 (1) | 1.5000 | 0.0300 | 2.00 |" in lines
