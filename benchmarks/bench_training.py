@@ -31,7 +31,8 @@ from collections.abc import Sequence
 
 import torch
 
-from movo.lightning import InMemoryDataset, SyntheticDataModule, TrajectoryMetrics, VisualOdometryTask
+from movo.lightning import SyntheticDataModule, TrajectoryMetrics, VisualOdometryTask
+from movo.lightning.datamodule import InMemoryDataset
 
 
 class _StepTimer:
