@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from movo._atomic import atomic_path, write_text_atomic
+from movo._atomic import write_text_atomic
 from movo.metrics import Trajectory, write_trajectory
+from movo.metrics.plots import plot_top_view
 
 __all__ = [
     "OdometryError",
@@ -97,21 +98,6 @@ def write(path: Path, trajectory: Any) -> None:
 
 
 def plot_estimate(path: Path, positions: Any, title: str) -> None:
-    """Top view (x-z, the camera's ground plane) of an estimate without ground truth."""
-    # matplotlib is imported on first use: it is slow to import and only the figures need it
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(6, 6))
-    FigureCanvasAgg(figure)
-    axes = figure.add_subplot()
-    axes.plot(positions[:, 0], positions[:, 2], "r-", label="estimate", linewidth=1.0)
-    axes.plot(positions[:1, 0], positions[:1, 2], "ro", markersize=4)
-    axes.set_xlabel("x (m)")
-    axes.set_ylabel("z (m)")
-    axes.set_aspect("equal", adjustable="datalim")
-    axes.grid(True, linewidth=0.3)
-    axes.legend(loc="best")
-    axes.set_title(title)
-    with atomic_path(path, suffix=".png") as temporary:
-        figure.savefig(temporary, dpi=110, bbox_inches="tight")
+    """Top view (x-z, the camera's ground plane) of an estimate without ground truth
+    (:func:`movo.metrics.plots.plot_top_view`)."""
+    plot_top_view(path, None, positions, title=title)
