@@ -1,14 +1,18 @@
 """Test helpers for movo and for code built on it (in the spirit of Kornia's ``BaseTester``).
 
 ``assert_close`` picks tolerances from the dtype; ``gradcheck`` runs :func:`torch.autograd.gradcheck` in
-float64; ``test_data_root`` finds the real test data named by ``MOVO_TEST_DATA``.
+float64; ``test_data_root`` finds the real test data named by ``MOVO_TEST_DATA``;
+``assert_docstring_examples`` runs a module's docstring examples.
 """
 
 from __future__ import annotations
 
+import doctest
+import importlib
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import torch
@@ -97,3 +101,39 @@ def test_data_root() -> Path | None:
 
 
 test_data_root.__test__ = False  # not a pytest test, despite its name
+
+
+def assert_docstring_examples(
+    module: str | ModuleType, *, minimum: int = 1, optionflags: int = doctest.NORMALIZE_WHITESPACE
+) -> doctest.TestResults:
+    """Run the docstring examples of ``module`` (a module or its name); fail unless all of at least
+    ``minimum`` hold.
+
+    Args:
+        module: the module, or its dotted name (imported).
+        minimum: how many examples must have run (0 accepts a module without any).
+        optionflags: :mod:`doctest` option flags; whitespace-insensitive by default.
+
+    Returns:
+        doctest's ``(failed, attempted)``.
+
+    Raises:
+        AssertionError: an example failed, or fewer than ``minimum`` ran (raised, not ``assert``-ed, so
+            that ``python -O`` keeps the check).
+
+    Example:
+        >>> assert_docstring_examples("movo._lazy").failed
+        0
+    """
+    if isinstance(module, str):
+        module = importlib.import_module(module)
+    result = doctest.testmod(module, optionflags=optionflags)
+    if result.failed:
+        raise AssertionError(
+            f"{result.failed} of {result.attempted} docstring examples of {module.__name__} failed"
+        )
+    if result.attempted < minimum:
+        raise AssertionError(
+            f"{module.__name__}: {result.attempted} docstring examples ran, expected {minimum}+"
+        )
+    return result

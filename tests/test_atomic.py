@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import doctest
 import os
 import stat
 
@@ -10,6 +9,7 @@ import pytest
 
 import movo._atomic
 from movo._atomic import atomic_path, atomic_write, write_text_atomic
+from movo.testing import assert_docstring_examples
 
 
 def test_atomic_path_keeps_previous_file_on_failure(tmp_path):
@@ -33,8 +33,7 @@ def test_atomic_path_replaces_on_success_with_given_suffix(tmp_path):
 
 
 def test_docstring_examples():
-    result = doctest.testmod(movo._atomic)
-    assert result.failed == 0 and result.attempted >= 2
+    assert_docstring_examples(movo._atomic, minimum=2, optionflags=0)
 
 
 @pytest.fixture

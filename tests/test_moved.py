@@ -1,7 +1,5 @@
 """Names that moved keep working from their old place, with a DeprecationWarning naming the new one."""
 
-import doctest
-
 import pytest
 
 import movo._deprecated
@@ -10,6 +8,7 @@ import movo.nn
 import movo.nn.losses
 import movo.nn.representations
 import movo.sample
+from movo.testing import assert_docstring_examples
 
 
 @pytest.mark.parametrize(
@@ -37,5 +36,4 @@ def test_unknown_names_still_raise_attribute_error():
 
 
 def test_docstring_examples():
-    result = doctest.testmod(movo._deprecated)
-    assert result.attempted > 0 and result.failed == 0
+    assert_docstring_examples(movo._deprecated, optionflags=0)

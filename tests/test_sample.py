@@ -16,7 +16,7 @@ from movo.sample import (
     resize_sample,
     validate_sample,
 )
-from movo.testing import assert_close
+from movo.testing import assert_close, assert_docstring_examples
 
 K = torch.tensor([[40.0, 0.0, 15.5], [0.0, 30.0, 11.5], [0.0, 0.0, 1.0]])
 
@@ -201,9 +201,7 @@ def test_validate_sample_checks_batch_sizes_of_batches():
 
 
 def test_docstring_examples():
-    import doctest
 
     import movo.sample
 
-    result = doctest.testmod(movo.sample, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted > 0 and result.failed == 0
+    assert_docstring_examples(movo.sample)

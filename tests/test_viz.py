@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import doctest
-
 import matplotlib
 import matplotlib.image
 import numpy as np
@@ -13,6 +11,7 @@ import torch
 import movo.viz
 from movo.demo import main as demo_main
 from movo.geometry import MOTION_MAP_CHANNELS, motion_maps, pose_from_vector, rigid_flow
+from movo.testing import assert_docstring_examples
 from movo.viz import motion_maps_figure, plot_sample
 
 MOTION = [0.05, -0.02, 0.9, 0.004, 0.02, -0.003]
@@ -121,8 +120,7 @@ def test_movo_demo_plot_writes_the_figure(tmp_path, capsys):
 
 
 def test_docstring_examples():
-    result = doctest.testmod(movo.viz)
-    assert result.failed == 0 and result.attempted >= 1
+    assert_docstring_examples(movo.viz, optionflags=0)
 
 
 def test_example_figure_of_a_real_tum_pair(data_root, tmp_path, monkeypatch):

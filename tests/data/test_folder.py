@@ -340,12 +340,3 @@ def test_kitti_stereo_pair_as_a_folder(data_root, tmp_path):
     )
     with pytest.raises(ValueError, match="poses.txt has 50 poses .*but 51 frames"):
         FrameFolder(folder)
-
-
-@pytest.mark.parametrize("name", ["movo.data.base", "movo.data.calib"])
-def test_docstring_examples(name):
-    import doctest
-    import importlib
-
-    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0 and result.attempted > 0

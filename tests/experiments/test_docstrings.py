@@ -1,16 +1,12 @@
 """The examples in the docstrings of movo.experiments run and print what they show."""
 
-import doctest
-import importlib
-
 import pytest
+
+from movo.testing import assert_docstring_examples
 
 MODULES = ["movo.experiments.data", "movo.experiments.runner", "movo.experiments.aggregate"]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
-    module = importlib.import_module(name)
-    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0
-    assert result.attempted > 0
+    assert_docstring_examples(name)

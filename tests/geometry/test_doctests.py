@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import doctest
-import importlib
-
 import pytest
+
+from movo.testing import assert_docstring_examples
 
 MODULES = ["_checks", "camera", "flow", "motion_maps", "pose"]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
-    module = importlib.import_module(f"movo.geometry.{name}")
-    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted > 0 and result.failed == 0
+    assert_docstring_examples(f"movo.geometry.{name}")

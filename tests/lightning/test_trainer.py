@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import doctest
-
 from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.loggers import CSVLogger
 
 from movo.lightning import trainer as trainer_module
 from movo.lightning.trainer import build_trainer
+from movo.testing import assert_docstring_examples
 
 
 def test_defaults_one_quiet_device_without_sanity_check(tmp_path):
@@ -38,5 +37,4 @@ def test_settings_and_overrides_reach_the_trainer(tmp_path):
 
 
 def test_docstring_example():
-    result = doctest.testmod(trainer_module)
-    assert result.failed == 0 and result.attempted > 0
+    assert_docstring_examples(trainer_module, optionflags=0)

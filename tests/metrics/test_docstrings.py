@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import doctest
-import importlib
-
 import pytest
+
+from movo.testing import assert_docstring_examples
 
 MODULES = ["_se3", "alignment", "association", "errors", "kitti", "kitti_odom_eval", "trajectory",
            "evaluation", "plots", "sequence"]  # fmt: skip
@@ -13,6 +12,4 @@ MODULES = ["_se3", "alignment", "association", "errors", "kitti", "kitti_odom_ev
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
-    module = importlib.import_module(f"movo.metrics.{name}")
-    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0
+    assert_docstring_examples(f"movo.metrics.{name}", minimum=0)

@@ -1,21 +1,16 @@
 """The examples in the docstrings of movo.vo run and print what they show; every public name is exported."""
 
-import doctest
-import importlib
-
 import pytest
 
 import movo.vo
+from movo.testing import assert_docstring_examples
 
 MODULES = ["movo.vo.frames", "movo.vo.methods", "movo.vo.hybrid", "movo.vo.pipeline", "movo.vo.fusion"]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
-    module = importlib.import_module(name)
-    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0
-    assert result.attempted > 0
+    assert_docstring_examples(name)
 
 
 def test_public_names_are_exported_and_documented():
