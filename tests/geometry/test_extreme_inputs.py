@@ -86,6 +86,16 @@ def _camera(generator: torch.Generator, batch: int, height: int, width: int, dty
     return torch.stack(cameras).to(dtype)
 
 
+def _refuses_camera(call) -> list[str]:
+    """The problems of ``call()`` on a camera matrix outside the domain: none when it raises a ValueError
+    that names ``camera_matrix``."""
+    try:
+        call()
+    except ValueError as error:
+        return [] if "camera_matrix" in str(error) else [f"error does not name camera_matrix: {error}"]
+    return ["camera_matrix outside the domain accepted"]
+
+
 def _camera_in_domain(K: torch.Tensor, height: int, width: int) -> bool:
     """The documented domain of ``camera_matrix`` (see ``movo.geometry._checks.check_intrinsics``)."""
     K = K.double()
@@ -139,14 +149,9 @@ def fuzz_motion_maps(seed: int) -> list[str]:
     K.requires_grad_(k_grad)
     problems: list[str] = []
     if not _camera_in_domain(K.detach(), height, width):
-        try:
-            motion_maps(flow, depth, K, return_mask=True, fill_value=fill, eps=eps)
-        except ValueError as error:
-            if "camera_matrix" not in str(error):
-                problems.append(f"error does not name camera_matrix: {error}")
-        else:
-            problems.append("camera_matrix outside the domain accepted")
-        return problems
+        return problems + _refuses_camera(
+            lambda: motion_maps(flow, depth, K, return_mask=True, fill_value=fill, eps=eps)
+        )
     maps, mask = motion_maps(flow, depth, K, return_mask=True, fill_value=fill, eps=eps)
     _finite("maps", maps, problems)
     if bool((maps[~mask] != fill).any()):
@@ -184,14 +189,7 @@ def fuzz_rigid_flow(seed: int) -> list[str]:
     min_depth = [1e-6, 1e-3, 0.5][seed % 3]
     problems: list[str] = []
     if not _camera_in_domain(K, height, width):
-        try:
-            rigid_flow(depth, T_rel, K, min_depth=min_depth)
-        except ValueError as error:
-            if "camera_matrix" not in str(error):
-                problems.append(f"error does not name camera_matrix: {error}")
-        else:
-            problems.append("camera_matrix outside the domain accepted")
-        return problems
+        return problems + _refuses_camera(lambda: rigid_flow(depth, T_rel, K, min_depth=min_depth))
     flow, valid = rigid_flow(depth, T_rel, K, min_depth=min_depth)
     _finite("flow", flow, problems)
     if bool(((flow != 0) & ~valid).any()):
