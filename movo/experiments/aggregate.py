@@ -266,9 +266,8 @@ def write_table(table: TableSpec, out: str | os.PathLike, plots: bool = True) ->
         {
             **{k: v for k, v in row.items() if k not in ("metrics", "per_seed")},
             "data_version": version,
-            "metrics": {
-                m: {"mean": _finite(a), "std": _finite(b), "n": n} for m, (a, b, n) in row["metrics"].items()
-            },
+            # NaN means and stds become null in json_safe below
+            "metrics": {m: {"mean": a, "std": b, "n": n} for m, (a, b, n) in row["metrics"].items()},
             "per_seed": row["per_seed"],
         }
         for row in rows

@@ -49,6 +49,10 @@ def test_mean_and_sample_std_over_seeds(tmp_path):
     assert flow == "| Gated, flow (2 ch) | — | — | — | — | — | — |"
     summary = json.loads((tmp_path / "table.json").read_text())
     assert summary[2]["metrics"]["ate"] == {"mean": 2.0, "std": 1.0, "n": 3}
+    # one seed has no std, an unfinished row no mean: JSON null, not NaN
+    ls_json = next(row for row in summary if row["name"] == "least_squares")
+    assert ls_json["metrics"]["ate"] == {"mean": 0.25, "std": None, "n": 1}
+    assert ls_json["metrics"]["rpe_r"] == {"mean": None, "std": None, "n": 0}
     assert (tmp_path / "table.md").read_text() == markdown
     # Beside mean ± std, every finished run's own values, seeds ascending; unfinished runs not shown.
     assert per_seed_table == [
