@@ -106,10 +106,11 @@ class PairStream:
         if not self._per_frame:
             for frame in range(self.start, self.num_frames - 1):
                 sample = self.dataset.make_sample(self.sequence, frame, frame + 1)
-                for key in (*GROUND_TRUTH_KEYS, "depth_next"):
+                for key in GROUND_TRUTH_KEYS:
                     sample.pop(key, None)
                 if not self.depth:
                     sample.pop("depth", None)
+                    sample.pop("depth_next", None)
                 if self.flow_estimator is not None:
                     sample["flow"] = self.flow_estimator(sample["image"], sample["image_next"]).float()
                     sample["valid"] = torch.isfinite(sample["flow"]).all(dim=0, keepdim=True)
@@ -139,6 +140,8 @@ class PairStream:
                     }
                     if depth is not None:
                         sample["depth"] = depth
+                    if depth_next is not None:
+                        sample["depth_next"] = depth_next
                     flow = estimator(image, image_next).float()
                     sample["flow"] = flow
                     sample["valid"] = torch.isfinite(flow).all(dim=0, keepdim=True)

@@ -1,0 +1,388 @@
+r"""Direct RGB-D alignment: the relative pose that makes frame t's intensities and depth meet frame t+1's.
+
+A flow-based solve (:func:`~movo.geometry.solve_pose`) inherits every bias of the flow it is given; a
+direct method compares the images themselves. :func:`align_rgbd` minimises, over an image pyramid,
+a robust sum of a photometric and a geometric (depth-to-depth, ICP-like) residual per pixel of frame t,
+in the manner of DVO (Kerl, Sturm, Cremers 2013: Student-t weights, coarse to fine) with the depth term
+of Kerl et al.'s dense RGB-D SLAM. It is meant as a refinement from a good start (the flow solve, a
+network, a constant-velocity guess): a direct method converges only within its basin (a few pixels at
+the coarsest level).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from movo.geometry._checks import check_inputs
+from movo.geometry.pose import inverse_pose
+from movo.geometry.pose_solver import _project_with_jacobian, _se3_exp
+
+__all__ = ["RGBDAlignment", "align_rgbd", "rgbd_residuals"]
+
+#: luminance weights of an RGB image (ITU-R BT.601), used to turn colour into grey.
+_LUMA = (0.299, 0.587, 0.114)
+
+#: largest relative depth change per pixel of the geometric term's pixels (larger: a depth edge).
+_EDGE_SLOPE = 0.05
+
+
+@dataclass(frozen=True)
+class RGBDAlignment:
+    """Result of :func:`align_rgbd` for a batch.
+
+    Attributes:
+        T_rel: (B, 4, 4) the pose of camera t+1 in camera t.
+        photometric_rmse: (B,) RMS of the photometric residuals of the used pixels at the finest level
+            (intensity units of the input, e.g. [0, 1]).
+        inlier_fraction: (B,) share of frame t's usable pixels (valid depth, inside the image) that land
+            inside frame t+1 and carry weight > 0.5 at the finest level: a small value means little overlap
+            or a failed alignment.
+        pixels: (B,) number of pixels used at the finest level.
+    """
+
+    T_rel: torch.Tensor
+    photometric_rmse: torch.Tensor
+    inlier_fraction: torch.Tensor
+    pixels: torch.Tensor
+
+
+def _grey(image: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) -> (B, 1, H, W): luminance of RGB, the channel itself for grey, the mean otherwise."""
+    if image.shape[1] == 3:
+        weights = torch.tensor(_LUMA, dtype=image.dtype, device=image.device).view(1, 3, 1, 1)
+        return (image * weights).sum(dim=1, keepdim=True)
+    return image.mean(dim=1, keepdim=True)
+
+
+def _halve_camera(camera_matrix: torch.Tensor) -> torch.Tensor:
+    """K of an image halved by 2x2 averaging: pixel centres at integers, so u' = (u + 0.5) / 2 - 0.5."""
+    out = camera_matrix.clone()
+    out[:, 0, 0] = camera_matrix[:, 0, 0] / 2
+    out[:, 1, 1] = camera_matrix[:, 1, 1] / 2
+    out[:, 0, 2] = (camera_matrix[:, 0, 2] + 0.5) / 2 - 0.5
+    out[:, 1, 2] = (camera_matrix[:, 1, 2] + 0.5) / 2 - 0.5
+    return out
+
+
+def _halve_depth(depth: torch.Tensor) -> torch.Tensor:
+    """2x2 mean of the valid depths of a block; a block is invalid when none is valid or its valid depths
+    differ by more than 5 % (a depth edge: the mean would be a point on neither surface)."""
+    ok = torch.isfinite(depth) & (depth > 0)
+    d = torch.where(ok, depth, torch.zeros_like(depth))
+    count = F.avg_pool2d(ok.to(d.dtype), 2, ceil_mode=True)
+    mean = F.avg_pool2d(d, 2, ceil_mode=True) / count.clamp_min(1e-12)
+    high = F.max_pool2d(d, 2, ceil_mode=True)
+    low = -F.max_pool2d(torch.where(ok, -d, torch.full_like(d, -math.inf)), 2, ceil_mode=True)
+    keep = (count > 0) & (high <= 1.05 * low)
+    return torch.where(keep, mean, torch.zeros_like(mean))
+
+
+def _gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Central differences (B, C, H, W) -> d/du, d/dv (one-sided at the border)."""
+    padded = F.pad(x, (1, 1, 1, 1), mode="replicate")
+    du = (padded[..., 1:-1, 2:] - padded[..., 1:-1, :-2]) / 2
+    dv = (padded[..., 2:, 1:-1] - padded[..., :-2, 1:-1]) / 2
+    return du, dv
+
+
+def _pyramid(
+    grey: torch.Tensor, grey_next: torch.Tensor, depth: torch.Tensor, depth_next: torch.Tensor | None,
+    camera_matrix: torch.Tensor, levels: int,
+) -> list[tuple[torch.Tensor, ...]]:
+    out = [(grey, grey_next, depth, depth_next, camera_matrix)]
+    for _ in range(levels - 1):
+        grey, grey_next = F.avg_pool2d(grey, 2, ceil_mode=True), F.avg_pool2d(grey_next, 2, ceil_mode=True)
+        depth = _halve_depth(depth)
+        depth_next = None if depth_next is None else _halve_depth(depth_next)
+        camera_matrix = _halve_camera(camera_matrix)
+        out.append((grey, grey_next, depth, depth_next, camera_matrix))
+    return out[::-1]  # coarse to fine
+
+
+def _student_t_weights(residual: torch.Tensor, nu: float, iterations: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
+    """IRLS weights of a Student-t with ``nu`` degrees of freedom and its scale, estimated as DVO does
+    (fixed point of sigma^2 = mean(w r^2)). Returns (weights / sigma^2, sigma)."""
+    r2 = residual.detach() ** 2
+    variance = r2.mean().clamp_min(1e-12)
+    for _ in range(iterations):
+        weight = (nu + 1) / (nu + r2 / variance)
+        variance = (weight * r2).mean().clamp_min(1e-12)
+    weight = (nu + 1) / (nu + r2 / variance)
+    return weight / variance, variance.sqrt()
+
+
+def _sample(image: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+    """Bilinear values (C, N) of a (1, C, H, W) image at (N, 2) pixel coordinates (centres at integers)."""
+    height, width = image.shape[-2:]
+    grid = torch.stack(
+        [2 * pixels[:, 0] / max(width - 1, 1) - 1, 2 * pixels[:, 1] / max(height - 1, 1) - 1], dim=-1
+    )
+    return F.grid_sample(image, grid.view(1, 1, -1, 2).to(image.dtype), align_corners=True)[0, :, 0]
+
+
+def _select(depth: torch.Tensor, valid: torch.Tensor | None, max_pixels: int) -> torch.Tensor:
+    """Flat indices of the usable pixels of one (1, 1, H, W) depth map on a regular grid of at most
+    ``max_pixels`` (every s-th row and column, starting at s // 2)."""
+    height, width = depth.shape[-2:]
+    stride = 1
+    while math.ceil(height / stride) * math.ceil(width / stride) > max_pixels:
+        stride += 1
+    ok = torch.isfinite(depth[0, 0]) & (depth[0, 0] > 0)
+    if valid is not None:
+        ok = ok & valid
+    grid = torch.zeros_like(ok)
+    grid[stride // 2 :: stride, stride // 2 :: stride] = True
+    return torch.nonzero((ok & grid).reshape(-1)).reshape(-1)
+
+
+def _align_level(
+    grey: torch.Tensor, grey_next: torch.Tensor, depth: torch.Tensor, depth_next: torch.Tensor | None,
+    camera_matrix: torch.Tensor, G: torch.Tensor, valid: torch.Tensor | None, *, iterations: int,
+    geometric_weight: float, nu: float, tolerance: float, max_pixels: int, min_depth: float,
+    depth_power: float = 0.0,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    height, width = grey.shape[-2:]
+    work = G.dtype
+    index = _select(depth, valid, max_pixels)
+    v, u = index // width, index % width
+    d = depth.reshape(-1)[index].to(work)
+    fx, fy, cx, cy = camera_matrix[0, 0, 0], camera_matrix[0, 1, 1], camera_matrix[0, 0, 2], camera_matrix[0, 1, 2]
+    points = torch.stack([(u.to(work) - cx) / fx * d, (v.to(work) - cy) / fy * d, d], dim=-1)  # N x 3
+    reference = grey.reshape(-1)[index].to(work)  # N
+    # one (1, C, H, W) stack sampled once per iteration: intensity, its gradients, depth, its gradients
+    du, dv = _gradients(grey_next)
+    channels = [grey_next, du, dv]
+    use_depth = depth_next is not None and geometric_weight > 0
+    if use_depth:
+        ok_next = torch.isfinite(depth_next) & (depth_next > 0)
+        d_next = torch.where(ok_next, depth_next, torch.zeros_like(depth_next))
+        ddu, ddv = _gradients(d_next)
+        # a depth edge (a jump between surfaces) has no useful gradient: keep pixels whose depth changes by
+        # less than EDGE_SLOPE of itself per pixel
+        smooth = ok_next & (torch.maximum(ddu.abs(), ddv.abs()) < _EDGE_SLOPE * d_next)
+        smooth = -F.max_pool2d(-smooth.to(d_next.dtype), 3, stride=1, padding=1)  # and its neighbours
+        channels += [d_next, ddu, ddv, smooth]
+    stack = torch.cat(channels, dim=1).to(work)
+    K = camera_matrix.to(work)
+    info: dict[str, torch.Tensor] = {}
+    eye = torch.eye(6, dtype=work, device=G.device)
+    for _ in range(iterations):
+        moved = points @ G[0, :3, :3].T + G[0, :3, 3]  # N x 3
+        pixels, jacobian, front = _project_with_jacobian(moved[None], K, min_depth)
+        pixels, jacobian, front = pixels[0], jacobian[0], front[0]  # N x 2, N x 2 x 6, N
+        inside = front & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
+        inside = inside & (pixels[:, 1] >= 0) & (pixels[:, 1] <= height - 1)
+        if int(inside.sum()) < 6:
+            break
+        values = _sample(stack, pixels)  # C x N
+        r_photo = values[0] - reference
+        j_photo = values[1, :, None] * jacobian[:, 0] + values[2, :, None] * jacobian[:, 1]  # N x 6
+        w_photo, sigma_photo = _student_t_weights(r_photo[inside], nu)
+        weight = torch.zeros_like(r_photo)
+        weight[inside] = w_photo
+        rows, residuals, weights = [j_photo], [r_photo], [weight]
+        if use_depth:
+            # depth of frame t+1 at the warped pixel against the warped point's own depth; a pixel counts
+            # only where all four depth samples of the bilinear interpolation are valid
+            geometric = inside & (values[6] > 0.999)
+            r_geo = values[3] - moved[:, 2]
+            dz = torch.stack([torch.zeros_like(moved[:, 0])] * 2 + [torch.ones_like(moved[:, 0]),
+                              moved[:, 1], -moved[:, 0], torch.zeros_like(moved[:, 0])], dim=-1)
+            j_geo = values[4, :, None] * jacobian[:, 0] + values[5, :, None] * jacobian[:, 1] - dz
+            if depth_power:
+                # depth sensors' noise grows with distance (Kinect: sigma ~ z^2): residuals in units of it
+                scale = moved[:, 2].detach().clamp_min(min_depth) ** -depth_power
+                r_geo, j_geo = r_geo * scale, j_geo * scale[:, None]
+            w_geo = torch.zeros_like(r_geo)
+            if int(geometric.sum()) >= 6:
+                w, _ = _student_t_weights(r_geo[geometric], nu)
+                w_geo[geometric] = geometric_weight * w
+            rows.append(j_geo)
+            residuals.append(r_geo)
+            weights.append(w_geo)
+        J = torch.cat(rows)  # M x 6
+        r = torch.cat(residuals)
+        w = torch.cat(weights)
+        n = inside.sum().to(work)
+        hessian = (J * w[:, None]).T @ J / n
+        gradient = (J * w[:, None]).T @ r / n
+        system = hessian + 1e-9 * hessian.diagonal().mean().clamp_min(1e-12) * eye
+        step, status = torch.linalg.solve_ex(system, -gradient[:, None])
+        if int(status) != 0 or not bool(torch.isfinite(step).all()):
+            break
+        G = _se3_exp(step.T) @ G
+        info = {
+            "photometric_rmse": r_photo[inside].detach().pow(2).mean().sqrt(),
+            "inlier_fraction": ((weight * sigma_photo**2 > 0.5) & inside).sum() / max(len(index), 1),
+            "pixels": n.detach(),
+        }
+        if step.detach().abs().max() < tolerance:
+            break
+    return G, info
+
+
+def align_rgbd(
+    image: torch.Tensor,
+    image_next: torch.Tensor,
+    depth: torch.Tensor,
+    camera_matrix: torch.Tensor,
+    *,
+    depth_next: torch.Tensor | None = None,
+    initial_T_rel: torch.Tensor | None = None,
+    valid: torch.Tensor | None = None,
+    levels: int = 3,
+    iterations: int = 10,
+    geometric_weight: float = 1.0,
+    nu: float = 5.0,
+    tolerance: float = 1e-6,
+    max_pixels: int = 8000,
+    min_depth: float = 1e-3,
+    depth_power: float = 2.0,
+) -> RGBDAlignment:
+    r"""Relative pose of two RGB-D frames by direct, robust alignment on an image pyramid.
+
+    For each level, coarse to fine, Gauss-Newton minimises over :math:`G = T_{rel}^{-1}` (left update
+    :math:`G \leftarrow \exp(\hat\xi) G`, as :func:`~movo.geometry.solve_pose`)
+
+    .. math::
+
+        \sum_p w_p\, \big(I_{t+1}(\pi(G P_p)) - I_t(p)\big)^2
+        \;+\; \lambda \sum_p w'_p\, \big(D_{t+1}(\pi(G P_p)) - [G P_p]_z\big)^2,
+        \qquad P_p = D_t(p)\, K^{-1} (u, v, 1)^\top,
+
+    with IRLS weights of a Student-t (``nu`` degrees of freedom; each term's scale re-estimated at
+    every step, so that :math:`w` and :math:`w'` are in units of the inverse variance of each term),
+    :math:`\lambda` = ``geometric_weight``, bilinear sampling of frame t+1 and its central-difference
+    gradients (forward compositional).
+
+    **Convention:** docs/conventions.md's frames and pixels (pixel centres at integers; ``T_rel`` the
+    pose of camera t+1 in camera t, so :math:`P_{t+1} = R^\top (P_t - t)`); images in any fixed range
+    (colour is turned into luminance), depth metric z-depth with 0 / non-finite for unknown. The pyramid
+    halves images by 2x2 means, depth by the mean of a block's valid depths (a block whose depths differ by
+    more than 5 % is unknown) and K by the pixel-centre rule. Each level uses at most ``max_pixels`` pixels
+    of frame t on a regular grid (valid depth, inside ``valid``). Without ``depth_next`` (or with
+    ``geometric_weight=0``) only the photometric term is used. The result is differentiable with respect
+    to the inputs through the unrolled iterations (weights held constant in the backward pass). A pair
+    with fewer than 6 usable pixels keeps the start.
+
+    Args:
+        image: frame t, (B, C, H, W).
+        image_next: frame t+1, (B, C, H, W).
+        depth: metric depth of frame t, (B, 1, H, W).
+        camera_matrix: K, (B, 3, 3).
+        depth_next: metric depth of frame t+1, (B, 1, H, W), for the geometric term.
+        initial_T_rel: start, (B, 4, 4) (identity by default).
+        valid: optional (B, 1, H, W) mask of frame t's pixels to use.
+        levels: pyramid levels (1 = the input size only).
+        iterations: Gauss-Newton steps per level at most.
+        geometric_weight: :math:`\lambda`, the weight of the depth term relative to the photometric one
+            (each normalised by its own robust scale).
+        nu: degrees of freedom of the Student-t weights.
+        tolerance: stop a level when every update component is below it (rad, m).
+        max_pixels: pixels per level at most.
+        min_depth: smallest depth in front of camera t+1 for a point to count.
+
+    Returns:
+        :class:`RGBDAlignment` (``T_rel`` in the dtype of ``image`` promoted to at least float64 inside).
+
+    Example:
+        >>> K = torch.tensor([[[40.0, 0, 15.5], [0, 40, 11.5], [0, 0, 1]]])
+        >>> u = torch.arange(32.0).view(1, 1, 1, 32).expand(1, 1, 24, 32)
+        >>> image = (0.5 + 0.4 * torch.sin(u / 3)).expand(1, 3, 24, 32)  # a textured wall 2 m away
+        >>> align_rgbd(image, image, torch.full((1, 1, 24, 32), 2.0), K).T_rel.allclose(torch.eye(4, dtype=torch.float64))
+        True
+    """
+    check_inputs(
+        image=(image, ["B", "C", "H", "W"]),
+        image_next=(image_next, ["B", "C", "H", "W"]),
+        depth=(depth, ["B", 1, "H", "W"]),
+        camera_matrix=(camera_matrix, ["B", 3, 3]),
+    )
+    if depth_next is not None:
+        check_inputs(depth=(depth, ["B", 1, "H", "W"]), depth_next=(depth_next, ["B", 1, "H", "W"]))
+    if not isinstance(levels, int) or levels < 1:
+        raise ValueError(f"levels must be a positive integer, got {levels!r}")
+    if not isinstance(iterations, int) or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    if not geometric_weight >= 0:
+        raise ValueError(f"geometric_weight must be >= 0, got {geometric_weight!r}")
+    if not nu > 0:
+        raise ValueError(f"nu must be positive, got {nu!r}")
+    batch = image.shape[0]
+    work = torch.promote_types(image.dtype, torch.float64)
+    if initial_T_rel is None:
+        initial_T_rel = torch.eye(4, dtype=work, device=image.device).expand(batch, 4, 4)
+    elif initial_T_rel.shape != (batch, 4, 4):
+        raise ValueError(f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}")
+    poses, rmse, inliers, pixels = [], [], [], []
+    for b in range(batch):
+        one = slice(b, b + 1)
+        pyramid = _pyramid(
+            _grey(image[one].to(work)), _grey(image_next[one].to(work)), depth[one].to(work),
+            None if depth_next is None else depth_next[one].to(work), camera_matrix[one].to(work), levels,
+        )
+        G = inverse_pose(initial_T_rel[one].to(work))
+        info: dict[str, torch.Tensor] = {}
+        for level, (grey, grey_next, d, d_next, K) in enumerate(pyramid):
+            mask = None
+            if valid is not None:
+                mask = valid[b, 0].bool()
+                if level < len(pyramid) - 1:  # a coarse pixel is usable where every pixel of its block is
+                    factor = 2 ** (len(pyramid) - 1 - level)
+                    mask = -F.max_pool2d(-mask[None, None].to(work), factor, ceil_mode=True)[0, 0] > 0.5
+            G, info = _align_level(
+                grey, grey_next, d, d_next, K, G, mask, iterations=iterations,
+                geometric_weight=geometric_weight, nu=nu, tolerance=tolerance, max_pixels=max_pixels,
+                min_depth=min_depth, depth_power=depth_power,
+            )
+        poses.append(inverse_pose(G))
+        zero = torch.zeros((), dtype=work, device=image.device)
+        rmse.append(info.get("photometric_rmse", zero.new_tensor(math.nan)))
+        inliers.append(info.get("inlier_fraction", zero).to(work))
+        pixels.append(info.get("pixels", zero))
+    return RGBDAlignment(
+        T_rel=torch.cat(poses),
+        photometric_rmse=torch.stack(rmse),
+        inlier_fraction=torch.stack(inliers),
+        pixels=torch.stack(pixels),
+    )
+
+
+def rgbd_residuals(
+    image: torch.Tensor, image_next: torch.Tensor, depth: torch.Tensor, camera_matrix: torch.Tensor,
+    T_rel: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Photometric residuals ``I_{t+1}(pi(T_rel^-1 P)) - I_t(p)`` of every pixel of frame t, (B, 1, H, W),
+    and where they are defined (valid depth, in front of and inside frame t+1), (B, 1, H, W) bool: the
+    quantity :func:`align_rgbd` minimises, for checks and plots."""
+    check_inputs(
+        image=(image, ["B", "C", "H", "W"]),
+        image_next=(image_next, ["B", "C", "H", "W"]),
+        depth=(depth, ["B", 1, "H", "W"]),
+        camera_matrix=(camera_matrix, ["B", 3, 3]),
+    )
+    batch, _, height, width = image.shape
+    work = torch.promote_types(image.dtype, torch.float64)
+    out = torch.zeros(batch, 1, height, width, dtype=work, device=image.device)
+    ok = torch.zeros(batch, 1, height, width, dtype=torch.bool, device=image.device)
+    G = inverse_pose(T_rel.to(work))
+    for b in range(batch):
+        grey, grey_next = _grey(image[b : b + 1].to(work)), _grey(image_next[b : b + 1].to(work))
+        index = _select(depth[b : b + 1], None, height * width)
+        v, u = index // width, index % width
+        d = depth[b, 0].reshape(-1)[index].to(work)
+        K = camera_matrix[b].to(work)
+        points = torch.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], dim=-1)
+        moved = points @ G[b, :3, :3].T + G[b, :3, 3]
+        pixels, _, front = _project_with_jacobian(moved[None], K[None], 1e-3)
+        pixels, front = pixels[0], front[0]
+        inside = front & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
+        inside = inside & (pixels[:, 1] >= 0) & (pixels[:, 1] <= height - 1)
+        values = _sample(grey_next, pixels)[0] - grey.reshape(-1)[index]
+        out[b, 0].view(-1)[index[inside]] = values[inside]
+        ok[b, 0].view(-1)[index[inside]] = True
+    return out, ok
