@@ -14,6 +14,7 @@ from movo.geometry.camera import (
     unproject_depth,
     valid_depth,
 )
+from movo.geometry.direct import RGBDAlignment, align_rgbd, rgbd_residuals
 from movo.geometry.flow import depth_flow, rigid_flow, warp_by_flow
 from movo.geometry.motion_maps import (
     MOTION_MAP_CHANNELS,
@@ -39,7 +40,9 @@ __all__ = [
     "MOTION_MAP_CHANNELS",
     "PAPER_4_CHANNELS",
     "MotionMapLayer",
+    "RGBDAlignment",
     "accumulate_poses",
+    "align_rgbd",
     "compose_poses",
     "depth_flow",
     "disparity_from_depth",
@@ -55,6 +58,7 @@ __all__ = [
     "project_points",
     "relative_pose",
     "resize_camera_matrix",
+    "rgbd_residuals",
     "resolve_channels",
     "rigid_flow",
     "solve_pose",

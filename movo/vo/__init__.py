@@ -2,7 +2,8 @@
 ``movo odometry``.
 
 - :func:`odometry`: one sequence of a dataset -> a :class:`~movo.metrics.Trajectory`.
-- methods: :class:`LeastSquaresMethod` (the robust solver), :class:`NetworkMethod` (a trained
+- methods: :class:`DirectMethod` (the flow solve refined by direct RGB-D alignment against keyframes),
+  :class:`LeastSquaresMethod` (the robust solver on flow and depth), :class:`NetworkMethod` (a trained
   :class:`~movo.lightning.VisualOdometryTask`), :class:`HybridMethod` (the network's pose as start and
   prior of the solver, with :func:`calibrate_prior` choosing the prior on synthetic validation data).
 - :class:`PairStream`: the pairs of a sequence, each frame read once, flow computed ahead in a thread.
@@ -14,6 +15,7 @@ from movo._lazy import lazy_exports
 
 #: public name -> defining module; imported on first use so that ``movo odometry --help`` starts fast.
 _MODULES = {
+    "DirectMethod": "direct",
     "PairStream": "frames",
     "collate_pairs": "frames",
     "FusedGatedConv2d": "fusion",
@@ -35,6 +37,7 @@ _MODULES = {
 
 __all__ = [
     "METHODS",
+    "DirectMethod",
     "FusedGatedConv2d",
     "HybridMethod",
     "LeastSquaresMethod",

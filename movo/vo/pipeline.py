@@ -19,6 +19,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
+from movo.vo.direct import DirectMethod
 from movo.vo.frames import PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
@@ -26,7 +27,7 @@ from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
 __all__ = ["METHODS", "build_method", "odometry", "relative_poses", "to_trajectory"]
 
 #: method names of :func:`odometry` and ``movo odometry --method``.
-METHODS = ("least_squares", "checkpoint", "hybrid")
+METHODS = ("direct", "least_squares", "checkpoint", "hybrid")
 
 
 def build_method(
@@ -50,9 +51,11 @@ def build_method(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "least_squares":
+    if method in ("least_squares", "direct"):
         if checkpoint is not None:
-            raise ValueError("method 'least_squares' uses no checkpoint; drop checkpoint or pick 'hybrid'")
+            raise ValueError(f"method {method!r} uses no checkpoint; drop checkpoint or pick 'hybrid'")
+        if method == "direct":
+            return DirectMethod(LeastSquaresMethod(**solver_kwargs))
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
         raise ValueError(f"method {method!r} needs a checkpoint of a trained VisualOdometryTask")
@@ -111,9 +114,14 @@ def relative_poses(
     if len(poses) == count:
         return np.stack(poses) if poses else np.zeros((0, 4, 4))
     needs_depth = getattr(method, "needs_depth", True)
-    stream = PairStream(
-        dataset, sequence, flow_estimator, depth=needs_depth, start=len(poses), prefetch=prefetch
-    )
+    # a stateful method (keyframes) rebuilds its state by recomputing the pairs since the frame it names;
+    # their poses are dropped (the saved ones stand), so a resumed run equals an uninterrupted one
+    resume_frame = getattr(method, "resume_frame", None)
+    first = int(resume_frame(len(poses))) if callable(resume_frame) and poses else len(poses)
+    if not 0 <= first <= len(poses):
+        raise ValueError(f"method.resume_frame({len(poses)}) returned {first}, not a frame in 0 .. {len(poses)}")
+    replay = len(poses) - first
+    stream = PairStream(dataset, sequence, flow_estimator, depth=needs_depth, start=first, prefetch=prefetch)
     pending: list[dict[str, Any]] = []
 
     def flush() -> None:
@@ -122,13 +130,17 @@ def relative_poses(
                 f"sequence {sequence}: no depth for the method {getattr(method, 'name', method)!r}: give the "
                 "dataset a depth source (sensor depth, stereo, or depth files)"
             )
+        nonlocal replay
         batch = collate_pairs(pending)
         estimate = method(batch).detach().double().cpu().numpy()
+        dropped = min(replay, len(estimate))
+        replay -= dropped
+        estimate = estimate[dropped:]
         poses.extend(estimate)
         pending.clear()
         if progress is not None:
             progress.update(len(estimate))
-        if on_batch is not None:
+        if on_batch is not None and len(estimate):
             on_batch(np.stack(poses))
 
     for pair in stream:

@@ -1,0 +1,211 @@
+"""The ``direct`` pose method: a flow solve as the start, direct RGB-D alignment against a keyframe.
+
+Chaining frame-to-frame estimates accumulates every pair's error; a flow-based solve also inherits the
+flow's biases. :class:`DirectMethod` starts each pair at the flow solve (:class:`LeastSquaresMethod`,
+robust to large motion), then aligns the *keyframe* with frame t+1 directly on intensities and depth
+(:func:`movo.geometry.align_rgbd`), so that while the keyframe is in view the pose of every frame is
+measured against the same reference (DVO's keyframe tracking) instead of the previous frame. A new
+keyframe is taken when the motion since the keyframe exceeds a rotation or a baseline relative to the
+scene depth, or when the keyframe alignment fails (too few inlier pixels): then the pair's own
+alignment (frame t against t+1) is used. A pair whose start cannot be computed (too few pixels with flow
+and depth) starts at the previous pair's motion (constant velocity). Both events are counted in
+:attr:`DirectMethod.events`.
+
+The thresholds (:data:`KEYFRAME_ANGLE`, :data:`KEYFRAME_BASELINE`, :data:`MIN_INLIER_FRACTION`) and the
+alignment's defaults were chosen on synthetic hand-held-like validation sequences (``SyntheticDataset``
+indoor, 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise), never on the real frames
+that docs/odometry.md reports.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from movo.geometry import inverse_pose
+from movo.geometry.direct import align_rgbd
+from movo.vo.methods import LeastSquaresMethod
+
+__all__ = ["KEYFRAME_ANGLE", "KEYFRAME_BASELINE", "KEYFRAME_INTERVAL", "MIN_INLIER_FRACTION", "DirectMethod"]
+
+#: a new keyframe when the rotation since the keyframe exceeds this (degrees).
+KEYFRAME_ANGLE = 10.0
+#: ... or when the translation since the keyframe exceeds this fraction of its median depth.
+KEYFRAME_BASELINE = 0.1
+#: a keyframe alignment with fewer inlier pixels than this share of the keyframe's has failed.
+MIN_INLIER_FRACTION = 0.5
+#: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
+#: recomputing at most this many pairs (and equal an uninterrupted run).
+KEYFRAME_INTERVAL = 100
+
+
+def _angle_deg(T: torch.Tensor) -> float:
+    cosine = (float(torch.diagonal(T[:3, :3]).sum()) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
+
+
+def _median_depth(depth: torch.Tensor) -> float:
+    d = depth[torch.isfinite(depth) & (depth > 0)]
+    return float(d.median()) if d.numel() else math.inf
+
+
+class DirectMethod:
+    """Flow solve, then direct RGB-D alignment (photometric + depth) against a keyframe.
+
+    **Convention:** a method of :func:`movo.vo.relative_poses`: pairs need ``image``, ``image_next``,
+    ``depth``, ``depth_next``, ``camera_matrix`` and (for the start) ``flow``; it is stateful (the
+    keyframe) and processes the pairs of a batch in order, one at a time, so its poses do not depend on
+    the batch size. A pair whose ``frame`` does not follow the previous one starts a new keyframe (a new
+    sequence, or a gap). Keyframes are forced every :data:`KEYFRAME_INTERVAL` frames; a resumed run
+    recomputes the pairs since the last forced keyframe (:meth:`resume_frame`) and so equals an
+    uninterrupted run.
+
+    Args:
+        start: the method that gives each pair's starting pose (default: :class:`LeastSquaresMethod`).
+        keyframes: track against keyframes (``False``: each pair on its own, frame t against t+1).
+        keyframe_angle: rotation (deg) since the keyframe that triggers a new one.
+        keyframe_baseline: translation since the keyframe, as a fraction of its median depth, that
+            triggers a new one.
+        min_inlier_fraction: below it a keyframe alignment counts as failed.
+        keyframe_interval: frames between two forced keyframes.
+        **alignment: settings of :func:`movo.geometry.align_rgbd` (``levels``, ``iterations``,
+            ``geometric_weight``, ``max_pixels``, ...).
+
+    Example:
+        >>> from movo.data import SyntheticDataset
+        >>> import movo
+        >>> ds = SyntheticDataset("indoor", sequence_length=4, image_size=(48, 64))
+        >>> trajectory = movo.odometry(ds, DirectMethod(), flow=None)
+        >>> bool(abs(trajectory.poses - ds.trajectory(ds.sequences[0])).max() < 1e-2)
+        True
+    """
+
+    name = "direct"
+    needs_depth = True
+
+    def __init__(
+        self,
+        start: Any = None,
+        *,
+        keyframes: bool = True,
+        keyframe_angle: float = KEYFRAME_ANGLE,
+        keyframe_baseline: float = KEYFRAME_BASELINE,
+        min_inlier_fraction: float = MIN_INLIER_FRACTION,
+        keyframe_interval: int = KEYFRAME_INTERVAL,
+        **alignment: Any,
+    ) -> None:
+        for name, value in (("keyframe_angle", keyframe_angle), ("keyframe_baseline", keyframe_baseline)):
+            if not value > 0:
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        if not 0 <= min_inlier_fraction <= 1:
+            raise ValueError(f"min_inlier_fraction must be in [0, 1], got {min_inlier_fraction!r}")
+        if not isinstance(keyframe_interval, int) or keyframe_interval < 1:
+            raise ValueError(f"keyframe_interval must be a positive integer, got {keyframe_interval!r}")
+        self.start = LeastSquaresMethod() if start is None else start
+        self.keyframes = bool(keyframes)
+        self.keyframe_angle = float(keyframe_angle)
+        self.keyframe_baseline = float(keyframe_baseline)
+        self.min_inlier_fraction = float(min_inlier_fraction)
+        self.keyframe_interval = int(keyframe_interval)
+        # validated now, with the alignment's own errors
+        align_rgbd(
+            torch.zeros(1, 1, 2, 2), torch.zeros(1, 1, 2, 2), torch.zeros(1, 1, 2, 2), torch.eye(3)[None],
+            **{**alignment, "iterations": 0},
+        )
+        self.alignment = dict(alignment)
+        self.events = {"keyframes": 0, "failed_keyframe_alignments": 0, "constant_velocity_starts": 0}
+        self._keyframe: tuple[torch.Tensor, torch.Tensor, float] | None = None
+        self._T_kf_t = torch.eye(4, dtype=torch.float64)[None]
+        self._last_frame: int | None = None
+        self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
+
+    # -- resuming ----------------------------------------------------------------------------------
+    def resume_frame(self, done: int) -> int:
+        """The frame from which a run that has ``done`` pairs must recompute to rebuild its state."""
+        if not self.keyframes:
+            return done
+        return (done // self.keyframe_interval) * self.keyframe_interval
+
+    # -- estimation --------------------------------------------------------------------------------
+    def _align(self, image, depth, image_next, depth_next, camera_matrix, initial):
+        return align_rgbd(
+            image, image_next, depth, camera_matrix, depth_next=depth_next, initial_T_rel=initial,
+            **self.alignment,
+        )
+
+    def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor) -> None:
+        self._keyframe = (image, depth, _median_depth(depth))
+        self._T_kf_t = torch.eye(4, dtype=torch.float64)[None]
+        self.events["keyframes"] += 1
+
+    def _start(self, pair: Mapping[str, Any]) -> torch.Tensor:
+        T = self.start(pair).detach().double()
+        if not bool(torch.isfinite(T).all()) or torch.equal(T, torch.eye(4, dtype=T.dtype)[None].expand_as(T)):
+            # the start returns the identity exactly when it cannot solve (too few usable pixels)
+            self.events["constant_velocity_starts"] += 1
+            return self._last_T_rel.clone()
+        return T
+
+    def _one(self, pair: Mapping[str, Any]) -> torch.Tensor:
+        frame = int(pair["frame"][0]) if "frame" in pair else None
+        follows = frame is not None and self._last_frame is not None and frame == self._last_frame + 1
+        if not follows:
+            self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
+        if self.keyframes and (not follows or self._keyframe is None or frame % self.keyframe_interval == 0):
+            self._new_keyframe(pair["image"], pair["depth"])
+        self._last_frame = frame
+        depth_next = pair.get("depth_next")
+        start = self._start(pair)
+        if not self.keyframes:
+            T_rel = self._align(pair["image"], pair["depth"], pair["image_next"], depth_next,
+                                pair["camera_matrix"], start).T_rel
+        else:
+            image_kf, depth_kf, _ = self._keyframe
+            aligned = self._align(image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"],
+                                  self._T_kf_t @ start)
+            if float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction:
+                T_rel = inverse_pose(self._T_kf_t) @ aligned.T_rel
+                self._T_kf_t = aligned.T_rel
+            else:
+                self.events["failed_keyframe_alignments"] += 1
+                T_rel = self._align(pair["image"], pair["depth"], pair["image_next"], depth_next,
+                                    pair["camera_matrix"], start).T_rel
+                self._T_kf_t = self._T_kf_t @ T_rel
+                self._keyframe = None
+            if self._keyframe is None or self._far_from_keyframe():
+                if depth_next is not None:
+                    self._new_keyframe(pair["image_next"], depth_next)
+                else:
+                    self._keyframe = None
+        self._last_T_rel = T_rel.detach()
+        return T_rel
+
+    def _far_from_keyframe(self) -> bool:
+        T = self._T_kf_t[0]
+        baseline = float(T[:3, 3].norm()) / self._keyframe[2]
+        return _angle_deg(T) > self.keyframe_angle or baseline > self.keyframe_baseline
+
+    def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        missing = [k for k in ("image", "image_next", "depth", "camera_matrix") if k not in batch]
+        if missing:
+            raise KeyError(f"the direct method needs the pair keys {missing}")
+        poses = []
+        for b in range(batch["image"].shape[0]):
+            pair = {k: (v[b : b + 1] if isinstance(v, torch.Tensor) else v[b : b + 1]) for k, v in batch.items()}
+            poses.append(self._one(pair))
+        return torch.cat(poses)
+
+    def config(self) -> dict[str, Any]:
+        return {
+            "solver": "movo.geometry.align_rgbd",
+            "start": {"method": getattr(self.start, "name", type(self.start).__name__), **self.start.config()},
+            "keyframes": self.keyframes,
+            "keyframe_angle": self.keyframe_angle,
+            "keyframe_baseline": self.keyframe_baseline,
+            "min_inlier_fraction": self.min_inlier_fraction,
+            "keyframe_interval": self.keyframe_interval,
+            "alignment": dict(self.alignment),
+        }
