@@ -12,6 +12,7 @@ the coarsest level).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -103,16 +104,21 @@ def _pyramid(
     return out[::-1]  # coarse to fine
 
 
-def _student_t_weights(residual: torch.Tensor, nu: float, iterations: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
-    """IRLS weights of a Student-t with ``nu`` degrees of freedom and its scale, estimated as DVO does
-    (fixed point of sigma^2 = mean(w r^2)). Returns (weights / sigma^2, sigma)."""
-    r2 = residual.detach() ** 2
-    variance = r2.mean().clamp_min(1e-12)
+def _student_t_weights(
+    residual: torch.Tensor, mask: torch.Tensor, nu: float, variance: torch.Tensor | None, iterations: int = 2
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """IRLS weights of a Student-t with ``nu`` degrees of freedom over the pixels of ``mask`` (0 elsewhere)
+    and its variance, the fixed point of sigma^2 = mean(w r^2) as in DVO, iterated from ``variance`` (the
+    previous step's) or from the mean square. Returns (weights / sigma^2, sigma^2)."""
+    r2 = residual.detach() ** 2 * mask
+    count = mask.sum().clamp_min(1)
+    if variance is None:
+        variance = (r2.sum() / count).clamp_min(1e-12)
     for _ in range(iterations):
         weight = (nu + 1) / (nu + r2 / variance)
-        variance = (weight * r2).mean().clamp_min(1e-12)
-    weight = (nu + 1) / (nu + r2 / variance)
-    return weight / variance, variance.sqrt()
+        variance = ((weight * r2).sum() / count).clamp_min(1e-12)
+    weight = mask * (nu + 1) / (nu + r2 / variance)
+    return weight / variance, variance
 
 
 def _sample(image: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
@@ -146,13 +152,14 @@ def _align_level(
     depth_power: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     height, width = grey.shape[-2:]
-    work = G.dtype
+    work = grey.dtype  # per-pixel arithmetic; the pose and its 6x6 systems stay in G's float64
     index = _select(depth, valid, max_pixels)
     v, u = index // width, index % width
-    d = depth.reshape(-1)[index].to(work)
-    fx, fy, cx, cy = camera_matrix[0, 0, 0], camera_matrix[0, 1, 1], camera_matrix[0, 0, 2], camera_matrix[0, 1, 2]
+    d = depth.reshape(-1)[index]
+    K = camera_matrix.to(work)
+    fx, fy, cx, cy = K[0, 0, 0], K[0, 1, 1], K[0, 0, 2], K[0, 1, 2]
     points = torch.stack([(u.to(work) - cx) / fx * d, (v.to(work) - cy) / fy * d, d], dim=-1)  # N x 3
-    reference = grey.reshape(-1)[index].to(work)  # N
+    reference = grey.reshape(-1)[index]  # N
     # one (1, C, H, W) stack sampled once per iteration: intensity, its gradients, depth, its gradients
     du, dv = _gradients(grey_next)
     channels = [grey_next, du, dv]
@@ -162,67 +169,67 @@ def _align_level(
         d_next = torch.where(ok_next, depth_next, torch.zeros_like(depth_next))
         ddu, ddv = _gradients(d_next)
         # a depth edge (a jump between surfaces) has no useful gradient: keep pixels whose depth changes by
-        # less than EDGE_SLOPE of itself per pixel
+        # less than _EDGE_SLOPE of itself per pixel, and their neighbours
         smooth = ok_next & (torch.maximum(ddu.abs(), ddv.abs()) < _EDGE_SLOPE * d_next)
-        smooth = -F.max_pool2d(-smooth.to(d_next.dtype), 3, stride=1, padding=1)  # and its neighbours
+        smooth = -F.max_pool2d(-smooth.to(d_next.dtype), 3, stride=1, padding=1)
         channels += [d_next, ddu, ddv, smooth]
-    stack = torch.cat(channels, dim=1).to(work)
-    K = camera_matrix.to(work)
+    stack = torch.cat(channels, dim=1)
     info: dict[str, torch.Tensor] = {}
-    eye = torch.eye(6, dtype=work, device=G.device)
+    eye = torch.eye(6, dtype=G.dtype, device=G.device)
+    zero, one = torch.zeros_like(d), torch.ones_like(d)
+    variance_photo = variance_geo = None
     for _ in range(iterations):
-        moved = points @ G[0, :3, :3].T + G[0, :3, 3]  # N x 3
+        Gw = G.to(work)
+        moved = points @ Gw[0, :3, :3].T + Gw[0, :3, 3]  # N x 3
         pixels, jacobian, front = _project_with_jacobian(moved[None], K, min_depth)
-        pixels, jacobian, front = pixels[0], jacobian[0], front[0]  # N x 2, N x 2 x 6, N
-        inside = front & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
+        pixels, jacobian = pixels[0], jacobian[0]  # N x 2, N x 2 x 6
+        inside = front[0] & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
         inside = inside & (pixels[:, 1] >= 0) & (pixels[:, 1] <= height - 1)
-        if int(inside.sum()) < 6:
+        mask = inside.to(work)
+        count = mask.sum()
+        if float(count) < 6:
             break
         values = _sample(stack, pixels)  # C x N
         r_photo = values[0] - reference
         j_photo = values[1, :, None] * jacobian[:, 0] + values[2, :, None] * jacobian[:, 1]  # N x 6
-        w_photo, sigma_photo = _student_t_weights(r_photo[inside], nu)
-        weight = torch.zeros_like(r_photo)
-        weight[inside] = w_photo
-        rows, residuals, weights = [j_photo], [r_photo], [weight]
+        w_photo, variance_photo = _student_t_weights(r_photo, mask, nu, variance_photo)
+        J, r, w = j_photo, r_photo, w_photo
         if use_depth:
-            # depth of frame t+1 at the warped pixel against the warped point's own depth; a pixel counts
-            # only where all four depth samples of the bilinear interpolation are valid
-            geometric = inside & (values[6] > 0.999)
+            # depth of frame t+1 at the warped pixel against the warped point's own depth, where all four
+            # depth samples of the bilinear interpolation are valid and smooth
+            geometric = mask * (values[6] > 0.999).to(work)
             r_geo = values[3] - moved[:, 2]
-            dz = torch.stack([torch.zeros_like(moved[:, 0])] * 2 + [torch.ones_like(moved[:, 0]),
-                              moved[:, 1], -moved[:, 0], torch.zeros_like(moved[:, 0])], dim=-1)
+            dz = torch.stack([zero, zero, one, moved[:, 1], -moved[:, 0], zero], dim=-1)  # d z / d xi
             j_geo = values[4, :, None] * jacobian[:, 0] + values[5, :, None] * jacobian[:, 1] - dz
             if depth_power:
                 # depth sensors' noise grows with distance (Kinect: sigma ~ z^2): residuals in units of it
                 scale = moved[:, 2].detach().clamp_min(min_depth) ** -depth_power
                 r_geo, j_geo = r_geo * scale, j_geo * scale[:, None]
-            w_geo = torch.zeros_like(r_geo)
-            if int(geometric.sum()) >= 6:
-                w, _ = _student_t_weights(r_geo[geometric], nu)
-                w_geo[geometric] = geometric_weight * w
-            rows.append(j_geo)
-            residuals.append(r_geo)
-            weights.append(w_geo)
-        J = torch.cat(rows)  # M x 6
-        r = torch.cat(residuals)
-        w = torch.cat(weights)
-        n = inside.sum().to(work)
-        hessian = (J * w[:, None]).T @ J / n
-        gradient = (J * w[:, None]).T @ r / n
+            if float(geometric.sum()) >= 6:
+                w_geo, variance_geo = _student_t_weights(r_geo, geometric, nu, variance_geo)
+                J, r, w = torch.cat([J, j_geo]), torch.cat([r, r_geo]), torch.cat([w, geometric_weight * w_geo])
+        weighted = (J * w[:, None]).T.to(G.dtype)  # 6 x M
+        hessian = weighted @ J.to(G.dtype) / float(count)
+        gradient = weighted @ r.to(G.dtype) / float(count)
         system = hessian + 1e-9 * hessian.diagonal().mean().clamp_min(1e-12) * eye
         step, status = torch.linalg.solve_ex(system, -gradient[:, None])
         if int(status) != 0 or not bool(torch.isfinite(step).all()):
             break
         G = _se3_exp(step.T) @ G
-        info = {
-            "photometric_rmse": r_photo[inside].detach().pow(2).mean().sqrt(),
-            "inlier_fraction": ((weight * sigma_photo**2 > 0.5) & inside).sum() / max(len(index), 1),
-            "pixels": n.detach(),
-        }
-        if step.detach().abs().max() < tolerance:
+        # statistics of the last step's residuals (one step before the returned pose: close enough for a
+        # test of success, and free)
+        info = {"r_photo": r_photo, "w_photo": w_photo, "variance": variance_photo, "mask": mask, "count": count}
+        if float(step.detach().abs().max()) < tolerance:
             break
-    return G, info
+    if not info:
+        return G, {}
+    mask, count = info["mask"], info["count"]
+    inliers = ((info["w_photo"] * info["variance"] > 0.5).to(work) * mask).sum()
+    return G, {
+        "photometric_rmse": ((info["r_photo"].detach() ** 2 * mask).sum() / count).sqrt().to(G.dtype),
+        "inlier_fraction": inliers.to(G.dtype) / max(len(index), 1),
+        "pixels": count.detach().to(G.dtype),
+    }
 
 
 def align_rgbd(
@@ -235,10 +242,10 @@ def align_rgbd(
     initial_T_rel: torch.Tensor | None = None,
     valid: torch.Tensor | None = None,
     levels: int = 3,
-    iterations: int = 10,
+    iterations: int | Sequence[int] = (10, 6, 3),
     geometric_weight: float = 1.0,
     nu: float = 5.0,
-    tolerance: float = 1e-6,
+    tolerance: float = 1e-5,
     max_pixels: int = 8000,
     min_depth: float = 1e-3,
     depth_power: float = 2.0,
@@ -278,7 +285,7 @@ def align_rgbd(
         initial_T_rel: start, (B, 4, 4) (identity by default).
         valid: optional (B, 1, H, W) mask of frame t's pixels to use.
         levels: pyramid levels (1 = the input size only).
-        iterations: Gauss-Newton steps per level at most.
+        iterations: Gauss-Newton steps at most, per level (coarse to fine) or one number for all.
         geometric_weight: :math:`\lambda`, the weight of the depth term relative to the photometric one
             (each normalised by its own robust scale).
         nu: degrees of freedom of the Student-t weights.
@@ -306,14 +313,19 @@ def align_rgbd(
         check_inputs(depth=(depth, ["B", 1, "H", "W"]), depth_next=(depth_next, ["B", 1, "H", "W"]))
     if not isinstance(levels, int) or levels < 1:
         raise ValueError(f"levels must be a positive integer, got {levels!r}")
-    if not isinstance(iterations, int) or iterations < 0:
-        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    per_level = [iterations] * levels if isinstance(iterations, int) else list(iterations)
+    if len(per_level) != levels or not all(isinstance(n, int) and n >= 0 for n in per_level):
+        raise ValueError(
+            f"iterations must be a non-negative integer or one per level ({levels}, coarse to fine), "
+            f"got {iterations!r}"
+        )
     if not geometric_weight >= 0:
         raise ValueError(f"geometric_weight must be >= 0, got {geometric_weight!r}")
     if not nu > 0:
         raise ValueError(f"nu must be positive, got {nu!r}")
     batch = image.shape[0]
-    work = torch.promote_types(image.dtype, torch.float64)
+    work = torch.float64  # the pose, its updates and 6x6 systems
+    pixel_dtype = torch.promote_types(image.dtype, torch.float32)  # the per-pixel arithmetic
     if initial_T_rel is None:
         initial_T_rel = torch.eye(4, dtype=work, device=image.device).expand(batch, 4, 4)
     elif initial_T_rel.shape != (batch, 4, 4):
@@ -322,8 +334,8 @@ def align_rgbd(
     for b in range(batch):
         one = slice(b, b + 1)
         pyramid = _pyramid(
-            _grey(image[one].to(work)), _grey(image_next[one].to(work)), depth[one].to(work),
-            None if depth_next is None else depth_next[one].to(work), camera_matrix[one].to(work), levels,
+            _grey(image[one].to(pixel_dtype)), _grey(image_next[one].to(pixel_dtype)), depth[one].to(pixel_dtype),
+            None if depth_next is None else depth_next[one].to(pixel_dtype), camera_matrix[one].to(work), levels,
         )
         G = inverse_pose(initial_T_rel[one].to(work))
         info: dict[str, torch.Tensor] = {}
@@ -333,9 +345,9 @@ def align_rgbd(
                 mask = valid[b, 0].bool()
                 if level < len(pyramid) - 1:  # a coarse pixel is usable where every pixel of its block is
                     factor = 2 ** (len(pyramid) - 1 - level)
-                    mask = -F.max_pool2d(-mask[None, None].to(work), factor, ceil_mode=True)[0, 0] > 0.5
+                    mask = -F.max_pool2d(-mask[None, None].float(), factor, ceil_mode=True)[0, 0] > 0.5
             G, info = _align_level(
-                grey, grey_next, d, d_next, K, G, mask, iterations=iterations,
+                grey, grey_next, d, d_next, K, G, mask, iterations=per_level[level],
                 geometric_weight=geometric_weight, nu=nu, tolerance=tolerance, max_pixels=max_pixels,
                 min_depth=min_depth, depth_power=depth_power,
             )
