@@ -91,8 +91,12 @@ def _gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _pyramid(
-    grey: torch.Tensor, grey_next: torch.Tensor, depth: torch.Tensor, depth_next: torch.Tensor | None,
-    camera_matrix: torch.Tensor, levels: int,
+    grey: torch.Tensor,
+    grey_next: torch.Tensor,
+    depth: torch.Tensor,
+    depth_next: torch.Tensor | None,
+    camera_matrix: torch.Tensor,
+    levels: int,
 ) -> list[tuple[torch.Tensor, ...]]:
     out = [(grey, grey_next, depth, depth_next, camera_matrix)]
     for _ in range(levels - 1):
@@ -146,9 +150,20 @@ def _select(depth: torch.Tensor, valid: torch.Tensor | None, max_pixels: int) ->
 
 
 def _align_level(
-    grey: torch.Tensor, grey_next: torch.Tensor, depth: torch.Tensor, depth_next: torch.Tensor | None,
-    camera_matrix: torch.Tensor, G: torch.Tensor, valid: torch.Tensor | None, *, iterations: int,
-    geometric_weight: float, nu: float, tolerance: float, max_pixels: int, min_depth: float,
+    grey: torch.Tensor,
+    grey_next: torch.Tensor,
+    depth: torch.Tensor,
+    depth_next: torch.Tensor | None,
+    camera_matrix: torch.Tensor,
+    G: torch.Tensor,
+    valid: torch.Tensor | None,
+    *,
+    iterations: int,
+    geometric_weight: float,
+    nu: float,
+    tolerance: float,
+    max_pixels: int,
+    min_depth: float,
     depth_power: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     height, width = grey.shape[-2:]
@@ -207,7 +222,11 @@ def _align_level(
                 r_geo, j_geo = r_geo * scale, j_geo * scale[:, None]
             if float(geometric.sum()) >= 6:
                 w_geo, variance_geo = _student_t_weights(r_geo, geometric, nu, variance_geo)
-                J, r, w = torch.cat([J, j_geo]), torch.cat([r, r_geo]), torch.cat([w, geometric_weight * w_geo])
+                J, r, w = (
+                    torch.cat([J, j_geo]),
+                    torch.cat([r, r_geo]),
+                    torch.cat([w, geometric_weight * w_geo]),
+                )
         weighted = (J * w[:, None]).T.to(G.dtype)  # 6 x M
         hessian = weighted @ J.to(G.dtype) / float(count)
         gradient = weighted @ r.to(G.dtype) / float(count)
@@ -218,7 +237,13 @@ def _align_level(
         G = _se3_exp(step.T) @ G
         # statistics of the last step's residuals (one step before the returned pose: close enough for a
         # test of success, and free)
-        info = {"r_photo": r_photo, "w_photo": w_photo, "variance": variance_photo, "mask": mask, "count": count}
+        info = {
+            "r_photo": r_photo,
+            "w_photo": w_photo,
+            "variance": variance_photo,
+            "mask": mask,
+            "count": count,
+        }
         if float(step.detach().abs().max()) < tolerance:
             break
     if not info:
@@ -334,8 +359,12 @@ def align_rgbd(
     for b in range(batch):
         one = slice(b, b + 1)
         pyramid = _pyramid(
-            _grey(image[one].to(pixel_dtype)), _grey(image_next[one].to(pixel_dtype)), depth[one].to(pixel_dtype),
-            None if depth_next is None else depth_next[one].to(pixel_dtype), camera_matrix[one].to(work), levels,
+            _grey(image[one].to(pixel_dtype)),
+            _grey(image_next[one].to(pixel_dtype)),
+            depth[one].to(pixel_dtype),
+            None if depth_next is None else depth_next[one].to(pixel_dtype),
+            camera_matrix[one].to(work),
+            levels,
         )
         G = inverse_pose(initial_T_rel[one].to(work))
         info: dict[str, torch.Tensor] = {}
@@ -347,9 +376,20 @@ def align_rgbd(
                     factor = 2 ** (len(pyramid) - 1 - level)
                     mask = -F.max_pool2d(-mask[None, None].float(), factor, ceil_mode=True)[0, 0] > 0.5
             G, info = _align_level(
-                grey, grey_next, d, d_next, K, G, mask, iterations=per_level[level],
-                geometric_weight=geometric_weight, nu=nu, tolerance=tolerance, max_pixels=max_pixels,
-                min_depth=min_depth, depth_power=depth_power,
+                grey,
+                grey_next,
+                d,
+                d_next,
+                K,
+                G,
+                mask,
+                iterations=per_level[level],
+                geometric_weight=geometric_weight,
+                nu=nu,
+                tolerance=tolerance,
+                max_pixels=max_pixels,
+                min_depth=min_depth,
+                depth_power=depth_power,
             )
         poses.append(inverse_pose(G))
         zero = torch.zeros((), dtype=work, device=image.device)
@@ -365,7 +405,10 @@ def align_rgbd(
 
 
 def rgbd_residuals(
-    image: torch.Tensor, image_next: torch.Tensor, depth: torch.Tensor, camera_matrix: torch.Tensor,
+    image: torch.Tensor,
+    image_next: torch.Tensor,
+    depth: torch.Tensor,
+    camera_matrix: torch.Tensor,
     T_rel: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Photometric residuals ``I_{t+1}(pi(T_rel^-1 P)) - I_t(p)`` of every pixel of frame t, (B, 1, H, W),

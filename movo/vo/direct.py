@@ -112,7 +112,10 @@ class DirectMethod:
         self.keyframe_interval = int(keyframe_interval)
         # validated now, with the alignment's own errors
         align_rgbd(
-            torch.zeros(1, 1, 2, 2), torch.zeros(1, 1, 2, 2), torch.zeros(1, 1, 2, 2), torch.eye(3)[None],
+            torch.zeros(1, 1, 2, 2),
+            torch.zeros(1, 1, 2, 2),
+            torch.zeros(1, 1, 2, 2),
+            torch.eye(3)[None],
             **{**alignment, "iterations": 0},
         )
         self.alignment = dict(alignment)
@@ -132,7 +135,12 @@ class DirectMethod:
     # -- estimation --------------------------------------------------------------------------------
     def _align(self, image, depth, image_next, depth_next, camera_matrix, initial):
         return align_rgbd(
-            image, image_next, depth, camera_matrix, depth_next=depth_next, initial_T_rel=initial,
+            image,
+            image_next,
+            depth,
+            camera_matrix,
+            depth_next=depth_next,
+            initial_T_rel=initial,
             **self.alignment,
         )
 
@@ -143,7 +151,9 @@ class DirectMethod:
 
     def _start(self, pair: Mapping[str, Any]) -> torch.Tensor:
         T = self.start(pair).detach().double()
-        if not bool(torch.isfinite(T).all()) or torch.equal(T, torch.eye(4, dtype=T.dtype)[None].expand_as(T)):
+        if not bool(torch.isfinite(T).all()) or torch.equal(
+            T, torch.eye(4, dtype=T.dtype)[None].expand_as(T)
+        ):
             # the start returns the identity exactly when it cannot solve (too few usable pixels)
             self.events["constant_velocity_starts"] += 1
             return self._last_T_rel.clone()
@@ -152,27 +162,36 @@ class DirectMethod:
     def _one(self, pair: Mapping[str, Any]) -> torch.Tensor:
         frame = int(pair["frame"][0]) if "frame" in pair else None
         follows = frame is not None and self._last_frame is not None and frame == self._last_frame + 1
-        if not follows:
+        forced = self.keyframes and frame is not None and frame % self.keyframe_interval == 0
+        if not follows or forced:  # a resumed run starts here with no memory: neither has this one
             self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
-        if self.keyframes and (not follows or self._keyframe is None or frame % self.keyframe_interval == 0):
+        if self.keyframes and (not follows or self._keyframe is None or forced):
             self._new_keyframe(pair["image"], pair["depth"])
         self._last_frame = frame
         depth_next = pair.get("depth_next")
         start = self._start(pair)
         if not self.keyframes:
-            T_rel = self._align(pair["image"], pair["depth"], pair["image_next"], depth_next,
-                                pair["camera_matrix"], start).T_rel
+            T_rel = self._align(
+                pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
+            ).T_rel
         else:
             image_kf, depth_kf, _ = self._keyframe
-            aligned = self._align(image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"],
-                                  self._T_kf_t @ start)
+            aligned = self._align(
+                image_kf,
+                depth_kf,
+                pair["image_next"],
+                depth_next,
+                pair["camera_matrix"],
+                self._T_kf_t @ start,
+            )
             if float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction:
                 T_rel = inverse_pose(self._T_kf_t) @ aligned.T_rel
                 self._T_kf_t = aligned.T_rel
             else:
                 self.events["failed_keyframe_alignments"] += 1
-                T_rel = self._align(pair["image"], pair["depth"], pair["image_next"], depth_next,
-                                    pair["camera_matrix"], start).T_rel
+                T_rel = self._align(
+                    pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
+                ).T_rel
                 self._T_kf_t = self._T_kf_t @ T_rel
                 self._keyframe = None
             if self._keyframe is None or self._far_from_keyframe():
@@ -194,14 +213,19 @@ class DirectMethod:
             raise KeyError(f"the direct method needs the pair keys {missing}")
         poses = []
         for b in range(batch["image"].shape[0]):
-            pair = {k: (v[b : b + 1] if isinstance(v, torch.Tensor) else v[b : b + 1]) for k, v in batch.items()}
+            pair = {
+                k: (v[b : b + 1] if isinstance(v, torch.Tensor) else v[b : b + 1]) for k, v in batch.items()
+            }
             poses.append(self._one(pair))
         return torch.cat(poses)
 
     def config(self) -> dict[str, Any]:
         return {
             "solver": "movo.geometry.align_rgbd",
-            "start": {"method": getattr(self.start, "name", type(self.start).__name__), **self.start.config()},
+            "start": {
+                "method": getattr(self.start, "name", type(self.start).__name__),
+                **self.start.config(),
+            },
             "keyframes": self.keyframes,
             "keyframe_angle": self.keyframe_angle,
             "keyframe_baseline": self.keyframe_baseline,

@@ -9,7 +9,14 @@ import math
 import pytest
 import torch
 
-from movo.geometry import align_rgbd, inverse_pose, pose_from_vector, pose_to_vector, rgbd_residuals, solve_pose
+from movo.geometry import (
+    align_rgbd,
+    inverse_pose,
+    pose_from_vector,
+    pose_to_vector,
+    rgbd_residuals,
+    solve_pose,
+)
 from movo.geometry.flow import rigid_flow
 
 K = torch.tensor([[[120.0, 0.0, 79.5], [0.0, 120.0, 59.5], [0.0, 0.0, 1.0]]], dtype=torch.float64)
@@ -18,14 +25,17 @@ SIZE = (120, 160)
 
 def texture(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Smooth intensity in [0.1, 0.9] of a point (x, y) on the plane (metres)."""
-    return 0.5 + 0.15 * torch.sin(5 * x + 2 * y) + 0.15 * torch.cos(4 * y - 2 * x) + 0.1 * torch.sin(8 * x * y)
+    return (
+        0.5 + 0.15 * torch.sin(5 * x + 2 * y) + 0.15 * torch.cos(4 * y - 2 * x) + 0.1 * torch.sin(8 * x * y)
+    )
 
 
 def render(T_w_c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(1, 3, H, W) image and (1, 1, H, W) depth of camera T_w_c looking at the plane z = 2 + 0.3 x."""
     height, width = SIZE
-    v, u = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
-                          indexing="ij")
+    v, u = torch.meshgrid(
+        torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64), indexing="ij"
+    )
     rays = torch.stack([(u - K[0, 0, 2]) / K[0, 0, 0], (v - K[0, 1, 2]) / K[0, 1, 1], torch.ones_like(u)], -1)
     R, t = T_w_c[:3, :3], T_w_c[:3, 3]
     directions = rays @ R.T  # H x W x 3, world
@@ -56,8 +66,16 @@ def test_converges_to_the_truth_on_an_exact_pair(geometric_weight):
     image, image_next, depth, depth_next, T_true = pair(MOTION)
     start = torch.eye(4, dtype=torch.float64)[None]
     assert errors(start, T_true)[0] > 0.05
-    result = align_rgbd(image, image_next, depth, K, depth_next=depth_next, geometric_weight=geometric_weight,
-                        iterations=30, tolerance=1e-12)
+    result = align_rgbd(
+        image,
+        image_next,
+        depth,
+        K,
+        depth_next=depth_next,
+        geometric_weight=geometric_weight,
+        iterations=30,
+        tolerance=1e-12,
+    )
     t_error, r_error = errors(result.T_rel, T_true)
     # the floor is bilinear interpolation of frame t+1 (about 2e-4 in intensity on this texture)
     assert t_error < 1e-4 and r_error < 3e-5  # of a 6 cm, 1.8 deg motion
@@ -73,8 +91,9 @@ def test_depth_term_alone_constrains_the_motion():
     image, image_next, depth, depth_next, T_true = pair([0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
     flat = torch.full_like(image, 0.5)
     normal = torch.tensor([-0.3, 0.0, 1.0], dtype=torch.float64) / math.hypot(0.3, 1.0)
-    result = align_rgbd(flat, flat, depth, K, depth_next=depth_next, geometric_weight=1.0, iterations=30,
-                        tolerance=1e-12)
+    result = align_rgbd(
+        flat, flat, depth, K, depth_next=depth_next, geometric_weight=1.0, iterations=30, tolerance=1e-12
+    )
     assert abs(float(result.T_rel[0, :3, 3] @ normal) - 0.05 / math.hypot(0.3, 1.0)) < 1e-4
     photometric_only = align_rgbd(flat, flat, depth, K, depth_next=depth_next, geometric_weight=0.0)
     assert float(photometric_only.T_rel[0, :3, 3].norm()) < 1e-9  # nothing to align: stays at the start
@@ -97,14 +116,18 @@ def test_blur_and_noise_do_better_than_the_flow_solve_on_blurred_flow():
     torch.manual_seed(0)
     image, image_next, depth, depth_next, T_true = pair(MOTION)
     kernel = torch.ones(3, 1, 1, 5, dtype=torch.float64) / 5  # horizontal motion blur, 5 px
-    blur = lambda x: torch.nn.functional.conv2d(torch.nn.functional.pad(x, (2, 2, 0, 0), mode="replicate"), kernel, groups=3)  # noqa: E731
+    blur = lambda x: torch.nn.functional.conv2d(
+        torch.nn.functional.pad(x, (2, 2, 0, 0), mode="replicate"), kernel, groups=3
+    )  # noqa: E731
     image_b = blur(image) + 0.01 * torch.randn_like(image)
     image_next_b = blur(image_next) + 0.01 * torch.randn_like(image)
     noisy_depth = depth * (1 + 0.005 * torch.randn_like(depth))
     flow, _ = rigid_flow(depth.float(), T_true.float(), K.float())
     flow = 0.97 * flow.double() + 0.3 * torch.randn_like(flow.double())
     start = solve_pose(flow, noisy_depth, K, iterations=30)
-    refined = align_rgbd(image_b, image_next_b, noisy_depth, K, depth_next=depth_next, initial_T_rel=start).T_rel
+    refined = align_rgbd(
+        image_b, image_next_b, noisy_depth, K, depth_next=depth_next, initial_T_rel=start
+    ).T_rel
     assert errors(refined, T_true)[0] < 0.5 * errors(start, T_true)[0]
 
 
@@ -119,8 +142,11 @@ def test_keeps_the_start_without_usable_pixels():
 def test_batch_equals_single_pairs():
     a = pair(MOTION)
     b = pair([-0.02, 0.01, 0.03, -0.01, 0.02, 0.0])
-    batched = align_rgbd(*(torch.cat([x, y]) for x, y in zip(a[:3], b[:3], strict=True)), K.expand(2, 3, 3),
-                         depth_next=torch.cat([a[3], b[3]]))
+    batched = align_rgbd(
+        *(torch.cat([x, y]) for x, y in zip(a[:3], b[:3], strict=True)),
+        K.expand(2, 3, 3),
+        depth_next=torch.cat([a[3], b[3]]),
+    )
     single = align_rgbd(*b[:3], K, depth_next=b[3])
     assert torch.equal(batched.T_rel[1:], single.T_rel)
 
@@ -130,13 +156,22 @@ def test_differentiable_in_depth():
     depth = depth.clone().requires_grad_(True)
     T = align_rgbd(image, image_next, depth, K, depth_next=depth_next, iterations=5).T_rel
     (T[0, :3, 3].sum()).backward()
-    assert depth.grad is not None and bool(torch.isfinite(depth.grad).all()) and float(depth.grad.abs().sum()) > 0
+    assert (
+        depth.grad is not None
+        and bool(torch.isfinite(depth.grad).all())
+        and float(depth.grad.abs().sum()) > 0
+    )
 
 
 @pytest.mark.parametrize(
     ("option", "value", "match"),
-    [("levels", 0, "levels"), ("iterations", -1, "iterations"), ("geometric_weight", -1.0, "geometric_weight"),
-     ("nu", 0.0, "nu"), ("geometric_weight", math.nan, "geometric_weight")],
+    [
+        ("levels", 0, "levels"),
+        ("iterations", -1, "iterations"),
+        ("geometric_weight", -1.0, "geometric_weight"),
+        ("nu", 0.0, "nu"),
+        ("geometric_weight", math.nan, "geometric_weight"),
+    ],
 )
 def test_bad_options_are_named(option, value, match):
     image, image_next, depth, depth_next, _ = pair(MOTION)

@@ -1,0 +1,142 @@
+"""movo.vo.DirectMethod: keyframe tracking, its fallbacks, and exact resumes."""
+
+import numpy as np
+import pytest
+import torch
+
+import movo
+from movo.data import SyntheticDataset
+from movo.geometry import accumulate_poses, inverse_pose, pose_from_vector, pose_to_vector
+from movo.metrics import ate
+from movo.vo import DirectMethod, build_method, relative_poses
+from movo.vo.frames import collate_pairs
+from tests.geometry.test_direct import K, render
+
+
+def _poses(steps: int, motion: list[float]) -> torch.Tensor:
+    step = pose_from_vector(torch.tensor([motion], dtype=torch.float64))
+    return accumulate_poses(step.expand(steps, 4, 4))  # (steps + 1, 4, 4): T_w_c of each frame
+
+
+class PlaneSequence:
+    """Frames of the closed-form textured plane along a camera path, with image noise: every pair's
+    alignment has an error of its own, which a frame-to-frame chain accumulates."""
+
+    sequences = ["plane"]
+
+    def __init__(self, poses: torch.Tensor, noise: float = 0.02, seed: int = 0) -> None:
+        self.poses = poses
+        generator = torch.Generator().manual_seed(seed)
+        self.frames = []
+        for T in poses:
+            image, depth = render(T)
+            image = image + noise * torch.randn(image.shape, generator=generator, dtype=image.dtype)
+            self.frames.append((image[0].float(), depth[0].float()))
+
+    def num_frames(self, sequence: str) -> int:
+        return len(self.poses)
+
+    def make_sample(self, sequence: str, frame: int, frame_next: int) -> dict:
+        (image, depth), (image_next, depth_next) = self.frames[frame], self.frames[frame_next]
+        flow = torch.zeros(2, *image.shape[-2:])  # a useless flow: the start is the identity
+        return {
+            "image": image,
+            "image_next": image_next,
+            "depth": depth,
+            "depth_next": depth_next,
+            "camera_matrix": K[0].float(),
+            "flow": flow,
+            "valid": depth > 0,
+            "frame": frame,
+        }
+
+
+class IdentityStart:
+    name = "identity"
+
+    def __call__(self, batch):
+        return torch.eye(4, dtype=torch.float64).expand(batch["image"].shape[0], 4, 4).clone()
+
+    def config(self):
+        return {}
+
+
+def _run(method, dataset, **options):
+    return relative_poses(dataset, "plane", method, None, prefetch=0, **options)
+
+
+def test_keyframes_reduce_the_drift_of_a_noisy_sequence():
+    # a slow, steady motion: the keyframe stays in view for the whole sequence
+    poses = _poses(12, [0.004, 0.0, 0.002, 0.0, 0.002, 0.0])
+    dataset = PlaneSequence(poses)
+    errors = {}
+    for keyframes in (True, False):
+        method = DirectMethod(IdentityStart(), keyframes=keyframes)
+        T_rel = _run(method, dataset)
+        estimate = accumulate_poses(torch.from_numpy(T_rel)).numpy()
+        errors[keyframes] = np.linalg.norm(estimate[-1, :3, 3] - poses[-1, :3, 3].numpy())
+        if keyframes:
+            assert method.events["keyframes"] == 1  # 5 cm and 1.4 deg in all: no new keyframe needed
+    assert errors[True] < 0.7 * errors[False]
+
+
+def test_a_new_keyframe_when_the_motion_since_it_is_large():
+    poses = _poses(6, [0.0, 0.0, 0.0, 0.0, 0.03, 0.0])  # 1.7 deg per frame, 10 deg in all
+    method = DirectMethod(IdentityStart(), keyframe_angle=4.0)
+    T_rel = _run(method, PlaneSequence(poses, noise=0.0))
+    # the start frame, then one after every 4 deg: after frames 3 and 5 (5.2 deg and 3.4 deg since)
+    assert method.events["keyframes"] == 3
+    truth = pose_to_vector(inverse_pose(poses[:-1]) @ poses[1:])
+    assert torch.allclose(pose_to_vector(torch.from_numpy(T_rel)), truth, atol=1e-4)
+
+
+def test_resume_equals_an_uninterrupted_run():
+    poses = _poses(9, [0.004, 0.001, 0.002, 0.001, 0.002, 0.0])
+    dataset = PlaneSequence(poses)
+    full = _run(DirectMethod(IdentityStart(), keyframe_interval=4), dataset, batch_size=3)
+    for done in (1, 4, 6):
+        method = DirectMethod(IdentityStart(), keyframe_interval=4)
+        assert method.resume_frame(done) == (done // 4) * 4
+        resumed = _run(method, dataset, done=full[:done], batch_size=2)
+        np.testing.assert_array_equal(resumed, full)
+
+
+def test_a_failed_start_takes_the_previous_motion():
+    poses = _poses(3, [0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    dataset = PlaneSequence(poses, noise=0.0)
+    pairs = [dataset.make_sample("plane", t, t + 1) for t in range(3)]
+    pairs[2]["valid"] = torch.zeros_like(pairs[2]["valid"])  # the flow solve has no pixel: identity
+    method = DirectMethod()  # the least-squares start on flow
+    for pair in pairs[:2]:
+        pair["flow"], _ = movo.geometry.rigid_flow(
+            pair["depth"][None], inverse_pose(poses[0:1]) @ poses[1:2], K.float()
+        )
+        pair["flow"] = pair["flow"][0].float()
+    method(collate_pairs(pairs[:2]))
+    assert method.events["constant_velocity_starts"] == 0
+    T = method(collate_pairs(pairs[2:]))
+    assert method.events["constant_velocity_starts"] == 1
+    assert abs(float(T[0, 0, 3]) - 0.01) < 1e-4
+
+
+def test_by_name_and_on_a_synthetic_sequence():
+    method = build_method("direct")
+    assert isinstance(method, DirectMethod) and method.config()["start"]["method"] == "least_squares"
+    ds = SyntheticDataset("indoor", sequence_length=6, image_size=(60, 80), seed=3)
+    trajectory = movo.odometry(ds, method, flow=None)
+    assert ate(ds.trajectory(ds.sequences[0]), trajectory.poses, align="se3").rmse < 2e-3
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("keyframe_angle", 0.0),
+        ("keyframe_baseline", -1.0),
+        ("min_inlier_fraction", 1.5),
+        ("keyframe_interval", 0),
+        ("levels", 0),
+    ],
+)
+def test_bad_options_are_named(option, value):
+    with pytest.raises(ValueError, match=option):
+        DirectMethod(**{option: value})
