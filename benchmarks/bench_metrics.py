@@ -1,6 +1,6 @@
 """Speed of movo.metrics against evo on KITTI 00 (4541 poses) and a perturbed copy, measured in one run.
 
-    MOVO_TEST_DATA=../shared/data python benchmarks/bench_metrics.py [--repeats 7]
+    MOVO_TEST_DATA=/path/to/test-data python benchmarks/bench_metrics.py [--repeats 7]
 
 evo is a benchmark-only dependency (``pip install evo``). Each line prints the median wall time of both
 sides over the repeats and the ratio evo / movo. Both sides start from in-memory (N, 4, 4) float64 arrays

@@ -23,7 +23,7 @@ from movo.geometry import motion_maps, pose_from_vector, rigid_flow
 
 
 def numpy_motion_maps(flow: np.ndarray, depth: np.ndarray, K: np.ndarray, eps: float = 1e-3) -> np.ndarray:
-    """DESIGN.md's table written out in NumPy, vectorized, with the plain two-atan angle differences."""
+    """The motion-map table of docs/conventions.md in NumPy, vectorized, with two-atan angle differences."""
     batch, _, height, width = flow.shape
     fx, fy = K[:, 0, 0, None, None], K[:, 1, 1, None, None]
     cx, cy = K[:, 0, 2, None, None], K[:, 1, 2, None, None]

@@ -1,6 +1,6 @@
 """Speed and accuracy of ``movo odometry`` against the per-pair loop, measured side by side in one run.
 
-    MOVO_TEST_DATA=../shared/data python benchmarks/bench_odometry.py [--frames 200] [--threads 1]
+    MOVO_TEST_DATA=/path/to/test-data python benchmarks/bench_odometry.py [--frames 200] [--threads 1]
         [--checkpoint CKPT --prior PRIOR.json]
 
 The reference is what a user wrote before ``movo odometry`` existed: for every pair ``dataset[i]`` of a

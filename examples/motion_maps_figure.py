@@ -4,7 +4,7 @@ Reads a TUM RGB-D sequence folder (default: the fr1/desk excerpt of the test dat
 ``MOVO_TEST_DATA``), estimates the flow with OpenCV's DIS, takes the Kinect depth and the motion-capture
 ground truth (the titles' true DoF values), and draws the figure with :func:`movo.viz.plot_sample`::
 
-    MOVO_TEST_DATA=/path/to/shared/data python examples/motion_maps_figure.py --out docs/motion_maps_tum.png
+    MOVO_TEST_DATA=/path/to/test-data python examples/motion_maps_figure.py --out docs/motion_maps_tum.png
 """
 
 from __future__ import annotations

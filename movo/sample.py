@@ -1,4 +1,4 @@
-"""The sample schema of movo's frame pairs (DESIGN.md): its keys and shapes, their checks, and its resize.
+"""The sample schema of movo's frame pairs (docs/conventions.md): keys and shapes, their checks, the resize.
 
 One frame pair is a dict of tensors:
 
@@ -204,10 +204,10 @@ def _nearest(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
 def resize_image(image: torch.Tensor, size: Sequence[int], antialias: bool = True) -> torch.Tensor:
     """Resize ``(C, H, W)`` or ``(B, C, H, W)`` images bilinearly, antialiased when shrinking.
 
-    **Convention:** ``align_corners=False``, i.e. pixel centres follow DESIGN's rule
-    u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`; the result is clamped
-    to [0, 1] (the filter's weights are non-negative, so this removes rounding only). Floating dtypes are
-    kept, integer images become float32.
+    **Convention:** ``align_corners=False``, i.e. pixel centres follow the pixel-centre rule of
+    docs/conventions.md u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`; the
+    result is clamped to [0, 1] (the filter's weights are non-negative, so this removes rounding only).
+    Floating dtypes are kept, integer images become float32.
 
     Args:
         image: ``(C, H, W)`` or ``(B, C, H, W)`` in [0, 1].
@@ -304,9 +304,9 @@ def resize_sample(sample: Mapping[str, Any], size: Sequence[int], antialias: boo
     - ``camera_matrix``: :func:`movo.geometry.resize_camera_matrix` with s_x = W'/W, s_y = H'/H.
     - every other key (poses, names, timestamps) is passed on unchanged.
 
-    **Convention:** DESIGN's pixel-centre rule u' = (u + 0.5)·s − 0.5 throughout. The mapping is
-    differentiable for floating inputs: a flow or depth network before a resizing representation gets the
-    gradient of the pixels it sampled.
+    **Convention:** the pixel-centre rule of docs/conventions.md u' = (u + 0.5)·s − 0.5 throughout. The
+    mapping is differentiable for floating inputs: a flow or depth network before a resizing representation
+    gets the gradient of the pixels it sampled.
 
     Args:
         sample: one sample (``(C, H, W)`` maps, ``(3, 3)`` K) or a batch (``(B, C, H, W)``, ``(B, 3, 3)``).

@@ -86,7 +86,7 @@ def gradcheck(
 
 
 def test_data_root() -> Path | None:
-    """The folder named by ``MOVO_TEST_DATA`` (``shared/data`` of the project), or ``None`` if unset.
+    """The folder named by ``MOVO_TEST_DATA`` (the real test data excerpts), or ``None`` if unset.
 
     Raises:
         FileNotFoundError: when the variable is set but names no folder.

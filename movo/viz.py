@@ -169,7 +169,7 @@ def plot_motion_maps(
 def plot_sample(
     path: str | os.PathLike, sample: Mapping[str, Any], title: str | None = None, dpi: int = 110
 ) -> Path:
-    """The figure of one frame pair of any movo dataset (the sample schema of DESIGN.md).
+    """The figure of one frame pair of any movo dataset (the sample schema of docs/conventions.md).
 
     The motion maps are computed from the sample's ``flow``, ``depth`` and ``camera_matrix``
     (:func:`movo.geometry.motion_maps`); pixels outside the sample's ``valid`` mask or the maps' own

@@ -1,4 +1,4 @@
-"""Data of movo: frame-pair datasets in DESIGN.md's sample schema, flow and depth front ends, caches.
+"""Data of movo: frame-pair datasets in the sample schema, flow and depth front ends, caches.
 
 Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN) and of a user's own frame folders
 (:class:`FrameFolder`), with or without ground truth, the synthetic scene generator, the flow

@@ -1,8 +1,8 @@
 """The common machinery of movo's frame-pair datasets: pairs, resizing, optional poses, times and flow.
 
 A reader subclasses :class:`FramePairDataset` and implements a handful of per-frame loaders; the base
-class turns them into DESIGN.md's sample schema (:mod:`movo.data.sample`), resizing images, depth and
-flow to ``image_size`` with the intrinsics update of :func:`movo.geometry.resize_camera_matrix`.
+class turns them into the sample schema (docs/conventions.md, :mod:`movo.sample`), resizing images, depth
+and flow to ``image_size`` with the intrinsics update of :func:`movo.geometry.resize_camera_matrix`.
 Ground truth and timestamps are per sequence and optional: a sequence without poses yields samples
 without ``T_rel`` / ``pose``, and ``trajectory`` raises :class:`MissingGroundTruthError`.
 """

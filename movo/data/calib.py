@@ -1,4 +1,4 @@
-"""The ``calib.txt`` of a frame folder (DESIGN.md, "Frame folders"): intrinsics, distortion, baseline.
+"""The ``calib.txt`` of a frame folder (docs/conventions.md): intrinsics, distortion, baseline.
 
 Format::
 

@@ -1,4 +1,4 @@
-"""Frame folders: a user's own footage in DESIGN.md's layout, read as frame pairs.
+"""Frame folders: a user's own footage in the layout of docs/conventions.md, read as frame pairs.
 
 Layout of one sequence folder::
 
@@ -55,7 +55,7 @@ def _frames(folder: Path) -> list[Path]:
 
 
 class FrameFolder(StereoFramePairDataset):
-    """Frame pairs of a user's own footage (DESIGN.md's "Frame folders" layout) in the sample schema.
+    """Frame pairs of a user's own footage (docs/conventions.md's layout) as sample pairs.
 
     **Convention:** frames are the image files sorted by name; K is ``calib.txt``'s (rescaled with the
     images to ``image_size``). Distorted footage (non-zero k's) is undistorted with OpenCV onto the same

@@ -29,9 +29,9 @@ def forward_warp(
     """Frame t seen from camera t+1: every pixel splatted to its nearest pixel there, nearest point wins.
 
     Convention:
-        - ``T_rel`` is the pose of camera t+1 in camera t (DESIGN.md); a pixel with measured depth moves to
-          ``round(p + rigid_flow(p))`` in the new view, where it is kept if it lands inside and its depth in
-          camera t+1 is the smallest among the pixels landing there (z-buffer; ties go to the lower
+        - ``T_rel`` is the pose of camera t+1 in camera t (docs/conventions.md); a pixel with measured depth
+          moves to ``round(p + rigid_flow(p))`` in the new view, where it is kept if it lands inside and its
+          depth in camera t+1 is the smallest among the pixels landing there (z-buffer; ties go to the lower
           pixel index). Pixels of the new view that nothing reaches are holes: image 0, depth 0.
         - no gradient (an integer splat); float64 geometry.
 
@@ -135,11 +135,11 @@ class SynthesizedPairs(Dataset):
     ``(t_x, t_y, t_z, r_x, r_y, r_z)`` is drawn from the Gaussian motion prior, independently per DoF
     (``mean + std * N(0, 1)``, metres / radians) with a generator seeded by ``(seed, i)``, so an item is
     the same every time it is read; ``T_rel = pose_from_vector(pose)`` is the pose of camera t+1 in camera
-    t (DESIGN.md). ``image_next`` / ``depth_next`` come from :func:`forward_warp` (holes are 0). ``flow`` is
-    the ``flow_estimator``'s flow on (image, image_next) or, without an estimator, the exact rigid flow;
-    ``valid`` marks the pixels of frame t with measured depth that are visible in the synthesized view
-    (not occluded, inside), where the exact rigid flow is the true correspondence. The source's ground
-    truth, if any, is never used (its ``T_rel`` / ``pose`` are replaced).
+    t (docs/conventions.md). ``image_next`` / ``depth_next`` come from :func:`forward_warp` (holes are 0).
+    ``flow`` is the ``flow_estimator``'s flow on (image, image_next) or, without an estimator, the exact rigid
+    flow; ``valid`` marks the pixels of frame t with measured depth that are visible in the synthesized view
+    (not occluded, inside), where the exact rigid flow is the true correspondence. The source's ground truth,
+    if any, is never used (its ``T_rel`` / ``pose`` are replaced).
 
     Args:
         dataset: a frame-pair dataset yielding ``image``, ``depth`` and ``camera_matrix`` (sample schema).

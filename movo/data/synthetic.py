@@ -41,7 +41,7 @@ KITTI_PAPER_INTRINSICS = (0.5792, 1.9119, 0.4893, 0.4926)
 
 
 class SyntheticDataset(Dataset):
-    """Frame pairs of procedural indoor or outdoor scenes, rendered on the fly, in DESIGN.md's schema.
+    """Frame pairs of procedural indoor or outdoor scenes, rendered on the fly, in the sample schema.
 
     Scenes: ``"indoor"`` (a stand-in for DISCOMAN) is a room 4.5-9 m wide with textured walls, floor and
     ceiling and furniture boxes; the camera is a home robot 0.8 m above the floor, planar motion with yaw

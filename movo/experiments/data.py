@@ -6,7 +6,7 @@ brightness changes), runs the table's flow estimator on the rendered RGB (the es
 as with ``movo prepare``) and writes one file per sequence, ``<folder>/<split>/<sequence>.pt``, plus a
 ``metadata.json`` recording the settings and the estimator's error against the exact flow. A killed
 preparation resumes at the first missing sequence; a folder made with other settings is refused.
-:class:`PackedDataset` reads a split back into memory, in DESIGN.md's sample schema.
+:class:`PackedDataset` reads a split back into memory, in the sample schema of docs/conventions.md.
 
 **Data version:** the settings record ``render_version``, the version of the rendered pixels
 (:data:`movo.data.RENDER_VERSION`, bumped by every renderer change that changes a rendered value), so a
@@ -257,7 +257,7 @@ def _pack_sequence(dataset: Any, sequence: str, estimator: Any) -> dict[str, Any
 
 
 class PackedDataset(Dataset):
-    """One split of a prepared benchmark, in memory, yielding DESIGN.md's sample schema.
+    """One split of a prepared benchmark, in memory, yielding the sample schema of docs/conventions.md.
 
     **Convention:** ``flow`` is the estimator's flow (not the exact one), ``valid`` is
     :func:`realistic_valid`, ``depth`` carries the benchmark's noise and holes, images are the 8-bit

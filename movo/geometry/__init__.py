@@ -1,6 +1,6 @@
 """Differentiable geometry of movo: camera, poses, rigid flow and the scene motion decomposition.
 
-Pure tensor ops (no file I/O, no Lightning); conventions in DESIGN.md and docs/geometry.md.
+Pure tensor ops (no file I/O, no Lightning); conventions in docs/conventions.md and docs/geometry.md.
 """
 
 from movo.geometry.camera import (

@@ -1,4 +1,4 @@
-"""The per-pixel formulas of the motion maps (DESIGN.md), their validity, and their hand-written backward.
+"""The motion maps' per-pixel formulas (docs/conventions.md), their validity, and their hand-written backward.
 
 The kernels behind :func:`movo.geometry.motion_maps`, which checks the arguments, builds the normalized
 coordinates and picks autograd of :func:`maps_forward` or :class:`MotionMapsFunction`.

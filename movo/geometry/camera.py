@@ -1,8 +1,9 @@
 """Pinhole camera: pixel grids, normalized coordinates, intrinsics rescaling and conversion, (un)projection.
 
-Conventions (DESIGN.md): x right, y down, z forward; pixel ``(u, v)`` = (column, row) with centres at integer
-coordinates; normalized camera coordinates ``x = (u - cx) / fx``, ``y = (v - cy) / fy`` (the skew entry
-``K[0, 1]`` is ignored, as in Kornia); depth is metric z-depth, and 0, negative, NaN or inf means unknown.
+Conventions (docs/conventions.md): x right, y down, z forward; pixel ``(u, v)`` = (column, row) with centres
+at integer coordinates; normalized camera coordinates ``x = (u - cx) / fx``, ``y = (v - cy) / fy`` (the skew
+entry ``K[0, 1]`` is ignored, as in Kornia); depth is metric z-depth, and 0, negative, NaN or inf means
+unknown.
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def normalized_grid(
 def resize_camera_matrix(
     camera_matrix: torch.Tensor, scale_x: float | torch.Tensor, scale_y: float | torch.Tensor
 ) -> torch.Tensor:
-    """Intrinsics of an image resized by ``(scale_x, scale_y)``, with DESIGN.md's pixel-centre rule.
+    """Intrinsics of an image resized by ``(scale_x, scale_y)`` (pixel-centre rule of docs/conventions.md).
 
     A resize by factor ``s`` maps pixel coordinate ``u`` to ``(u + 0.5) * s - 0.5``, so
 
@@ -206,7 +207,7 @@ def from_paper_intrinsics(params: torch.Tensor, image_size: tuple[int, int]) -> 
 
 
 def valid_depth(depth: torch.Tensor) -> torch.Tensor:
-    """Where ``depth`` is a measurement: ``0 < depth <= 1e10`` m (DESIGN.md: 0, negative, NaN, inf = unknown).
+    """Where ``depth`` is a measurement: ``0 < depth <= 1e10`` m (0, negative, NaN, inf: unknown).
 
     Depths beyond ``MAX_DEPTH = 1e10`` m count as unknown like inf (a common code for "far" or "no return");
     the bound keeps the products of the geometry ops and their gradients finite in float32.
@@ -228,8 +229,8 @@ def disparity_from_depth(depth: torch.Tensor) -> torch.Tensor:
     """Disparity 1 / depth, 0 where depth is invalid (0, negative, NaN, inf or beyond ``MAX_DEPTH``).
 
     Convention:
-        - DESIGN.md: "disparity inputs mean 1/depth (0 where depth is invalid)"; the depth is replaced
-          before the division, so the value and the gradient are finite everywhere.
+        - docs/conventions.md: "disparity inputs mean 1/depth (0 where depth is invalid)"; the depth is
+          replaced before the division, so the value and the gradient are finite everywhere.
 
     Args:
         depth: metric z-depth, any shape (``(B, 1, H, W)`` in the sample schema).

@@ -1,7 +1,7 @@
 """Rigid flow of a camera motion over a depth map, warping an image by a flow, and the depth flow.
 
-Conventions (DESIGN.md): forward flow t -> t+1 in pixels, ``(B, 2, H, W)``, channel 0 = du, channel 1 = dv;
-pixel ``p`` of frame t is seen at ``p + flow(p)`` in frame t+1. ``T_rel`` is the pose of camera t+1 in
+Conventions (docs/conventions.md): forward flow t -> t+1 in pixels, ``(B, 2, H, W)``, channel 0 = du, channel
+1 = dv; pixel ``p`` of frame t is seen at ``p + flow(p)`` in frame t+1. ``T_rel`` is the pose of camera t+1 in
 camera t, so a point ``P_t`` of camera t is ``P_t+1 = R^T (P_t - t)`` in camera t+1.
 """
 
@@ -29,8 +29,8 @@ def rigid_flow(
         \mathrm{flow} = \pi(K P_{t+1}) - (u, v)
 
     Convention:
-        - ``T_rel = [[R, t], [0, 1]]`` is the pose of camera t+1 in camera t (DESIGN.md); both frames share
-          ``camera_matrix``.
+        - ``T_rel = [[R, t], [0, 1]]`` is the pose of camera t+1 in camera t (docs/conventions.md); both
+          frames share ``camera_matrix``.
         - valid where the depth is a measurement (``0 < d <= 1e10``, :func:`valid_depth`) and the moved point
           is in front of camera t+1 (``Z > min_depth``) and inside its frustum (``|X|, |Y| <= 1e6 Z``, see
           :func:`project_points`); invalid pixels get flow 0 and zero gradients. Every output is finite for

@@ -1,8 +1,8 @@
 """The scene motion decomposition: seven motion maps from optical flow, depth and intrinsics.
 
 Each map reads one degree of freedom of the camera motion off the flow of a rigid scene (Slinko et al.,
-2019; formulas and channel order in DESIGN.md). This module computes the maps and their validity masks; it
-reads no files and knows nothing of training.
+2019; formulas and channel order in docs/conventions.md). This module computes the maps and their validity
+masks; it reads no files and knows nothing of training.
 """
 
 from __future__ import annotations

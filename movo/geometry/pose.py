@@ -1,9 +1,9 @@
 """Camera poses: Euler angles <-> rotation matrices, 6-DoF vectors <-> 4x4 transforms, trajectories.
 
-Conventions (DESIGN.md): poses are 4x4 homogeneous camera-to-world ``T_w_c``; ``T_a_b`` maps points of frame
-``b`` into frame ``a``; the relative motion of a pair is ``T_rel = inv(T_w_t) @ T_w_t+1``; the 6-DoF vector is
-``(t_x, t_y, t_z, r_x, r_y, r_z)`` in metres and radians with ``R = Rz(r_z) @ Ry(r_y) @ Rx(r_x)``. Every op
-accepts any number of leading batch dimensions.
+Conventions (docs/conventions.md): poses are 4x4 homogeneous camera-to-world ``T_w_c``; ``T_a_b`` maps points
+of frame ``b`` into frame ``a``; the relative motion of a pair is ``T_rel = inv(T_w_t) @ T_w_t+1``; the 6-DoF
+vector is ``(t_x, t_y, t_z, r_x, r_y, r_z)`` in metres and radians with ``R = Rz(r_z) @ Ry(r_y) @ Rx(r_x)``.
+Every op accepts any number of leading batch dimensions.
 """
 
 from __future__ import annotations
@@ -179,7 +179,7 @@ def compose_poses(T_a_b: torch.Tensor, T_b_c: torch.Tensor) -> torch.Tensor:
     """Composition ``T_a_c = T_a_b @ T_b_c`` of rigid transforms (Kornia's ``compose_transformations``).
 
     Convention:
-        - frame names chain as in DESIGN.md: ``T_a_b`` maps points of ``b`` into ``a``.
+        - frame names chain as in docs/conventions.md: ``T_a_b`` maps points of ``b`` into ``a``.
         - leading dimensions broadcast.
 
     Args:
@@ -215,7 +215,8 @@ def relative_pose(T_w_a: torch.Tensor, T_w_b: torch.Tensor) -> torch.Tensor:
     """Pose of camera ``b`` in camera ``a``: ``T_a_b = inv(T_w_a) @ T_w_b``.
 
     Convention:
-        - with ``T_w_a = T_w_t`` and ``T_w_b = T_w_t+1`` this is DESIGN.md's ``T_rel`` of the pair (t, t+1).
+        - with ``T_w_a = T_w_t`` and ``T_w_b = T_w_t+1`` this is the ``T_rel`` of the pair (t, t+1)
+          (docs/conventions.md).
 
     Args:
         T_w_a: ``(..., 4, 4)`` camera-to-world poses.

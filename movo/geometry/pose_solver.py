@@ -280,18 +280,17 @@ def solve_pose(
         H = \tfrac1N \textstyle\sum_p w_p J_p^\top J_p + J_0^\top \Lambda J_0, \quad
         g = \tfrac1N \textstyle\sum_p w_p J_p^\top e_p + J_0^\top \Lambda r_0 .
 
-    **Convention:** DESIGN.md's frames and pixels (x right, y down, z forward; pixel centres at integers;
-    P_{t+1} = R^T (P_t - t)); flow in pixels, depth metric z-depth. Pixels are used where depth is finite
-    and positive, flow finite, ``valid`` true and the point stays ``min_depth`` in front of camera t+1;
-    with ``sample_stride`` s only every s-th row and column (starting at s // 2) is used. The
-    :math:`1/N` makes :math:`\Lambda` independent of the image size and of ``sample_stride`` (it does not
-    change the minimiser without a prior). Float32 (and 16-bit) inputs are solved in float64 and returned
-    in the input dtype. A sample with fewer than 6 usable pixels and no prior, or whose normal equations
-    stay singular (e.g. zero depth everywhere), returns the initial pose (identity by default). The result
-    is differentiable with respect to flow and depth through the unrolled iterations (the Huber weights
-    are held constant in the backward pass); the iteration stops early when every update is below
-    ``tolerance``. Depth sets the metric scale: with exact flow and depth the motion is recovered to
-    numerical precision.
+    **Convention:** the frames and pixels of docs/conventions.md (x right, y down, z forward; pixel centres at
+    integers; P_{t+1} = R^T (P_t - t)); flow in pixels, depth metric z-depth. Pixels are used where depth is
+    finite and positive, flow finite, ``valid`` true and the point stays ``min_depth`` in front of camera t+1;
+    with ``sample_stride`` s only every s-th row and column (starting at s // 2) is used. The :math:`1/N`
+    makes :math:`\Lambda` independent of the image size and of ``sample_stride`` (it does not change the
+    minimiser without a prior). Float32 (and 16-bit) inputs are solved in float64 and returned in the input
+    dtype. A sample with fewer than 6 usable pixels and no prior, or whose normal equations stay singular
+    (e.g. zero depth everywhere), returns the initial pose (identity by default). The result is differentiable
+    with respect to flow and depth through the unrolled iterations (the Huber weights are held constant in the
+    backward pass); the iteration stops early when every update is below ``tolerance``. Depth sets the metric
+    scale: with exact flow and depth the motion is recovered to numerical precision.
 
     Args:
         flow: forward flow t -> t+1 in pixels, (B, 2, H, W).

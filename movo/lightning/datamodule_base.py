@@ -90,12 +90,12 @@ class InMemoryDataset(Dataset):
 class VODataModule(LightningDataModule):
     """Frame-pair datasets of ``movo.data`` for training, validation, testing and prediction.
 
-    **Convention:** every split yields DESIGN.md's sample schema; training batches are shuffled with
-    :class:`EpochShuffleSampler`, the other splits keep the dataset order (pairs of a sequence in frame
-    order, which is how the trajectory callbacks chain them). ``image_size`` is the size the datasets
-    deliver, and in ``movo fit`` also the network's input size (the CLI links ``model.input_size`` to it);
-    the task's representation resizes batches of another size. The base class has no data: subclasses
-    implement :meth:`build_dataset`.
+    **Convention:** every split yields the sample schema of docs/conventions.md; training batches are shuffled
+    with :class:`EpochShuffleSampler`, the other splits keep the dataset order (pairs of a sequence in frame
+    order, which is how the trajectory callbacks chain them). ``image_size`` is the size the datasets deliver,
+    and in ``movo fit`` also the network's input size (the CLI links ``model.input_size`` to it); the task's
+    representation resizes batches of another size. The base class has no data: subclasses implement
+    :meth:`build_dataset`.
 
     Args:
         image_size: (H, W) of the delivered images, depth and flow; ``None`` keeps the source's size.

@@ -294,7 +294,7 @@ class DiscomanDataModule(RealDataModule):
 
 
 class FolderDataModule(RealDataModule):
-    """A user's own footage in DESIGN.md's frame-folder layout via :class:`movo.data.FrameFolder`.
+    """A user's own footage in frame folders (docs/conventions.md) via :class:`movo.data.FrameFolder`.
 
     ``root`` is one frame folder (its sequence is named after it) or a folder of them. Depth comes from
     ``depth/`` files or stereo (``FrameFolder``'s ``depth="auto"``; set ``dataset_kwargs: {depth: ...}``

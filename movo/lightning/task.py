@@ -37,7 +37,7 @@ __all__ = [
     "reduce_on_plateau",
 ]
 
-#: Names of the 6-DoF vector's entries (DESIGN.md order), used in logged metric names.
+#: Names of the 6-DoF vector's entries (the order of docs/conventions.md), used in logged metric names.
 DOF_NAMES: tuple[str, ...] = ("t_x", "t_y", "t_z", "r_x", "r_y", "r_z")
 #: ``network`` name of the parameter-free least-squares pose (flow + depth -> pose by robust Gauss-Newton).
 LEAST_SQUARES = "least_squares"
@@ -71,18 +71,18 @@ class VisualOdometryTask(LightningModule):
     """Learn the relative pose of frame pairs: input representation -> pose network -> per-DoF loss.
 
     **Convention:** the network predicts the 6-DoF vector (t_x, t_y, t_z, r_x, r_y, r_z) of ``T_rel``, the
-    pose of camera t+stride in camera t (DESIGN.md), and is trained against the batch's ``pose`` (the
-    supervised losses; a batch without ground truth raises an error saying so) or, with
+    pose of camera t+stride in camera t (docs/conventions.md), and is trained against the batch's ``pose``
+    (the supervised losses; a batch without ground truth raises an error saying so) or, with
     ``loss="photometric"``, without ground truth: the vector goes through ``movo.geometry.pose_from_vector``
-    into :class:`movo.nn.PhotometricLoss` on the batch's images, depth and intrinsics, and
-    ``<stage>/loss`` is that loss (trajectory metrics still come from the callbacks wherever the
-    evaluation batches have ``T_rel``). ``init_checkpoint`` starts from the representation and network
-    weights of a trained checkpoint (a local file, never a download). The
-    optimiser and the LR scheduler are dependency-injected callables, so a YAML config can pick any
-    ``torch.optim`` class; the defaults are the paper's (Adam with AMSGrad, lr 1e-3; lr x 0.5 after 10
-    epochs without improvement of ``val/loss``). Logged names: ``train/loss``, ``val/loss``, ``test/loss``
-    and the unweighted per-DoF terms ``<stage>/loss_<dof>``; an auxiliary loss (LS-VO's flow
-    reconstruction) is logged as ``<stage>/auxiliary_loss`` and added with ``auxiliary_loss_weight``.
+    into :class:`movo.nn.PhotometricLoss` on the batch's images, depth and intrinsics, and ``<stage>/loss`` is
+    that loss (trajectory metrics still come from the callbacks wherever the evaluation batches have
+    ``T_rel``). ``init_checkpoint`` starts from the representation and network weights of a trained checkpoint
+    (a local file, never a download). The optimiser and the LR scheduler are dependency-injected callables, so
+    a YAML config can pick any ``torch.optim`` class; the defaults are the paper's (Adam with AMSGrad, lr
+    1e-3; lr x 0.5 after 10 epochs without improvement of ``val/loss``). Logged names: ``train/loss``,
+    ``val/loss``, ``test/loss`` and the unweighted per-DoF terms ``<stage>/loss_<dof>``; an auxiliary loss
+    (LS-VO's flow reconstruction) is logged as ``<stage>/auxiliary_loss`` and added with
+    ``auxiliary_loss_weight``.
 
     Args:
         network: registry name of the pose network (``movo.nn.build_network``): "gated", "plain", "lsvo",

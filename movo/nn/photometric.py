@@ -73,9 +73,9 @@ def photometric_loss(
         L = \frac{\sum_p m(p) \, e(I_t, \hat I_t)(p)}{\sum_p m(p)} + \lambda_D L_D
 
     Convention:
-        - Frames: ``T_rel`` is the pose of camera t+1 in camera t (DESIGN.md); ``depth`` is frame t's metric
-          z-depth; frame t+1 (``image_next``) is warped (bilinear) onto the pixels of frame t, which is
-          the target. Both frames share ``camera_matrix``.
+        - Frames: ``T_rel`` is the pose of camera t+1 in camera t (docs/conventions.md); ``depth`` is frame
+          t's metric z-depth; frame t+1 (``image_next``) is warped (bilinear) onto the pixels of frame t,
+          which is the target. Both frames share ``camera_matrix``.
         - Masks: a pixel counts where its depth is measured (finite, > 0) and ``valid`` (if given) is
           true; it is explained by the warp where, in addition, the moved point is in front of camera t+1
           and lands inside frame t+1 (``0 <= u' <= W - 1``, ``0 <= v' <= H - 1``, so the bilinear sample
@@ -225,7 +225,7 @@ def _depth_consistency(
 
 
 class PhotometricLoss(nn.Module):
-    """:func:`photometric_loss` over a batch in DESIGN.md's sample schema: ``loss(batch, T_rel) -> scalar``.
+    """:func:`photometric_loss` over a batch in the sample schema: ``loss(batch, T_rel) -> scalar``.
 
     **Convention:** reads ``image``, ``image_next``, ``depth``, ``camera_matrix`` and, when present,
     ``valid`` and ``depth_next`` (the latter only with ``depth_weight > 0``); ``T_rel`` (B, 4, 4) is the pose

@@ -29,7 +29,7 @@ PAPER_STRIDES: tuple[int, ...] = (2, 1, 4, 1, 2, 1)
 class PoseNetwork(nn.Module):
     """Base class of movo's pose networks: (B, C, H, W) network input -> (B, 6) relative pose.
 
-    **Convention:** the output is the 6-DoF vector of DESIGN.md, (t_x, t_y, t_z, r_x, r_y, r_z) of
+    **Convention:** the output is the 6-DoF vector of docs/conventions.md, (t_x, t_y, t_z, r_x, r_y, r_z) of
     ``T_rel`` (pose of camera t+1 in camera t), metres and radians. Subclasses set ``in_channels`` and
     ``input_size`` and call :meth:`check_input` first in ``forward``; ``forward_train`` returns the pose
     and an auxiliary loss (a scalar tensor, e.g. LS-VO's flow reconstruction loss) or ``None``.

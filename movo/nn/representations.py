@@ -1,12 +1,12 @@
 """Input representations: modules turning a batch of frame pairs into the network input (B, C, H, W).
 
-Each representation reads the batched sample-schema keys of DESIGN.md (``flow``, ``depth``, ``depth_next``,
-``image``, ``image_next``, ``camera_matrix``, ``valid``) and exposes ``out_channels``. They are
-``nn.Module``s without parameters, differentiable with respect to their float inputs, so a flow or depth
+Each representation reads the batched sample-schema keys of docs/conventions.md (``flow``, ``depth``,
+``depth_next``, ``image``, ``image_next``, ``camera_matrix``, ``valid``) and exposes ``out_channels``. They
+are ``nn.Module``s without parameters, differentiable with respect to their float inputs, so a flow or depth
 network placed before them trains end to end. The registry :data:`REPRESENTATIONS` names them for
 :func:`build_representation` (and the Lightning task's ``input``). The ops they are made of live in
-:mod:`movo.geometry` (motion maps, disparity, depth flow, grids) and :mod:`movo.sample` (batch checks and
-the resize).
+:mod:`movo.geometry` (motion maps, disparity, depth flow, grids) and :mod:`movo.sample` (batch checks and the
+resize).
 """
 
 from __future__ import annotations
@@ -181,7 +181,7 @@ class FlowDisparityRepresentation(InputRepresentation):
 
 
 class MotionMapRepresentation(InputRepresentation):
-    """Motion maps (DESIGN.md) computed on the fly by :class:`movo.geometry.MotionMapLayer`.
+    """Motion maps (docs/conventions.md) computed on the fly by :class:`movo.geometry.MotionMapLayer`.
 
     7 channels (t_x, t_y, t_z|x, t_z|y, r_x, r_y, r_z) by default, or the ones named in ``channels``
     (the paper's DISCOMAN input is :data:`movo.geometry.PAPER_4_CHANNELS`, t_x, t_y, r_x, r_y: the

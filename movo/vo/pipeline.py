@@ -175,8 +175,8 @@ def odometry(
     """Visual odometry of one sequence of a dataset, without its ground truth.
 
     **Convention:** the trajectory starts at the identity and chains the relative poses of consecutive
-    frames (DESIGN.md); it has the frames' timestamps (TUM-like) where the dataset has times and frame
-    ids otherwise. The method never sees ``T_rel`` or ``pose``. ``checkpoint`` runs the network on pairs
+    frames (docs/conventions.md); it has the frames' timestamps (TUM-like) where the dataset has times and
+    frame ids otherwise. The method never sees ``T_rel`` or ``pose``. ``checkpoint`` runs the network on pairs
     of the dataset's size, resized by its input representation; build the dataset at the network's
     ``input_size`` (``movo odometry`` does) to give it flow computed at that size.
 

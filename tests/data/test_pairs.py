@@ -81,8 +81,9 @@ def test_convention_resize_flow_scales_displacements():
 
 def test_convention_resize_is_pixel_centre_aligned():
     # A 1-column-wide ramp image u -> u: after halving, the new pixel u' covers old pixels 2u', 2u'+1,
-    # whose centre is (u' + 0.5)·2 − 0.5 = 2u' + 0.5 (DESIGN's rule). A symmetric (antialiasing) filter
-    # reproduces a linear ramp at the sample position, away from the clamped borders.
+    # whose centre is (u' + 0.5)·2 − 0.5 = 2u' + 0.5 (the pixel-centre rule of docs/conventions.md). A
+    # symmetric (antialiasing) filter reproduces a linear ramp at the sample position, away from the clamped
+    # borders.
     ramp = torch.arange(8.0).view(1, 1, 8).expand(3, 2, 8) / 10
     out = resize_image(ramp, (1, 4))
     torch.testing.assert_close(out[0, 0, 1:3], torch.tensor([2.5, 4.5]) / 10)

@@ -53,7 +53,8 @@ def test_convention_flow_warps_next_frame_onto_frame(dataset):
 
 
 def test_convention_flow_is_unproject_transform_project(dataset):
-    # an independent float64 transcription of DESIGN.md: P_t = d K^-1 p, P_t+1 = R^T (P_t - t), p' = K P_t+1
+    # an independent float64 transcription of docs/conventions.md: P_t = d K^-1 p, P_t+1 = R^T (P_t - t), p' =
+    # K P_t+1
     for sample in _moving_pairs(dataset, count=2):
         K = sample["camera_matrix"].double()
         T = sample["T_rel"].double()

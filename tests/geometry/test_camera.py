@@ -71,7 +71,7 @@ def test_resize_round_trip_and_per_batch_scale():
 
 
 def test_convention_paper_intrinsics_kitti():
-    # KITTI 00-02 (P2 of calib.txt), 1241 x 376: DESIGN.md quotes fx/W = 0.5792, fy/H = 1.9119.
+    # KITTI 00-02 (P2 of calib.txt), 1241 x 376: docs/conventions.md quotes fx/W = 0.5792, fy/H = 1.9119.
     K = _camera(fx=718.856, fy=718.856, cx=607.1928, cy=185.2157)
     params = to_paper_intrinsics(K, (376, 1241))
     assert abs(params[0, 0].item() - 0.5792) < 1e-4

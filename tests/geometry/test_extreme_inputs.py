@@ -1,11 +1,11 @@
 """Fuzz tests of the geometry ops at extreme but finite inputs.
 
 Every batch draws flow, depth, intrinsics, poses and dtypes over magnitudes from 1e-30 to the largest finite
-value of the dtype (with some NaN / inf and invalid depth mixed in) and checks what DESIGN.md promises for
-every input: either a ``ValueError`` naming the argument (intrinsics outside the documented domain), or
-finite outputs, ``fill_value`` exactly wherever the mask is false, and finite gradients with respect to flow
-and depth, zero where nothing is valid. A sample runs in CI; ``test_fuzz_many_batches`` (marked slow) runs
-10,000 batches of each op.
+value of the dtype (with some NaN / inf and invalid depth mixed in) and checks what docs/conventions.md
+promises for every input: either a ``ValueError`` naming the argument (intrinsics outside the documented
+domain), or finite outputs, ``fill_value`` exactly wherever the mask is false, and finite gradients with
+respect to flow and depth, zero where nothing is valid. A sample runs in CI; ``test_fuzz_many_batches``
+(marked slow) runs 10,000 batches of each op.
 """
 
 from __future__ import annotations

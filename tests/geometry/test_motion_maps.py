@@ -60,7 +60,7 @@ def test_convention_channel_order():
 @pytest.mark.parametrize("magnitude", ["small", "large"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_convention_single_dof_map_equals_the_dof(dof, magnitude, seed, device):
-    """DESIGN.md's defining property: one non-zero DoF -> its map equals its value at every valid pixel."""
+    """The defining property (docs/conventions.md): one non-zero DoF -> its map equals it where valid."""
     depth, K, generator = _random_scene(100 * dof + 10 * seed + (magnitude == "large"), batch=2)
     depth, K = depth.to(device), K.to(device)
     scale = {"small": 1e-3, "large": 1.5} if dof < 3 else {"small": 1e-4, "large": 0.3}
@@ -77,7 +77,7 @@ def test_convention_single_dof_map_equals_the_dof(dof, magnitude, seed, device):
 
 
 def _reference_maps(flow, depth, K, eps=EPS, fill=0.0):
-    """Per-pixel transcription of DESIGN.md's table, with the two-atan form of the angle differences."""
+    """Per-pixel transcription of docs/conventions.md's table, angle differences in the two-atan form."""
     flow, depth, K = flow.numpy(), depth.numpy(), K.numpy()
     batch, _, height, width = flow.shape
     maps = np.full((batch, 7, height, width), fill)

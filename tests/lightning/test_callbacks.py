@@ -121,7 +121,7 @@ def test_sanity_check_is_not_evaluated(make_config, tmp_path):
 
 
 def _pose_from_vector_by_hand(vector: np.ndarray) -> np.ndarray:
-    """DESIGN.md's 6-DoF vector (t_x, t_y, t_z, r_x, r_y, r_z) -> 4x4 with R = Rz Ry Rx, in numpy."""
+    """The 6-DoF vector (t_x, t_y, t_z, r_x, r_y, r_z) -> 4x4, R = Rz Ry Rx (docs/conventions.md), numpy."""
     (cx, cy, cz), (sx, sy, sz) = np.cos(vector[3:]), np.sin(vector[3:])
     rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
