@@ -22,6 +22,10 @@ def lazy_exports(
             (``{"geometry": "movo.geometry"}`` makes ``movo.geometry`` the subpackage).
         namespace: the package's ``globals()``; a name is stored there once imported.
 
+    Returns:
+        ``__getattr__`` (whose attribute ``exports`` is the table, for tools that read the import graph:
+        ``from package import name`` runs the module that defines ``name``) and ``__dir__``.
+
     Example:
         >>> namespace = {}
         >>> getattr_, dir_ = lazy_exports("pkg", {"sqrt": "math"}, namespace)
@@ -39,5 +43,7 @@ def lazy_exports(
 
     def __dir__() -> list[str]:
         return sorted({*namespace, *exports})
+
+    __getattr__.exports = dict(exports)  # type: ignore[attr-defined]  # for tools that read the import graph
 
     return __getattr__, __dir__

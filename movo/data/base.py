@@ -20,17 +20,16 @@ from torch.utils.data import Dataset
 
 from movo.data.depth_sources import StereoSGBMDepth
 from movo.data.flow_estimators import FLOW_ESTIMATORS, build_flow_estimator
-from movo.data.io import image_to_tensor, read_times
+from movo.data.io import image_to_tensor
 from movo.data.pairs import Pair, make_pairs
-from movo.data.sample import resize_depth, resize_flow, resize_image
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
 from movo.geometry._checks import check_image_size
+from movo.sample import resize_depth, resize_flow, resize_image
 
 __all__ = [
     "FramePairDataset",
     "MissingGroundTruthError",
     "StereoFramePairDataset",
-    "read_times",
     "resolve_flow_estimator",
     "split_depth_argument",
 ]
@@ -120,7 +119,7 @@ class FramePairDataset(Dataset):
             (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``: :func:`resolve_flow_estimator`); ``None``
             leaves ``flow`` to the reader's own files, or absent.
         depth_estimator: a depth source run on each (resized) image, e.g.
-            :class:`~movo.data.frontends.TorchDepth`; ``None`` leaves ``depth`` to the reader.
+            :class:`~movo.data.depth_sources.TorchDepth`; ``None`` leaves ``depth`` to the reader.
     """
 
     def __init__(
@@ -180,7 +179,7 @@ class FramePairDataset(Dataset):
 
         Checked against the size of the sequence's frames; non-finite and negative values become 0
         (unknown); ``remap`` (e.g. an undistortion, nearest neighbour) runs on the native map; the resize
-        is :func:`movo.data.sample.resize_depth`'s.
+        is :func:`movo.sample.resize_depth`'s.
         """
         height, width = self.native_size(sequence)
         if depth.shape != (height, width):

@@ -76,11 +76,11 @@ class FrameFolder(StereoFramePairDataset):
         depth: ``"files"`` (``depth/``), ``"stereo"`` (``left/`` + ``right/`` and a ``baseline`` line),
             ``None`` (no depth), ``"auto"`` (files when ``depth/`` exists, else stereo when the folder is
             a stereo one with a baseline and OpenCV is installed, else none), or a depth source called on
-            each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            each image (e.g. :class:`~movo.data.depth_sources.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``) or ``None``.
         image_size: ``(H, W)`` of the samples; ``None`` keeps the native size.
         stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
-        stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
+        stereo: the :class:`~movo.data.depth_sources.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         max_time_difference: largest gap (s) between a frame time and its TUM pose.
 

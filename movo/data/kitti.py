@@ -178,12 +178,12 @@ class KittiOdometry(StereoFramePairDataset):
         camera: 0, 1 (gray) or 2, 3 (colour).
         depth: ``"stereo"``, ``"files"`` (``depth_<camera>/*.npy``), ``None`` (no depth), ``"auto"``
             (files when the folder exists, else stereo when OpenCV and the partner images are there), or
-            a depth source called on each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            a depth source called on each image (e.g. :class:`~movo.data.depth_sources.TorchDepth`).
         flow: ``"files"`` (``flow_<camera>/*.npy``, stride 1 only), a flow estimator or its name
             (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size: ``(H, W)`` of the samples (the paper: 96x320); ``None`` keeps the native size.
         stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
-        stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
+        stereo: the :class:`~movo.data.depth_sources.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         split: ``{"train": [...], "val": [...]}`` overriding the paper's split.
 

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from movo._atomic import atomic_write
 
-if TYPE_CHECKING:  # (the dataset module re-exports write_kitti: a run-time import would be a cycle)
+if TYPE_CHECKING:
     from movo.data.synthetic import SyntheticDataset
 
 __all__ = ["write_kitti"]

@@ -23,8 +23,6 @@ from typing import Any
 
 from tqdm import tqdm
 
-from movo._lazy import lazy_exports
-
 __all__ = ["DATASETS", "main", "prepare"]
 
 #: the names of movo.data.factory.DATASETS and of movo.data.flow_estimators.FLOW_ESTIMATORS, for
@@ -32,9 +30,6 @@ __all__ = ["DATASETS", "main", "prepare"]
 DATASETS = ("kitti", "tum", "discoman", "synthetic")
 FLOW_NAMES = ("dis", "farneback", "ilk", "tvl1")
 _DEPTH_CHOICES = ("stereo", "sensor", "none")
-
-# ``build_dataset`` moved to movo.data.factory; imported from there on first use, as --help needs no torch.
-__getattr__, __dir__ = lazy_exports(__name__, {"build_dataset": "movo.data.factory"}, globals())
 
 
 def prepare(

@@ -25,7 +25,6 @@ import torch
 from torch.utils.data import Dataset
 
 from movo.data.exact_flow import pair_flow
-from movo.data.kitti_writer import write_kitti
 from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
 from movo.data.scene import Scene
 from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
@@ -33,7 +32,7 @@ from movo.data.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, 
 from movo.geometry import from_paper_intrinsics, pose_to_vector
 from movo.geometry._checks import check_image_size
 
-__all__ = ["SyntheticDataset", "write_kitti", "KITTI_PAPER_INTRINSICS", "pair_flow"]
+__all__ = ["KITTI_PAPER_INTRINSICS", "SyntheticDataset"]
 
 #: (fx / W, fy / H, cx / W, cy / H) of KITTI odometry sequences 00-02 (camera 2), the paper's numbers for
 #: fx / W and fy / H; the default intrinsics of outdoor scenes at any image size.

@@ -195,7 +195,7 @@ class TumRgbd(FramePairDataset):
         distortion: (k1, k2, p1, p2, k3) overriding the camera's.
         undistort: undistort the colour images (needs OpenCV).
         depth: ``"sensor"`` (the Kinect files), ``None``, or a depth source called on each image
-            (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            (e.g. :class:`~movo.data.depth_sources.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size, stride, step: as for every reader.
         max_difference: rgb-depth association window (s), TUM's default 0.02.

@@ -3,7 +3,6 @@
 See ``examples/experiments/*.yaml`` for the tables and docs/RESULTS.md for what they found.
 """
 
-from movo._deprecated import deprecated_exports
 from movo._lazy import lazy_exports
 
 #: module -> its public names; each is imported on first use (PEP 562), so that ``movo experiment --help``
@@ -35,13 +34,6 @@ _MODULES: dict[str, list[str]] = {
     "movo.experiments.spec": ["Configuration", "RunSpec", "TableSpec", "load_table"],
 }
 _EXPORTS: dict[str, str] = {name: module for module, names in _MODULES.items() for name in names}
-#: internal helpers this package exported before: still importable from here, with a warning.
-_MOVED: dict[str, str] = {
-    "format_cell": "movo.experiments.aggregate",
-    "success_rate": "movo.experiments.runner",
-}
-
-_lazy_getattr, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
-__getattr__ = deprecated_exports(__name__, _MOVED, fallback=_lazy_getattr)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = sorted(_EXPORTS)

@@ -6,7 +6,7 @@ way the table prepares its synthetic ones:
 
 - the reader's frames at their native size (KITTI: :class:`movo.data.KittiOdometry`, left grey camera,
   depth from StereoSGBM on the native stereo pair; TUM: :class:`movo.data.TumRgbd`, Kinect depth),
-- resized to the table's ``image_size`` (:func:`movo.data.sample.resize_image`, nearest-neighbour depth,
+- resized to the table's ``image_size`` (:func:`movo.sample.resize_image`, nearest-neighbour depth,
   :func:`movo.geometry.resize_camera_matrix`), grey images repeated to three channels and every image
   rounded to 8 bits as the synthetic renders are,
 - the table's flow estimator run on the resized images, and the validity mask a real pipeline knows
@@ -41,7 +41,6 @@ import torch
 from movo._atomic import atomic_path, write_text_atomic
 from movo._json import json_safe
 from movo.data import KittiOdometry, TumRgbd, build_flow_estimator
-from movo.data.sample import resize_depth, resize_image
 from movo.experiments.aggregate import data_version, format_per_seed_table, format_table, plot_representative
 from movo.experiments.data import check_prepared, realistic_valid, write_json_atomic
 from movo.experiments.runner import ExperimentDataModule, build_task, test_and_predict
@@ -49,6 +48,7 @@ from movo.experiments.spec import RunSpec, TableSpec
 from movo.geometry import resize_camera_matrix, rigid_flow
 from movo.lightning.callbacks import PredictionWriter, TrajectoryMetrics
 from movo.lightning.trainer import build_trainer
+from movo.sample import resize_depth, resize_image
 
 __all__ = ["REAL_DATASETS", "evaluate_real", "evaluate_run_real", "prepare_real", "write_real_table"]
 

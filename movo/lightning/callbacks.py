@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,20 +31,6 @@ from movo.metrics.sequence import sequence_metrics
 from movo.metrics.trajectory import write_trajectory
 
 __all__ = ["PredictionWriter", "StopOnLowLR", "TrajectoryMetrics", "TrajectoryPlots"]
-# PredictedTrajectory, chain_predictions, gather_records (movo.lightning.predictions) and sequence_metrics
-# (movo.metrics) stay importable from here, where they were defined before.
-
-
-def __getattr__(name: str) -> Any:
-    if name == "Trajectory":
-        warnings.warn(
-            "movo.lightning.callbacks.Trajectory is renamed PredictedTrajectory (movo.metrics.Trajectory is "
-            "a trajectory file); use movo.lightning.callbacks.PredictedTrajectory",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return PredictedTrajectory
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class _TrajectoryCollector(Callback):

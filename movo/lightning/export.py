@@ -18,7 +18,6 @@ import torch
 from torch import nn
 
 from movo._atomic import atomic_path, write_text_atomic
-from movo._deprecated import deprecated_exports
 from movo.lightning.task import LEAST_SQUARES, VisualOdometryTask
 
 __all__ = ["ExportedPoseModel", "example_inputs", "export_onnx", "export_torchscript"]
@@ -218,8 +217,3 @@ def export_task(
     if failed:
         raise ValueError(f"parity check failed (tolerance {tolerance:g}): max abs error {failed}")
     return report
-
-
-# The command line lives in movo.lightning.export_cli (its --help imports no torch); that module imports
-# this one when it runs, so this one does not import it: the old name resolves through a deprecation.
-__getattr__ = deprecated_exports(__name__, {"main": "movo.lightning.export_cli:main"})

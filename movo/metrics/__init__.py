@@ -6,7 +6,6 @@ kitti-odom-eval, evo / the TUM RGB-D tools, the paper authors' code) and reprodu
 dictionary training and the experiment tables report.
 """
 
-from movo._deprecated import deprecated_exports
 from movo.metrics.alignment import ALIGNMENTS, align_trajectory, umeyama_alignment
 from movo.metrics.association import (
     ASSOCIATIONS,
@@ -77,9 +76,3 @@ __all__ = [
     "umeyama_alignment",
     "write_trajectory",
 ]
-
-
-#: internal helpers this package exported before; still importable from here, with a warning.
-__getattr__ = deprecated_exports(
-    __name__, {"nearest_rotation": "movo.metrics._se3", "rotation_angle": "movo.metrics._se3"}
-)

@@ -21,6 +21,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from movo._atomic import write_text_atomic
 from movo._json import json_safe
 from movo.metrics.association import ASSOCIATIONS
 from movo.metrics.evaluation import (
@@ -36,7 +37,6 @@ from movo.metrics.trajectory import (
     TrajectoryFileError,
     TrajectoryFileWarning,
     read_trajectory,
-    write_text_atomic,
 )
 
 __all__ = ["main"]

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from movo.metrics._inputs import pair_inputs
-from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE
+from movo.metrics.association import ASSOCIATIONS, DEFAULT_MAX_DIFFERENCE, Matching
 from movo.metrics.errors import AbsoluteTrajectoryError, ErrorStatistics, RelativePoseError, ate, rpe
 from movo.metrics.kitti import (
     KITTI_LENGTHS,
@@ -27,7 +27,7 @@ from movo.metrics.kitti import (
     pool_kitti_errors,
 )
 from movo.metrics.kitti_odom_eval import kitti_odom_eval
-from movo.metrics.trajectory import Matching, Trajectory
+from movo.metrics.trajectory import Trajectory
 
 __all__ = ["PROTOCOLS", "EvaluationSettings", "SequenceResult", "evaluate_sequence", "pool_results"]
 

@@ -17,16 +17,11 @@ import numpy as np
 
 from movo._atomic import write_text_atomic
 from movo.metrics._se3 import as_poses, matrix_to_quaternion, nearest_rotation, quaternion_to_matrix
-from movo.metrics.association import Matching, associate_timestamps, match_frames, match_trajectories
 
 __all__ = [
-    "Matching",
     "Trajectory",
     "TrajectoryFileError",
     "TrajectoryFileWarning",
-    "associate_timestamps",
-    "match_frames",
-    "match_trajectories",
     "read_trajectory",
     "write_trajectory",
 ]

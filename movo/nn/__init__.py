@@ -2,7 +2,6 @@
 representations, pose losses, the photometric (self-supervised) loss and the classical least-squares
 reference."""
 
-from movo._deprecated import deprecated_exports
 from movo.nn.baselines import LSVO, FlowDepthFlowNet, RTNPose
 from movo.nn.classical import LeastSquaresPose
 from movo.nn.gated import GatedConv2d, gated_conv2d
@@ -49,15 +48,3 @@ __all__ = [
     "photometric_loss",
     "pose_loss",
 ]
-
-# Internals and ops that moved out of movo.nn: the old attributes warn and name the new place.
-__getattr__ = deprecated_exports(
-    __name__,
-    {
-        "depth_flow": "movo.geometry:depth_flow",
-        "disparity_from_depth": "movo.geometry:disparity_from_depth",
-        "normalize_per_sample": "movo.nn.representations:normalize_per_sample",
-        "pose_loss_terms": "movo.nn.losses:pose_loss_terms",
-        "resize_batch": "movo.sample:resize_sample",
-    },
-)

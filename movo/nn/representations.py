@@ -18,7 +18,6 @@ import torch
 from torch import nn
 
 from movo import sample as schema
-from movo._deprecated import deprecated_exports
 from movo.geometry import (
     PAPER_4_CHANNELS,
     MotionMapLayer,
@@ -315,7 +314,3 @@ def build_representation(name: str, **kwargs) -> InputRepresentation:
     if name not in REPRESENTATIONS:
         raise ValueError(f"unknown representation {name!r}; choose one of {sorted(REPRESENTATIONS)}")
     return REPRESENTATIONS[name](**kwargs)
-
-
-# depth_flow, disparity_from_depth (movo.geometry's now) stay importable from here: imported above.
-__getattr__ = deprecated_exports(__name__, {"resize_batch": "movo.sample:resize_sample"})

@@ -8,16 +8,14 @@ import torch
 from scipy import ndimage
 from torch import nn
 
-from movo.data import depth_sources, flow_estimators, frontends
-from movo.data.frontends import (
+from movo.data import depth_sources, flow_estimators
+from movo.data.depth_sources import StereoSGBMDepth, TorchDepth, build_depth_source
+from movo.data.flow_estimators import (
     OpenCVDISFlow,
     OpenCVFarnebackFlow,
     SkimageILKFlow,
     SkimageTVL1Flow,
-    StereoSGBMDepth,
-    TorchDepth,
     TorchFlow,
-    build_depth_source,
     build_flow_estimator,
 )
 from movo.data.io import image_to_tensor, read_flo, read_image
@@ -206,12 +204,10 @@ def test_torch_depth_depth_and_disparity_outputs():
         TorchDepth(Const(), output="normals")
 
 
-def test_frontends_keeps_every_name_of_its_two_modules():
+def test_movo_data_exports_every_public_front_end():
     import movo.data
 
     for module in (flow_estimators, depth_sources):
         for name in module.__all__:
-            assert getattr(frontends, name) is getattr(module, name), name
             if name != "FLOW_ESTIMATORS":
                 assert getattr(movo.data, name) is getattr(module, name), name
-    assert sorted(frontends.__all__) == sorted(flow_estimators.__all__ + depth_sources.__all__)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from movo.data.pairs import EVERY_SECOND_FRAME, make_pairs
-from movo.data.sample import resize_depth, resize_flow, resize_image, validate_sample
+from movo.sample import resize_depth, resize_flow, resize_image, validate_sample
 
 
 def test_make_pairs_strides_and_steps():

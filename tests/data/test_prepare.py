@@ -262,11 +262,9 @@ def test_prepare_choices_are_the_estimators_and_datasets():
     assert prepare.DATASETS == factory.DATASETS
 
 
-def test_build_dataset_keeps_its_old_import_path():
+def test_build_dataset_refuses_unknown_names_and_depths():
     from movo.data.factory import build_dataset
-    from movo.data.prepare import build_dataset as old
 
-    assert old is build_dataset
     with pytest.raises(ValueError, match="unknown dataset 'nyu'"):
         build_dataset("nyu", {})
     with pytest.raises(ValueError, match="the tum dataset has no stereo pair"):

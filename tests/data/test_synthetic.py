@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from movo.data.exact_flow import pair_flow
+from movo.data.kitti_writer import write_kitti
 from movo.data.render import TextureBank, ray_grid, render_frame
 from movo.data.scene import Scene
-from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, pair_flow, write_kitti
+from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset
 from movo.geometry import pose_to_vector, warp_by_flow
 
 SIZE = (48, 160)
@@ -326,7 +328,7 @@ def test_dataloader_workers_render_their_own_samples():
 
 # -- schema and pairs -------------------------------------------------------------------------------------
 def test_schema_dtypes_and_shapes(dataset):
-    from movo.data.sample import validate_sample
+    from movo.sample import validate_sample
 
     sample = dataset[3]
     validate_sample(sample)

@@ -98,16 +98,6 @@ def test_tables_name_the_recorded_data_version(tmp_path):
     assert "Data version: unrecorded." in write_table(table, tmp_path, plots=False)
 
 
-def test_internal_helpers_are_no_longer_exported():
-    import pytest
-
-    import movo.experiments
-
-    assert "format_cell" not in movo.experiments.__all__ and "success_rate" not in movo.experiments.__all__
-    with pytest.warns(DeprecationWarning, match="movo.experiments.aggregate"):
-        assert movo.experiments.format_cell is format_cell
-
-
 def test_format_cell():
     assert format_cell(0.123456, 0.0123, 5) == "0.1235 ± 0.012"
     assert format_cell(1.0, float("nan"), 1) == "1"

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from movo.lightning.callbacks import StopOnLowLR, chain_predictions, sequence_metrics
+from movo.lightning.callbacks import StopOnLowLR
 from movo.lightning.cli import lightning_main
+from movo.lightning.predictions import chain_predictions
+from movo.metrics import sequence_metrics
 
 
 def _translation(x: float, y: float, z: float) -> np.ndarray:
@@ -250,18 +252,6 @@ def test_plot_trajectory_leaves_the_users_backend(svg_backend, tmp_path):
     gt_line = figure.axes[0].get_lines()[0]
     np.testing.assert_allclose(gt_line.get_xdata(), trajectory.gt[:, 0, 3])
     np.testing.assert_allclose(gt_line.get_ydata(), trajectory.gt[:, 2, 3])
-
-
-def test_old_trajectory_name_is_deprecated():
-    from movo import metrics
-    from movo.lightning import callbacks
-    from movo.lightning.predictions import PredictedTrajectory
-
-    with pytest.warns(DeprecationWarning, match="PredictedTrajectory"):
-        assert callbacks.Trajectory is PredictedTrajectory
-    assert callbacks.sequence_metrics is metrics.sequence_metrics  # still importable from its old place
-    with pytest.raises(AttributeError):
-        callbacks.NoSuchName  # noqa: B018
 
 
 def _fake_predict(tmp_path, records_output, dataset=None):

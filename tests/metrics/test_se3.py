@@ -110,12 +110,3 @@ def test_nearest_rotation_equals_the_svd_polar_factor_for_any_matrix():
     np.testing.assert_allclose(nearest_rotation(m), u @ vt, atol=1e-13)
     assert nearest_rotation(np.eye(3)).shape == (3, 3)
 
-
-def test_internal_helpers_are_no_longer_exported_but_still_importable():
-    import movo.metrics
-
-    assert "rotation_angle" not in movo.metrics.__all__ and "nearest_rotation" not in movo.metrics.__all__
-    with pytest.warns(DeprecationWarning, match="movo.metrics._se3"):
-        assert movo.metrics.rotation_angle is rotation_angle
-    with pytest.warns(DeprecationWarning, match="movo.metrics._se3"):
-        assert movo.metrics.nearest_rotation is nearest_rotation

@@ -58,7 +58,7 @@ def test_real_tum_desk_pairs_with_estimated_flow(data_root):
     """
     pytest.importorskip("cv2")
     from movo.data import TumRgbd
-    from movo.data.frontends import OpenCVDISFlow
+    from movo.data.flow_estimators import OpenCVDISFlow
 
     root = data_root / "real" / "tum_rgbd" / "rgbd_dataset_freiburg1_desk_9frames"
     dataset = TumRgbd(root, flow=OpenCVDISFlow(preset="medium"), image_size=(240, 320))
