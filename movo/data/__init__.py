@@ -32,11 +32,11 @@ _EXPORTS: dict[str, str] = {
     ),
     **dict.fromkeys(["KITTI_TRAIN_SEQUENCES", "KITTI_VAL_SEQUENCES", "KittiOdometry"], "movo.data.kitti"),
     **dict.fromkeys(["EVERY_SECOND_FRAME", "make_pairs", "sequence_name"], "movo.data.pairs"),
-    **dict.fromkeys(["RENDER_VERSION"], "movo.data.render"),
+    **dict.fromkeys(["RENDER_VERSION"], "movo.data.synthetic.render"),
     **dict.fromkeys(["validate_sample"], "movo.sample"),
     **dict.fromkeys(["SynthesizedPairs"], "movo.data.synthesized"),
-    **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset"], "movo.data.synthetic"),
-    **dict.fromkeys(["write_kitti"], "movo.data.kitti_writer"),
+    **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset"], "movo.data.synthetic.dataset"),
+    **dict.fromkeys(["write_kitti"], "movo.data.synthetic.kitti_writer"),
     **dict.fromkeys(["TUM_CAMERAS", "TumRgbd"], "movo.data.tum"),
 }
 

@@ -11,7 +11,7 @@ from typing import Any
 
 from movo.data.discoman import Discoman
 from movo.data.kitti import KittiOdometry
-from movo.data.synthetic import SyntheticDataset
+from movo.data.synthetic.dataset import SyntheticDataset
 from movo.data.tum import TumRgbd
 
 __all__ = ["DATASETS", "build_dataset"]

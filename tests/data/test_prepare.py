@@ -167,7 +167,7 @@ def test_prepare_real_kitti_stereo(data_root, tmp_path):
 
 
 def test_prepare_synthetic_replaces_the_exact_flow(tmp_path):
-    from movo.data.synthetic import SyntheticDataset
+    from movo.data.synthetic.dataset import SyntheticDataset
 
     out = tmp_path / "cache"
     args = ["--dataset", "synthetic", "--scene", "outdoor", "--num-sequences", "1", "--sequence-length", "2"]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from movo.data.raycast import FAR, cast_rays, decode_label, encode_label, ray_grid
-from movo.data.render import render_views
-from movo.data.scene import indoor_scene
-from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
-from movo.data.textures import TextureBank
+from movo.data.synthetic.raycast import FAR, cast_rays, decode_label, encode_label, ray_grid
+from movo.data.synthetic.render import render_views
+from movo.data.synthetic.scene import indoor_scene
+from movo.data.synthetic.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
+from movo.data.synthetic.textures import TextureBank
 
 
 def test_labels_round_trip_exactly_for_every_face_of_many_surfaces():

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from movo.data.exact_flow import pair_flow
-from movo.data.kitti_writer import write_kitti
-from movo.data.render import TextureBank, ray_grid, render_frame
-from movo.data.scene import Scene
-from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset
+from movo.data.synthetic.dataset import KITTI_PAPER_INTRINSICS, SyntheticDataset
+from movo.data.synthetic.exact_flow import pair_flow
+from movo.data.synthetic.kitti_writer import write_kitti
+from movo.data.synthetic.render import TextureBank, ray_grid, render_frame
+from movo.data.synthetic.scene import Scene
 from movo.geometry import pose_to_vector, warp_by_flow
 
 SIZE = (48, 160)

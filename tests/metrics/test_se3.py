@@ -109,4 +109,3 @@ def test_nearest_rotation_equals_the_svd_polar_factor_for_any_matrix():
     u[..., :, 2] *= sign[..., None]
     np.testing.assert_allclose(nearest_rotation(m), u @ vt, atol=1e-13)
     assert nearest_rotation(np.eye(3)).shape == (3, 3)
-

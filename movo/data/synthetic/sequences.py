@@ -1,10 +1,10 @@
 """One synthetic sequence: the scene layout and camera path of a sequence, built from its seed.
 
-:func:`build_sequence` draws a room or a street (:mod:`movo.data.scene`) and a camera path through it
-(:mod:`movo.data.trajectories`) from one random generator, and precomputes what a dataset of its frame
-pairs needs: the poses in the scene's frame (for rendering), the same poses with the first one at the
-identity (what users see), and the relative poses of the pairs. :data:`SCENE_PROFILES` holds each scene
-type's default image size, frame rate and speed.
+:func:`build_sequence` draws a room or a street (:mod:`movo.data.synthetic.scene`) and a camera path through
+it (:mod:`movo.data.synthetic.trajectories`) from one random generator, and precomputes what a dataset of its
+frame pairs needs: the poses in the scene's frame (for rendering), the same poses with the first one at the
+identity (what users see), and the relative poses of the pairs. :data:`SCENE_PROFILES` holds each scene type's
+default image size, frame rate and speed.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from movo.data.scene import Scene, indoor_scene, make_centerline, outdoor_scene
-from movo.data.textures import TextureBank
-from movo.data.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
+from movo.data.synthetic.scene import Scene, indoor_scene, make_centerline, outdoor_scene
+from movo.data.synthetic.textures import TextureBank
+from movo.data.synthetic.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
 from movo.geometry import pose_to_vector
 
 __all__ = ["SCENE_PROFILES", "SCENE_TYPES", "SyntheticSequence", "build_sequence"]

@@ -5,7 +5,7 @@ about the vertical axis and half sizes, with a texture per face. The world frame
 **y down** (like a level KITTI camera), so heights above the ground are negative ``y``. Some boxes may move
 independently (``moving``): their pose at a time is closed-form (:meth:`Scene.box_states`), so any frame
 can be rendered without rendering the ones before it. This module owns layouts only; rendering is
-:mod:`movo.data.render`, camera paths are :mod:`movo.data.trajectories`.
+:mod:`movo.data.synthetic.render`, camera paths are :mod:`movo.data.synthetic.trajectories`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from movo.data.textures import TextureBank
+from movo.data.synthetic.textures import TextureBank
 
 __all__ = ["Centerline", "Scene", "SurfaceTables", "indoor_scene", "outdoor_scene", "make_centerline"]
 
@@ -281,8 +281,9 @@ def outdoor_scene(
 
     Facades (8-30 m long, 5-25 m high) stand 7-12 m from the centreline with gaps, poles (6-9 m) 5-6.5 m
     from it every 12-30 m, parked cars (4.2 x 1.5 x 1.8 m) 4.1 m from it. The camera drives 1.8 m right
-    of the centreline (:func:`movo.data.trajectories.outdoor_trajectory`), so nothing static is within
-    1 m of its path. Moving cars drive along the road on the left lane, towards or away from the camera.
+    of the centreline (:func:`movo.data.synthetic.trajectories.outdoor_trajectory`), so nothing static is
+    within 1 m of its path. Moving cars drive along the road on the left lane, towards or away from the
+    camera.
     """
     n_tex = textures.num_textures
     centers, yaws, halves, face_texture, texel = [], [], [], [], []

@@ -16,8 +16,8 @@ import torch
 import torch.nn.functional as F
 
 from movo._compile import fused
-from movo.data._masks import float_mask
-from movo.data.raycast import ray_grid
+from movo.data.synthetic._masks import float_mask
+from movo.data.synthetic.raycast import ray_grid
 from movo.geometry import rigid_flow
 
 __all__ = ["pair_flow"]
@@ -44,7 +44,7 @@ def pair_flow(
         occlusion_tolerance: relative depth tolerance of the visibility test.
         surface: (H, W) surface ids of frame t (needed with ``moving_ids``: box i is id i + 2).
         moving_ids: boxes whose pixels take the flow of their own transfer.
-        rays: optional cached :func:`movo.data.render.ray_grid` of the image size and K.
+        rays: optional cached :func:`movo.data.synthetic.render.ray_grid` of the image size and K.
 
     Returns:
         flow (2, H, W) float32 and valid (1, H, W) bool.
@@ -111,7 +111,8 @@ def _target_grid(
     """Where the (2, H, W) flow lands: the (H, W, 2) ``grid_sample`` grid of the targets, whether each is
     inside the image (float 0 / 1), and the (1, H, W) inverse of the next depth (0 where there is none)."""
     height, width = flow.shape[-2:]
-    # masks as float 0 / 1 until the end (see movo.data._masks); NaN compares false, as in a bool test
+    # masks as float 0 / 1 until the end (see movo.data.synthetic._masks); NaN compares false, as in a
+    # bool test
     u = torch.arange(width, dtype=torch.float32) + flow[0]
     v = torch.arange(height, dtype=torch.float32)[:, None] + flow[1]
     inside = u.clamp(0, width - 1).eq_(u).mul_(v.clamp(0, height - 1).eq_(v))

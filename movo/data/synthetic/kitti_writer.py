@@ -23,7 +23,7 @@ from tqdm import tqdm
 from movo._atomic import atomic_write
 
 if TYPE_CHECKING:
-    from movo.data.synthetic import SyntheticDataset
+    from movo.data.synthetic.dataset import SyntheticDataset
 
 __all__ = ["write_kitti"]
 

@@ -1,10 +1,10 @@
 """Exact ray casting of box scenes: the nearest hit of every pixel's ray, its z-depth and what it hits.
 
-Given a :class:`~movo.data.scene.Scene` (a ground plane and yaw-oriented boxes, one of which may be a room
-seen from inside), camera poses ``T_w_c`` and the rays of the pixel centres (:func:`ray_grid`),
-:func:`cast_rays` keeps the nearest hit per pixel: an analytic plane hit for the ground, the exit through
-the far side for a room, and a slab test per box. It also records the face each ray enters through (the
-slab it enters last), as a label (:func:`encode_label`), so that shading can look up per-face maps.
+Given a :class:`~movo.data.synthetic.scene.Scene` (a ground plane and yaw-oriented boxes, one of which may be
+a room seen from inside), camera poses ``T_w_c`` and the rays of the pixel centres (:func:`ray_grid`),
+:func:`cast_rays` keeps the nearest hit per pixel: an analytic plane hit for the ground, the exit through the
+far side for a room, and a slab test per box. It also records the face each ray enters through (the slab it
+enters last), as a label (:func:`encode_label`), so that shading can look up per-face maps.
 
 Speed: each box is tested only on the 8x8 pixel tiles its exact screen rectangle touches (the rectangle
 bounds its corners in front of the near plane and its edges' crossings of that plane), all (box, tile)
@@ -23,8 +23,8 @@ import torch
 import torch.nn.functional as F
 
 from movo._compile import fused
-from movo.data._masks import float_mask, select
-from movo.data.scene import Scene
+from movo.data.synthetic._masks import float_mask, select
+from movo.data.synthetic.scene import Scene
 from movo.geometry import normalized_grid
 
 __all__ = ["FAR", "NEAR", "ViewGeometry", "cast_rays", "decode_label", "encode_label", "ray_grid"]

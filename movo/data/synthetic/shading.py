@@ -1,12 +1,13 @@
 """Shading of ray hits: texture coordinates, mip level and colour of every pixel of the synthetic renderer.
 
-Given the hits of :func:`movo.data.raycast.cast_rays` (z-depth and label per pixel), :func:`shade`
+Given the hits of :func:`movo.data.synthetic.raycast.cast_rays` (z-depth and label per pixel), :func:`shade`
 evaluates per-face affine maps of the ray (texture coordinates, the face's plane for the mip level),
-gathered by view and label in one lookup, samples the scene's :class:`~movo.data.textures.TextureBank`
-trilinearly with one ``grid_sample`` and blends in the sky where nothing is hit. The texture is attached to
-the surface, so it moves rigidly with it; the mip level follows the pixel footprint on the surface, which
-keeps far surfaces free of aliasing (aliased texture would make frame t and frame t+1 disagree). The
-per-pixel chains (texture coordinates, colour) are :func:`movo._compile.fused` kernels.
+gathered by view and label in one lookup, samples the scene's
+:class:`~movo.data.synthetic.textures.TextureBank` trilinearly with one ``grid_sample`` and blends in the sky
+where nothing is hit. The texture is attached to the surface, so it moves rigidly with it; the mip level
+follows the pixel footprint on the surface, which keeps far surfaces free of aliasing (aliased texture would
+make frame t and frame t+1 disagree). The per-pixel chains (texture coordinates, colour) are
+:func:`movo._compile.fused` kernels.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ import numpy as np
 import torch
 
 from movo._compile import fused
-from movo.data.raycast import ViewGeometry
-from movo.data.scene import Scene
-from movo.data.textures import atlas_grid
+from movo.data.synthetic.raycast import ViewGeometry
+from movo.data.synthetic.scene import Scene
+from movo.data.synthetic.textures import atlas_grid
 
 __all__ = ["shade"]
 
@@ -85,10 +86,10 @@ def _surface_tables(scene: Scene, geometry: ViewGeometry, focal: float) -> torch
     For a hit at ``X = z (x, y, 1)`` and box axis k (unit ``a_k``, centre ``c``) the local coordinate is
     ``a_k . (X - c) = z (a_k . r) - a_k . c``: affine in (x, y) times z. The table has the 12 rows of
     :class:`_Facets` and one column per view, surface and face code ``2 k + (side > 0)``: its columns of
-    one view are in the order of :func:`~movo.data.raycast.encode_label`, so the column of a pixel is
-    its label plus the view's offset. It holds the texture coordinates' maps (in texels, offset
-    included), ``log2 |a_k . X|`` of the face's plane (the same for every point of the face:
-    ``a_k . c +- h_k``), the mip level offset ``-log2(f * texel)``, the texture index and the shade.
+    one view are in the order of :func:`~movo.data.synthetic.raycast.encode_label`, so the column of a pixel
+    is its label plus the view's offset. It holds the texture coordinates' maps (in texels, offset included),
+    ``log2 |a_k . X|`` of the face's plane (the same for every point of the face: ``a_k . c +- h_k``), the mip
+    level offset ``-log2(f * texel)``, the texture index and the shade.
     """
     R_wc, t_wc, axes_c, centers_c, _ = geometry
     views, n = axes_c.shape[:2]
@@ -124,11 +125,11 @@ def shade(
 
     Args:
         scene: the scene (its textures and per-surface tables).
-        rays: (3, H, W) :func:`~movo.data.raycast.ray_grid`.
+        rays: (3, H, W) :func:`~movo.data.synthetic.raycast.ray_grid`.
         depth: (V, H, W) z-depth of the hits (0 where nothing is hit).
-        label: (V, H, W) :func:`~movo.data.raycast.encode_label` of the hits.
+        label: (V, H, W) :func:`~movo.data.synthetic.raycast.encode_label` of the hits.
         found: (V, H, W) float 0 / 1: where there is a hit.
-        geometry: the views' :class:`~movo.data.raycast.ViewGeometry`.
+        geometry: the views' :class:`~movo.data.synthetic.raycast.ViewGeometry`.
         camera_matrix: (3, 3) K (its mean focal length sets the mip levels).
 
     Returns:
@@ -175,7 +176,7 @@ def _surface_points(
         z: (V, P) depth (0 where nothing is hit).
         rays: (3, 1, P) :func:`ray_grid`: x, y, 1 / |r| (the same for every view).
         size, levels, to_x, to_y: the texture bank's
-            :meth:`~movo.data.textures.TextureBank.grid_constants`.
+            :meth:`~movo.data.synthetic.textures.TextureBank.grid_constants`.
 
     Returns:
         The (V, P, 2) ``grid_sample`` grid and (V, P) level fraction of :func:`atlas_grid` and the

@@ -1,13 +1,13 @@
 """The renderer of the synthetic generator: image, depth and surface ids of box scenes from camera poses.
 
 This module owns the pixels' version (:data:`RENDER_VERSION`) and the entry points: given a
-:class:`~movo.data.scene.Scene` (a ground plane and yaw-oriented boxes, one of which may be a room seen
-from inside), camera poses ``T_w_c`` and a camera matrix, :func:`render_views` casts one ray per pixel
-centre and keeps the nearest hit (:mod:`movo.data.raycast`), then shades it with a periodic procedural
-texture attached to the surface (:mod:`movo.data.shading`, textures from :mod:`movo.data.textures`), so
-that the texture moves rigidly with the surface. Depth is the exact z-depth of the hit. Nothing here knows
-about trajectories, datasets or files. The elementwise chains run as :func:`movo._compile.fused` kernels:
-compiled by ``torch.compile`` at 90x160 and up, eager otherwise.
+:class:`~movo.data.synthetic.scene.Scene` (a ground plane and yaw-oriented boxes, one of which may be a room
+seen from inside), camera poses ``T_w_c`` and a camera matrix, :func:`render_views` casts one ray per pixel
+centre and keeps the nearest hit (:mod:`movo.data.synthetic.raycast`), then shades it with a periodic
+procedural texture attached to the surface (:mod:`movo.data.synthetic.shading`, textures from
+:mod:`movo.data.synthetic.textures`), so that the texture moves rigidly with the surface. Depth is the exact
+z-depth of the hit. Nothing here knows about trajectories, datasets or files. The elementwise chains run as
+:func:`movo._compile.fused` kernels: compiled by ``torch.compile`` at 90x160 and up, eager otherwise.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from movo.data._masks import float_mask
-from movo.data.raycast import cast_rays, decode_label, ray_grid
-from movo.data.scene import Scene
-from movo.data.shading import shade
-from movo.data.textures import TextureBank
+from movo.data.synthetic._masks import float_mask
+from movo.data.synthetic.raycast import cast_rays, decode_label, ray_grid
+from movo.data.synthetic.scene import Scene
+from movo.data.synthetic.shading import shade
+from movo.data.synthetic.textures import TextureBank
 
 __all__ = ["RENDER_VERSION", "TextureBank", "RenderedFrame", "render_frame", "render_views", "ray_grid"]
 
@@ -73,7 +73,7 @@ def render_frame(
     the z coordinate of the hit in the camera frame, 0 where nothing is hit within ``scene.max_depth``.
 
     Example:
-        >>> from movo.data.scene import indoor_scene
+        >>> from movo.data.synthetic.scene import indoor_scene
         >>> scene = indoor_scene(np.random.default_rng(0), TextureBank(2, 16, seed=0))
         >>> K = torch.tensor([[20.0, 0.0, 15.5], [0.0, 20.0, 11.5], [0.0, 0.0, 1.0]])
         >>> T = np.eye(4)

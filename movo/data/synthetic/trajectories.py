@@ -3,7 +3,7 @@
 Each function returns every camera pose of a sequence, ``(N, 4, 4)`` float64 ``T_w_c`` in the scene's
 world frame (y down, ground at ``y = 0``), computed once per sequence from a random generator. The camera
 orientation is ``R_w_c = Ry(yaw) @ Rx(pitch) @ Rz(roll)``: yaw turns about the vertical, pitch and roll are
-small jitter. The motions respect the scene layout of :mod:`movo.data.scene` (the robot stays in
+small jitter. The motions respect the scene layout of :mod:`movo.data.synthetic.scene` (the robot stays in
 ``Scene.free_area``; the car keeps its lane along ``Scene.centerline``).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from movo.data.scene import Centerline
+from movo.data.synthetic.scene import Centerline
 
 __all__ = ["camera_pose", "indoor_trajectory", "outdoor_trajectory"]
 

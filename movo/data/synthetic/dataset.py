@@ -1,15 +1,16 @@
 """The synthetic frame-pair dataset: procedural rooms and streets with exact depth, flow and poses.
 
 :class:`SyntheticDataset` is movo's built-in data: a map-style dataset that renders each frame pair on
-the fly (:mod:`movo.data.render`) from a per-sequence scene (:mod:`movo.data.scene`) and camera path
-(:mod:`movo.data.trajectories`), all determined by the seed, so DataLoader workers render their own samples
-and a pair never requires rendering the frames before it. :func:`write_kitti` writes sequences in the
-KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads
-(:mod:`movo.data.kitti_writer`).
+the fly (:mod:`movo.data.synthetic.render`) from a per-sequence scene (:mod:`movo.data.synthetic.scene`) and
+camera path (:mod:`movo.data.synthetic.trajectories`), all determined by the seed, so DataLoader workers
+render their own samples and a pair never requires rendering the frames before it. :func:`write_kitti` writes
+sequences in the KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads
+(:mod:`movo.data.synthetic.kitti_writer`).
 
 The flow is :func:`movo.geometry.rigid_flow` of the exact depth and relative pose; ``valid`` is that
 flow's validity, inside the next image, and not occluded there (a depth test against the next frame;
-:mod:`movo.data.exact_flow`). Depth noise, holes and brightness changes are :mod:`movo.data.sensor`.
+:mod:`movo.data.synthetic.exact_flow`). Depth noise, holes and brightness changes are
+:mod:`movo.data.synthetic.sensor`.
 """
 
 from __future__ import annotations
@@ -24,11 +25,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from movo.data.exact_flow import pair_flow
-from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
-from movo.data.scene import Scene
-from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
-from movo.data.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
+from movo.data.synthetic.exact_flow import pair_flow
+from movo.data.synthetic.render import RenderedFrame, TextureBank, ray_grid, render_views
+from movo.data.synthetic.scene import Scene
+from movo.data.synthetic.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
+from movo.data.synthetic.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
 from movo.geometry import from_paper_intrinsics, pose_to_vector
 from movo.geometry._checks import check_image_size
 
@@ -392,7 +393,7 @@ class SyntheticDataset(Dataset):
             sample["moving"] = moving
         return sample
 
-    # -- sensor model (movo.data.sensor) -------------------------------------------------------------
+    # -- sensor model (movo.data.synthetic.sensor) -----------------------------------------------------------
     def _generator(self, sequence: str, frame: int, purpose: int) -> torch.Generator:
         key = (self.seed, SCENE_TYPES[self.scene_type], self.sequences.index(sequence))
         return frame_generator(key, frame, purpose)
