@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from movo.geometry._checks import check_image_size
-from movo.geometry.camera import resize_camera_matrix
+from movo.geometry.camera import resize_camera_matrix, valid_depth
 
 __all__ = [
     "OPTIONAL_KEYS",
@@ -48,6 +48,7 @@ __all__ = [
     "resize_flow",
     "resize_image",
     "resize_sample",
+    "valid_pixels",
     "validate_sample",
 ]
 
@@ -172,6 +173,47 @@ def check_batch(batch: Mapping[str, Any], keys: Sequence[str], owner: str = "the
     if missing:
         raise KeyError(f"{owner} needs batch keys {list(keys)}; missing {missing} (present: {sorted(batch)})")
     _check_shapes(batch, keys, 1, "batch")
+
+
+def valid_pixels(
+    flow: torch.Tensor | None, depth: torch.Tensor | None = None, valid: torch.Tensor | None = None
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """The ``flow`` and ``valid`` of a sample: the one valid-pixel rule of movo (docs/conventions.md).
+
+    **Convention:** a pixel is valid where its flow is finite and not marked invalid by the flow's source
+    (``valid``: the generator's occlusion mask, a flow file's NaN entries) and, when ``depth`` is given, its
+    depth is a measurement (:func:`movo.geometry.valid_depth`). The flow is set to 0 where the flow itself
+    is invalid, so every value of a sample is finite; a pixel that only lacks depth keeps its flow (it is
+    still a measured displacement, and the rotation motion maps use it). Every reader, cache and stream of
+    pairs builds ``valid`` with this function, so a pair gets the same mask wherever it comes from.
+
+    Args:
+        flow: ``(2, H, W)`` or ``(B, 2, H, W)`` forward flow, or ``None`` (a source without flow).
+        depth: ``(1, H, W)`` / ``(B, 1, H, W)`` depth of frame t, or ``None``.
+        valid: ``(1, H, W)`` / ``(B, 1, H, W)`` bool mask of the flow's source, or ``None``.
+
+    Returns:
+        ``(flow, valid)``: the flow with its invalid entries 0 (``None`` without flow) and the bool mask
+        (``None`` when there is neither flow nor depth).
+
+    Example:
+        >>> flow = torch.tensor([[[1.0, float("nan"), 3.0]], [[0.0, 0.0, 0.0]]])
+        >>> flow, valid = valid_pixels(flow, depth=torch.tensor([[[2.0, 2.0, 0.0]]]))
+        >>> flow[0].tolist(), valid.tolist()
+        ([[1.0, 0.0, 3.0]], [[[True, False, False]]])
+    """
+    if flow is not None:
+        usable = torch.isfinite(flow).all(dim=-3, keepdim=True)
+        if valid is not None:
+            usable = usable & valid.to(torch.bool)
+        flow = torch.where(usable, flow, torch.zeros_like(flow))
+        valid = usable
+    elif valid is not None:
+        valid = valid.to(torch.bool)
+    if depth is not None:
+        measured = valid_depth(depth)
+        valid = measured if valid is None else valid & measured
+    return flow, valid
 
 
 def _as_batch(x: torch.Tensor, name: str) -> tuple[torch.Tensor, bool]:

@@ -205,3 +205,23 @@ def test_docstring_examples():
     import movo.sample
 
     assert_docstring_examples(movo.sample)
+
+
+def test_valid_pixels_is_the_rule_of_the_conventions():
+    from movo.sample import valid_pixels
+
+    nan, inf = float("nan"), float("inf")
+    # four pixels: good; NaN flow; masked by the flow's source; depth unknown (flow kept)
+    flow = torch.tensor([[[1.0, nan, 2.0, 3.0]], [[0.5, 0.0, inf, -1.0]]])
+    source = torch.tensor([[[True, True, False, True]]])
+    depth = torch.tensor([[[2.0, 2.0, 2.0, 0.0]]])
+    out, valid = valid_pixels(flow, depth, source)
+    assert valid.tolist() == [[[True, False, False, False]]]
+    assert out.tolist() == [[[1.0, 0.0, 0.0, 3.0]], [[0.5, 0.0, 0.0, -1.0]]]
+    # batched, without depth: the flow's own validity only
+    out, valid = valid_pixels(flow[None])
+    assert valid.tolist() == [[[[True, False, False, True]]]]
+    # without flow, depth alone decides (inf and beyond 1e10 m are no measurement)
+    out, valid = valid_pixels(None, torch.tensor([[[1.0, inf, 1e11, -1.0]]]))
+    assert out is None and valid.tolist() == [[[True, False, False, False]]]
+    assert valid_pixels(None) == (None, None)

@@ -24,7 +24,7 @@ from movo.data.io import image_to_tensor
 from movo.data.pairs import Pair, make_pairs
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
 from movo.geometry._checks import check_image_size
-from movo.sample import resize_depth, resize_flow, resize_image
+from movo.sample import resize_depth, resize_flow, resize_image, valid_pixels
 
 __all__ = [
     "FramePairDataset",
@@ -320,7 +320,6 @@ class FramePairDataset(Dataset):
         flow = None
         if self.flow_estimator is not None:
             flow = self.flow_estimator(sample["image"], sample["image_next"]).float()
-            valid = torch.isfinite(flow).all(dim=0, keepdim=True)
         else:
             loaded = self.load_flow(sequence, frame, frame_next)
             if loaded is not None:
@@ -328,14 +327,8 @@ class FramePairDataset(Dataset):
                 flow_t = torch.from_numpy(np.ascontiguousarray(native, dtype=np.float32))
                 valid_t = torch.from_numpy(np.ascontiguousarray(native_valid))[None]
                 flow, valid = resize_flow(flow_t, size, valid_t)
-        if flow is not None:
-            # Invalid flow is NaN in files; the sample keeps finite numbers and says so in ``valid``.
-            valid = valid & torch.isfinite(flow).all(dim=0, keepdim=True)
-            flow = torch.where(valid, flow, torch.zeros_like(flow))
-        if "depth" in sample:
-            has_depth = sample["depth"] > 0
-            valid = has_depth if valid is None else valid & has_depth
-        return flow, valid
+        # invalid flow is NaN in files; the sample keeps finite numbers and says so in ``valid``
+        return valid_pixels(flow, sample.get("depth"), valid)
 
 
 class StereoFramePairDataset(FramePairDataset):

@@ -26,6 +26,7 @@ from torch.utils.data import Dataset
 
 from movo.data.factory import build_dataset
 from movo.data.io import read_json, read_npy, write_npy
+from movo.sample import valid_pixels
 
 __all__ = ["CACHE_FORMAT", "CacheLayout", "CachedDataset", "open_cache"]
 
@@ -90,10 +91,11 @@ class CacheLayout:
 class CachedDataset(Dataset):
     """A frame-pair dataset whose ``flow`` (and ``depth``) come from a ``movo prepare`` cache.
 
-    **Convention:** ``flow`` is the cached forward flow with NaN (invalid) entries set to 0; ``valid`` =
-    finite cached flow and, when the sample has them, depth > 0 and the dataset's own ``valid`` (the
-    synthetic generator's occlusion mask). Cached depth replaces ``depth`` and
-    ``depth_next``. Everything else comes from ``dataset``. A pair missing from the cache raises an error
+    **Convention:** ``flow`` and ``valid`` follow :func:`movo.sample.valid_pixels` (as the uncached
+    dataset's): finite cached flow and, when the sample has them, the dataset's own ``valid`` (the
+    synthetic generator's occlusion mask) and measured depth; the flow is 0 where it is invalid (NaN in
+    the cache or masked by the dataset) and kept where only depth is unknown. Cached depth replaces ``depth``
+    and ``depth_next``. Everything else comes from ``dataset``. A pair missing from the cache raises an error
     naming the file (run ``movo prepare`` again: it resumes).
 
     Args:
@@ -161,13 +163,8 @@ class CachedDataset(Dataset):
             flow = torch.from_numpy(read_npy(path).astype(np.float32))
             if tuple(flow.shape) != (2, *size):
                 raise ValueError(f"{path}: cached flow {tuple(flow.shape)} but images of size {size}")
-            valid = torch.isfinite(flow).all(dim=0, keepdim=True)
-            if "depth" in sample:
-                valid &= sample["depth"] > 0
-            if "valid" in sample:  # e.g. the synthetic generator's occlusion mask
-                valid &= sample["valid"]
-            sample["flow"] = torch.where(valid, flow, torch.zeros_like(flow))
-            sample["valid"] = valid
+            # the dataset's own ``valid`` is e.g. the synthetic generator's occlusion mask
+            sample["flow"], sample["valid"] = valid_pixels(flow, sample.get("depth"), sample.get("valid"))
         return sample
 
 

@@ -31,6 +31,7 @@ from torch.utils.data import Dataset
 
 from movo._atomic import atomic_path, write_text_atomic
 from movo.data import RENDER_VERSION, SyntheticDataset, build_flow_estimator
+from movo.sample import valid_pixels
 
 __all__ = ["PACK_FORMAT", "PackedDataset", "prepare_benchmark", "realistic_valid", "recorded_render_version"]
 
@@ -41,7 +42,7 @@ _FLOAT_KEYS = ("depth", "depth_next", "flow", "camera_matrix", "T_rel", "pose")
 
 
 def realistic_valid(flow: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-    """What a real pipeline knows about a pixel: finite flow, measured depth, target inside the image.
+    """What a real pipeline knows about a pixel: :func:`movo.sample.valid_pixels`, target inside the image.
 
     **Convention:** the generator's own ``valid`` uses the exact geometry (occlusions seen from the next
     frame's true depth), which an estimator-based pipeline does not have; experiments use this mask
@@ -66,9 +67,8 @@ def realistic_valid(flow: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
     u_next = u + flow[:, 0]
     v_next = v + flow[:, 1]
     inside = (u_next >= 0) & (u_next <= width - 1) & (v_next >= 0) & (v_next <= height - 1)
-    finite = torch.isfinite(flow).all(dim=1)
-    measured = torch.isfinite(depth[:, 0]) & (depth[:, 0] > 0)
-    return (inside & finite & measured)[:, None]
+    _, valid = valid_pixels(flow, depth)  # finite flow and measured depth, movo's valid-pixel rule
+    return valid & inside[:, None]
 
 
 def _dataset_options(benchmark: Mapping[str, Any], split: str) -> dict[str, Any]:

@@ -39,6 +39,7 @@ import torch
 
 from movo._atomic import write_text_atomic
 from movo.geometry import pose_from_vector, pose_to_vector
+from movo.sample import valid_pixels
 from movo.vo.frames import collate_pairs
 from movo.vo.methods import LeastSquaresMethod
 
@@ -189,10 +190,8 @@ def calibrate_prior(
         truths.append(torch.stack([pair.pop("pose") for pair in pairs]).double())
         for pair in pairs:
             pair.pop("T_rel", None)
-            pair["flow"] = flow_estimator(pair["image"], pair["image_next"]).float()
-            valid = torch.isfinite(pair["flow"]).all(dim=0, keepdim=True) & (pair["depth"] > 0)
-            pair["valid"] = valid
-            pair["flow"] = torch.where(valid, pair["flow"], torch.zeros_like(pair["flow"]))
+            flow = flow_estimator(pair["image"], pair["image_next"]).float()
+            pair["flow"], pair["valid"] = valid_pixels(flow, pair["depth"])
         batches.append(collate_pairs(pairs))
     if not batches:
         raise ValueError("calibrate_prior: the dataset has no pairs")
