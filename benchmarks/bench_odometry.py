@@ -8,11 +8,11 @@ reader with the flow estimator inside (each frame read, decoded and resized twic
 :func:`movo.geometry.solve_pose` with its defaults on all pixels, one pair after the other. ``movo odometry``
 (:func:`movo.odometry`) reads each frame once, decodes frames and computes flow in background threads
 while the main thread solves, and solves on a regular subset of the pixels
-(:data:`movo.vo.methods.DEFAULT_MAX_PIXELS`) to a tolerance of 1e-8. Both run on TUM RGB-D fr1/rpy (200
-frames, Kinect depth) at 240x320, and, for the network, at 96x320. Frames per second = pairs / wall time
-end to end (opening the reader excluded). Accuracy: the subset solve against the full solve on synthetic
-pairs with exact flow and with DIS flow (mean |error| per DoF group against the truth), and ATE / RPE on the
-real frames against their ground truth (withheld from the methods).
+(:data:`movo.geometry.least_squares.DEFAULT_MAX_PIXELS`) to a tolerance of 1e-8. Both run on TUM RGB-D fr1/rpy
+(200 frames, Kinect depth) at 240x320, and, for the network, at 96x320. Frames per second = pairs / wall time
+end to end (opening the reader excluded). Accuracy: the subset solve against the full solve on synthetic pairs
+with exact flow and with DIS flow (mean |error| per DoF group against the truth), and ATE / RPE on the real
+frames against their ground truth (withheld from the methods).
 
 Without ``--checkpoint`` the network is an untrained gated motion-map network (speed only), the hybrid's
 prior sigma = 0.01 m / 0.01 rad with weight 1e-6.

@@ -319,7 +319,13 @@ def main(argv=None) -> None:
                 task = _task(
                     {
                         **table,
-                        "configurations": [{"name": "ls", "network": "least_squares", "network_kwargs": {}}],
+                        "configurations": [
+                            {
+                                "name": "ls",
+                                "network": "least_squares",
+                                "network_kwargs": {"sample_stride": 1, "tolerance": 1e-10},
+                            }
+                        ],
                     },
                     "ls",
                     None,

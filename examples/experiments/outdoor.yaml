@@ -57,7 +57,8 @@ configurations:
   - {name: 3dflow, label: "3D-Flow (flow + depth flow)", network: 3dflow, input: flow_depth_flow}
   - {name: rtn, label: "RTN (RGB-D + grids)", network: rtn, input: rgbd}
   # Classical reference (claim c): robust least squares on the same flow and depth, no training.
-  - {name: least_squares, label: "Least squares (Huber IRLS, no training)", network: least_squares}
+  - {name: least_squares, label: "Least squares (Huber IRLS, no training)", network: least_squares,
+     network_kwargs: {sample_stride: 1, tolerance: 1.0e-10}}
 profiles:
   # CI: tiny images, one seed, two optimisation steps, one short sequence per split.
   smoke:

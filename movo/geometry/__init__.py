@@ -15,6 +15,7 @@ from movo.geometry.camera import (
     valid_depth,
 )
 from movo.geometry.flow import depth_flow, rigid_flow, warp_by_flow
+from movo.geometry.least_squares import LeastSquaresSolver
 from movo.geometry.motion_maps import (
     MOTION_MAP_CHANNELS,
     PAPER_4_CHANNELS,
@@ -36,6 +37,7 @@ from movo.geometry.pose import (
 from movo.geometry.pose_solver import solve_pose
 
 __all__ = [
+    "LeastSquaresSolver",
     "MOTION_MAP_CHANNELS",
     "PAPER_4_CHANNELS",
     "MotionMapLayer",

@@ -3,32 +3,35 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import torch
 from torch import nn
 
-from movo.geometry import pose_to_vector, solve_pose
+from movo.geometry import LeastSquaresSolver, pose_to_vector
+from movo.sample import check_batch
 
 __all__ = ["LeastSquaresPose"]
 
 
 class LeastSquaresPose(nn.Module):
-    """Parameter-free pose "model": :func:`movo.geometry.solve_pose` on a batch's flow and depth.
+    """Parameter-free pose "model": the least-squares pose method on a batch's flow and depth.
 
     Needs no training; use it where a trained network would go in evaluation (same batch in, same (B, 6)
     6-DoF vector out), as a sanity bound for the learnt models: with exact flow and depth (synthetic data)
-    it recovers the motion to numerical precision.
+    it recovers the motion to numerical precision. The solve is :class:`movo.geometry.LeastSquaresSolver`
+    with its settings and defaults, the same as ``movo odometry --method least_squares``.
 
     **Convention:** reads the batched sample-schema keys ``flow``, ``depth``, ``camera_matrix`` and, when
-    present and ``use_valid`` is set, ``valid``; works at the batch's own resolution (no resizing); returns
-    (t_x, t_y, t_z, r_x, r_y, r_z) of ``T_rel`` in the dtype of ``flow``. It has no parameters, so an
-    optimizer built for it has nothing to train.
+    present and ``use_valid`` is set, ``valid``; works at the batch's own resolution (no resizing; the
+    solver samples every s-th pixel, see ``sample_stride``); returns (t_x, t_y, t_z, r_x, r_y, r_z) of
+    ``T_rel`` in the dtype of ``flow``. It has no parameters, so an optimizer built for it has nothing to
+    train.
 
     Args:
-        iterations: Gauss-Newton iterations.
-        huber_delta: Huber threshold in pixels (``None`` for plain least squares).
         use_valid: restrict the solve to ``batch["valid"]`` when the batch has it.
-        **solver_kwargs: further arguments of :func:`movo.geometry.solve_pose`.
+        **settings: the :class:`~movo.geometry.LeastSquaresSolver` settings (``iterations``,
+            ``huber_delta``, ``tolerance``, ``sample_stride``, ``max_pixels``).
 
     Example:
         >>> K = torch.tensor([[[50.0, 0, 16], [0, 50, 12], [0, 0, 1]]])
@@ -40,35 +43,20 @@ class LeastSquaresPose(nn.Module):
 
     required_keys: tuple[str, ...] = ("flow", "depth", "camera_matrix")
 
-    def __init__(
-        self, iterations: int = 20, huber_delta: float | None = 1.0, use_valid: bool = True, **solver_kwargs
-    ) -> None:
+    def __init__(self, use_valid: bool = True, **settings: Any) -> None:
         super().__init__()
-        self.iterations = iterations
-        self.huber_delta = huber_delta
         self.use_valid = bool(use_valid)
-        self.solver_kwargs = solver_kwargs
+        self.solver = LeastSquaresSolver(**settings)
 
     def solve(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """The relative poses ``T_rel`` (B, 4, 4) of the batch."""
-        if not isinstance(batch, Mapping):
-            raise TypeError(f"LeastSquaresPose expects a batch dict, got {type(batch).__name__}")
-        missing = [k for k in self.required_keys if k not in batch]
-        if missing:
-            raise KeyError(f"LeastSquaresPose needs batch keys {list(self.required_keys)}; missing {missing}")
+        """The relative poses ``T_rel`` (B, 4, 4) of the batch, float64."""
+        check_batch(batch, self.required_keys, "LeastSquaresPose")
         valid = batch.get("valid") if self.use_valid else None
-        return solve_pose(
-            batch["flow"],
-            batch["depth"],
-            batch["camera_matrix"],
-            valid=valid,
-            iterations=self.iterations,
-            huber_delta=self.huber_delta,
-            **self.solver_kwargs,
-        )
+        return self.solver.solve_tensors(batch["flow"], batch["depth"], batch["camera_matrix"], valid)
 
     def forward(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        return pose_to_vector(self.solve(batch))
+        return pose_to_vector(self.solve(batch)).to(batch["flow"].dtype)
 
     def extra_repr(self) -> str:
-        return f"iterations={self.iterations}, huber_delta={self.huber_delta}, use_valid={self.use_valid}"
+        settings = ", ".join(f"{k}={v}" for k, v in self.solver.config().items() if k != "solver")
+        return f"{settings}, use_valid={self.use_valid}"

@@ -8,7 +8,6 @@ of the run's protocol) and ``needs_depth``. :class:`LeastSquaresMethod` is the r
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -16,29 +15,11 @@ from typing import Any
 
 import torch
 
-from movo.geometry import pose_from_vector, solve_pose
+from movo.geometry import pose_from_vector
+from movo.geometry.least_squares import DEFAULT_MAX_PIXELS, LeastSquaresSolver
 from movo.vo.fusion import fuse_gated_convolutions
 
-__all__ = ["DEFAULT_MAX_PIXELS", "LeastSquaresMethod", "NetworkMethod", "auto_stride", "load_checkpoint"]
-
-#: pixels the solver uses by default: every s-th row and column with the smallest s that keeps at most
-#: this many (240x320 -> s = 3, 480x640 -> s = 6). benchmarks/bench_odometry.py shows the accuracy is
-#: that of the full solve on synthetic pairs (exact and DIS flow) and on real TUM frames.
-DEFAULT_MAX_PIXELS = 10_000
-
-
-def auto_stride(size: tuple[int, int], max_pixels: int = DEFAULT_MAX_PIXELS) -> int:
-    """Smallest pixel stride s with ceil(H / s) * ceil(W / s) <= ``max_pixels``.
-
-    Example:
-        >>> auto_stride((240, 320)), auto_stride((480, 640)), auto_stride((96, 320))
-        (3, 6, 2)
-    """
-    height, width = size
-    stride = 1
-    while math.ceil(height / stride) * math.ceil(width / stride) > max_pixels:
-        stride += 1
-    return stride
+__all__ = ["LeastSquaresMethod", "NetworkMethod", "load_checkpoint"]
 
 
 def _require(batch: Mapping[str, Any], keys: tuple[str, ...], what: str) -> None:
@@ -47,18 +28,19 @@ def _require(batch: Mapping[str, Any], keys: tuple[str, ...], what: str) -> None
         raise KeyError(f"{what} needs the pair keys {list(keys)}; missing {missing}")
 
 
-class LeastSquaresMethod:
-    """Robust least squares (:func:`movo.geometry.solve_pose`) on the pairs' flow and depth.
+class LeastSquaresMethod(LeastSquaresSolver):
+    """Robust least squares on the pairs' flow and depth: :class:`movo.geometry.LeastSquaresSolver`.
 
     **Convention:** pixels are those of ``valid``; with ``sample_stride="auto"`` the solver uses every
-    s-th row and column (:func:`auto_stride` of the pair size). Without ``initial`` the solve starts at
-    the identity.
+    s-th row and column (:func:`movo.geometry.least_squares.auto_stride` of the pair size). Without
+    ``initial`` the solve starts at the identity. The settings and their defaults are the solver's, the
+    same as the network baseline's (:class:`movo.nn.LeastSquaresPose`).
 
     Args:
         iterations: Gauss-Newton iterations at most.
         huber_delta: Huber threshold in pixels.
         tolerance: stop when every update component is below it (rad, m).
-        sample_stride: pixel stride, or ``"auto"`` (at most :data:`DEFAULT_MAX_PIXELS` pixels).
+        sample_stride: pixel stride, or ``"auto"`` (at most ``DEFAULT_MAX_PIXELS`` pixels).
         max_pixels: the budget of ``"auto"``.
 
     Example:
@@ -81,17 +63,7 @@ class LeastSquaresMethod:
         sample_stride: int | str = "auto",
         max_pixels: int = DEFAULT_MAX_PIXELS,
     ) -> None:
-        if sample_stride != "auto" and (not isinstance(sample_stride, int) or sample_stride < 1):
-            raise ValueError(f"sample_stride must be a positive integer or 'auto', got {sample_stride!r}")
-        self.iterations = int(iterations)
-        self.huber_delta = huber_delta
-        self.tolerance = float(tolerance)
-        self.sample_stride = sample_stride
-        self.max_pixels = int(max_pixels)
-
-    def stride(self, size: tuple[int, int]) -> int:
-        """The pixel stride used for pairs of ``size``."""
-        return auto_stride(size, self.max_pixels) if self.sample_stride == "auto" else int(self.sample_stride)
+        super().__init__(iterations, huber_delta, tolerance, sample_stride, max_pixels)
 
     def solve(
         self,
@@ -102,47 +74,18 @@ class LeastSquaresMethod:
     ) -> torch.Tensor:
         """``T_rel`` (B, 4, 4) float64 of a batch, optionally from ``initial`` and with a pose prior."""
         _require(batch, ("flow", "depth", "camera_matrix"), "least squares")
-        # One pair per solve: a batched solve iterates until its slowest pair converges and its larger
-        # working set is slower per pair on a CPU; a pair's result then does not depend on its batch.
-        # Float64 inputs: the solver works in float64 anyway, and a float64 result stays a rotation to
-        # 1e-16 (float32-rounded rotations would be projected when written as TUM quaternions).
-        flow = batch["flow"].double()
-        depth = batch["depth"].double()
-        camera_matrix = batch["camera_matrix"].double()
-        valid = batch.get("valid")
-        stride = self.stride(tuple(flow.shape[-2:]))
-        poses = []
-        for b in range(flow.shape[0]):
-            one = slice(b, b + 1)
-            poses.append(
-                solve_pose(
-                    flow[one],
-                    depth[one],
-                    camera_matrix[one],
-                    valid=None if valid is None else valid[one],
-                    iterations=self.iterations,
-                    huber_delta=self.huber_delta,
-                    tolerance=self.tolerance,
-                    initial_T_rel=None if initial is None else initial[one],
-                    prior_T_rel=None if prior is None else prior[one],
-                    prior_information=None if information is None else information[one],
-                    sample_stride=stride,
-                )
-            )
-        return torch.cat(poses)
+        return self.solve_tensors(
+            batch["flow"],
+            batch["depth"],
+            batch["camera_matrix"],
+            batch.get("valid"),
+            initial,
+            prior,
+            information,
+        )
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
         return self.solve(batch)
-
-    def config(self) -> dict[str, Any]:
-        return {
-            "solver": "movo.geometry.solve_pose",
-            "iterations": self.iterations,
-            "huber_delta": self.huber_delta,
-            "tolerance": self.tolerance,
-            "sample_stride": self.sample_stride,
-            "max_pixels": self.max_pixels,
-        }
 
 
 def load_checkpoint(path: str | os.PathLike) -> Any:

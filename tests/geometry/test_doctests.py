@@ -6,7 +6,7 @@ import pytest
 
 from movo.testing import assert_docstring_examples
 
-MODULES = ["_checks", "camera", "flow", "motion_maps", "pose"]
+MODULES = ["_checks", "camera", "flow", "least_squares", "motion_maps", "pose"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from movo.geometry import pose_from_vector, rigid_flow
+from movo.geometry import pose_from_vector, pose_to_vector, rigid_flow
 from movo.nn import LeastSquaresPose
 from movo.testing import assert_close
 
@@ -72,3 +72,24 @@ def test_real_tum_desk_pairs_with_estimated_flow(data_root):
         rotation_error = (pose[3:] - truth[3:]).norm()
         assert translation_error < 0.5 * truth[:3].norm(), (index, translation_error, truth[:3].norm())
         assert rotation_error < 0.35 * truth[3:].norm(), (index, rotation_error, truth[3:].norm())
+
+
+def test_the_baseline_and_movo_odometry_share_one_solver_and_its_defaults():
+    from movo.geometry import LeastSquaresSolver
+    from movo.vo import LeastSquaresMethod
+
+    # one set of defaults: the network baseline, the odometry method and the solver agree on every setting
+    defaults = LeastSquaresSolver().config()
+    assert LeastSquaresPose().solver.config() == LeastSquaresMethod().config() == defaults
+    assert LeastSquaresSolver().config()["sample_stride"] == "auto"
+    # and one computation: the same poses on the same batch (the baseline returns them as 6-DoF vectors)
+    generator = torch.Generator().manual_seed(0)
+    K = torch.tensor([[[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]]])
+    batch = {
+        "flow": torch.randn(2, 2, 48, 64, generator=generator),
+        "depth": 2 + torch.rand(2, 1, 48, 64, generator=generator),
+        "camera_matrix": K.expand(2, 3, 3),
+    }
+    torch.testing.assert_close(
+        LeastSquaresPose()(batch).double(), pose_to_vector(LeastSquaresMethod()(batch)).float().double()
+    )

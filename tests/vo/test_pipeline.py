@@ -9,9 +9,10 @@ import torch
 
 import movo
 from movo.data import FramePairDataset, SyntheticDataset
+from movo.geometry.least_squares import auto_stride
 from movo.nn import GatedConv2d, PoseRegressor
 from movo.testing import assert_close
-from movo.vo import LeastSquaresMethod, NetworkMethod, PairStream, auto_stride, collate_pairs, odometry
+from movo.vo import LeastSquaresMethod, NetworkMethod, PairStream, collate_pairs, odometry
 from movo.vo.fusion import FusedGatedConv2d, fuse_gated_convolutions
 from movo.vo.pipeline import relative_poses, to_trajectory
 
