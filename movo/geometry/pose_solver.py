@@ -15,6 +15,7 @@ from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
 from movo.geometry._checks import check_inputs
 from movo.geometry.camera import normalized_grid, pixel_grid
+from movo.geometry.pose import inverse_pose
 
 __all__ = ["pose_prior_residual", "reprojection_residuals", "solve_pose"]
 
@@ -32,15 +33,6 @@ def _check_inputs(
         if not isinstance(valid, torch.Tensor) or valid.shape != (batch, 1, height, width):
             shape = tuple(valid.shape) if isinstance(valid, torch.Tensor) else type(valid).__name__
             raise ValueError(f"valid must be a (B, 1, H, W) = {(batch, 1, height, width)} mask, got {shape}")
-
-
-def _rigid_inverse(T: torch.Tensor) -> torch.Tensor:
-    R, t = T[:, :3, :3], T[:, :3, 3:]
-    out = torch.zeros_like(T)
-    out[:, :3, :3] = R.transpose(-1, -2)
-    out[:, :3, 3:] = -R.transpose(-1, -2) @ t
-    out[:, 3, 3] = 1
-    return out
 
 
 def _points_and_targets(
@@ -117,7 +109,7 @@ def reprojection_residuals(
         raise ValueError(f"T_rel must have shape {(flow.shape[0], 4, 4)}, got {tuple(T_rel.shape)}")
     batch, _, height, width = flow.shape
     points, targets, mask = _points_and_targets(flow, depth, camera_matrix, valid)
-    G = _rigid_inverse(T_rel.to(flow.dtype))
+    G = inverse_pose(T_rel.to(flow.dtype))
     moved = points @ G[:, :3, :3].transpose(-1, -2) + G[:, None, :3, 3]  # B x N x 3
     pixels, _, front = _project_with_jacobian(moved, camera_matrix, 1e-6)
     mask = mask & front
@@ -337,7 +329,7 @@ def solve_pose(
             raise ValueError(
                 f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}"
             )
-        G = _rigid_inverse(initial_T_rel.to(work))
+        G = inverse_pose(initial_T_rel.to(work))
     prior = None
     if information is not None:
         prior = (prior_T_rel.to(work), information.to(device=flow.device, dtype=work))
@@ -399,7 +391,7 @@ def _solve(
         gradient = (weighted @ residual.reshape(batch, -1, 1))[..., 0]  # B x 6
         if prior is not None:
             prior_T_rel, information = prior
-            prior_residual, prior_jacobian = pose_prior_residual(_rigid_inverse(G), prior_T_rel)
+            prior_residual, prior_jacobian = pose_prior_residual(inverse_pose(G), prior_T_rel)
             weighted_prior = prior_jacobian.transpose(-1, -2) @ information  # B x 6 x 6
             hessian = hessian + weighted_prior @ prior_jacobian
             gradient = gradient + (weighted_prior @ prior_residual[..., None])[..., 0]
@@ -413,4 +405,4 @@ def _solve(
         G = _se3_exp(step) @ G
         if step.detach().abs().max() < tolerance:
             break
-    return _rigid_inverse(G)
+    return inverse_pose(G)
