@@ -30,7 +30,7 @@ from movo.data.base import StereoFramePairDataset, split_depth_argument
 from movo.data.calib import FolderCalibration, read_folder_calib
 from movo.data.depth_sources import StereoSGBMDepth
 from movo.data.io import read_depth_png, read_image, read_npy, read_times
-from movo.data.tum import associate
+from movo.metrics.association import associate_timestamps
 from movo.metrics.trajectory import read_trajectory
 
 __all__ = ["IMAGE_SUFFIXES", "FrameFolder", "is_frame_folder"]
@@ -221,7 +221,7 @@ class FrameFolder(StereoFramePairDataset):
             raise ValueError(
                 f"{path} is a TUM file (timestamps): associating it to the frames needs times.txt"
             )
-        matches = dict(associate(times, trajectory.timestamps, self.max_time_difference))
+        matches = dict(associate_timestamps(times, trajectory.timestamps, self.max_time_difference).pairs())
         unmatched = [i for i in range(count) if i not in matches]
         if unmatched:
             i = unmatched[0]

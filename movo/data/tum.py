@@ -29,12 +29,12 @@ from movo.data._opencv import cv2, missing_opencv
 from movo.data.base import FramePairDataset, split_depth_argument
 from movo.data.io import check_image_sizes, existing_file, read_depth_png, read_image
 from movo.data.pairs import sequence_name
+from movo.metrics.association import associate_timestamps
 from movo.metrics.trajectory import read_trajectory
 
 __all__ = [
     "TUM_CAMERAS",
     "TumRgbd",
-    "associate",
     "interpolate_poses",
     "read_tum_list",
     "read_tum_trajectory",
@@ -88,43 +88,6 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
     return trajectory.timestamps, np.concatenate([trajectory.poses[:, :3, 3], quaternion], axis=1)
 
 
-def associate(
-    first: Sequence[float], second: Sequence[float], max_difference: float = 0.02, offset: float = 0.0
-) -> list[tuple[int, int]]:
-    """Match two timestamp lists the way TUM's ``associate.py`` does.
-
-    Every pair with ``|a − (b + offset)| < max_difference`` is a candidate; candidates are taken greedily
-    by increasing difference, each timestamp used at most once; the result is sorted by the first list.
-
-    Returns:
-        ``[(index in first, index in second), ...]``.
-
-    Example:
-        >>> associate([0.0, 0.033, 0.066], [0.01, 0.07, 0.5])
-        [(0, 0), (2, 1)]
-    """
-    first = np.asarray(first, dtype=np.float64)
-    second = np.asarray(second, dtype=np.float64) + offset
-    order = np.argsort(second)
-    sorted_second = second[order]
-    candidates = []
-    for i, a in enumerate(first):
-        lo = np.searchsorted(sorted_second, a - max_difference, side="left")
-        hi = np.searchsorted(sorted_second, a + max_difference, side="right")
-        for k in range(lo, hi):
-            difference = abs(a - sorted_second[k])
-            if difference < max_difference:
-                candidates.append((difference, i, int(order[k])))
-    candidates.sort()
-    used_first, used_second, matches = set(), set(), []
-    for _, i, j in candidates:
-        if i not in used_first and j not in used_second:
-            used_first.add(i)
-            used_second.add(j)
-            matches.append((i, j))
-    return sorted(matches)
-
-
 def interpolate_poses(
     stamps: np.ndarray, poses: np.ndarray, query: np.ndarray, max_gap: float = 0.1
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +102,13 @@ def interpolate_poses(
 
     Returns:
         ``T_w_c`` ``(M, 4, 4)`` float64 (identity where unknown) and ``known`` ``(M,)`` bool.
+
+    Example:
+        >>> stamps = np.array([0.0, 0.1])
+        >>> poses = np.array([[0.0, 0, 0, 1, 0, 0, 0], [1.0, 0, 0, 1, 0, 0, 0]])  # 1 m along x, no turn
+        >>> T, known = interpolate_poses(stamps, poses, np.array([0.025, 0.5]))
+        >>> T[:, 0, 3].tolist(), known.tolist()  # a quarter of the way; 0.5 s is after the last sample
+        ([0.25, 0.0], [True, False])
     """
     query = np.asarray(query, dtype=np.float64)
     right = np.clip(np.searchsorted(stamps, query, side="left"), 1, len(stamps) - 1)
@@ -264,7 +234,9 @@ class TumRgbd(FramePairDataset):
         if self.depth is not None:
             if not depth:
                 raise FileNotFoundError(f"none of the depth images listed in {folder / 'depth.txt'} exist")
-            matches = associate([t for t, _ in rgb], [t for t, _ in depth], self.max_difference)
+            matches = associate_timestamps(
+                [t for t, _ in rgb], [t for t, _ in depth], self.max_difference
+            ).pairs()
         else:
             matches = [(i, None) for i in range(len(rgb))]
         query = np.array([rgb[i][0] for i, _ in matches])

@@ -55,6 +55,10 @@ class Matching:
     def num_matched(self) -> int:
         return len(self.gt_index)
 
+    def pairs(self) -> list[tuple[int, int]]:
+        """``[(ground-truth row, estimated row), ...]`` as Python ints, in the matching's order."""
+        return list(zip(self.gt_index.tolist(), self.pred_index.tolist(), strict=True))
+
     def report(self) -> str:
         """One line: how many poses were matched and how many of each side were dropped.
 

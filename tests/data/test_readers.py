@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 from movo.data import Discoman, KittiOdometry, TumRgbd, validate_sample
 from movo.data.discoman import DISCOMAN_TO_MOVO_CAMERA
 from movo.data.kitti import read_kitti_calib
-from movo.data.tum import associate, interpolate_poses, read_tum_list
+from movo.data.tum import interpolate_poses, read_tum_list
+from movo.metrics import associate_timestamps
 
 cv2 = pytest.importorskip("cv2")
 
@@ -195,9 +196,10 @@ def test_kitti_right_camera_stereo_depth(data_root):
 def test_tum_associate_is_greedy_by_smallest_difference():
     # Nearest-per-rgb would give rgb 0 -> depth 0 (0.009 s); TUM's greedy rule gives depth 0 to rgb 1
     # (0.001 s) first, and rgb 0 has nothing left within 0.02 s.
-    assert associate([0.0, 0.010], [0.009]) == [(1, 0)]
-    assert associate([0.0, 0.5], [0.03, 0.51]) == [(1, 1)]  # 0.03 is outside max_difference
-    assert associate([0.0], [0.015], max_difference=0.01) == []
+    # (the readers pair rgb with depth and poses with times.txt by movo.metrics.associate_timestamps)
+    assert associate_timestamps([0.0, 0.010], [0.009]).pairs() == [(1, 0)]
+    assert associate_timestamps([0.0, 0.5], [0.03, 0.51]).pairs() == [(1, 1)]  # 0.03 is outside 0.02 s
+    assert associate_timestamps([0.0], [0.015], max_difference=0.01).pairs() == []
 
 
 def test_tum_interpolation_by_hand():
