@@ -84,6 +84,25 @@ class Trajectory:
         """(N, 3) camera centres in the world frame."""
         return self.poses[:, :3, 3]
 
+    @classmethod
+    def of_frames(cls, poses: Any, timestamps: Any = None) -> Trajectory:
+        """The trajectory of a sequence's frames: TUM (with the frames' times) where the frames have times,
+        KITTI (frame ids 0 .. N-1) otherwise; movo's one rule for the format of an estimate's file.
+
+        Example:
+            >>> Trajectory.of_frames(np.tile(np.eye(4), (3, 1, 1))).format
+            'kitti'
+            >>> Trajectory.of_frames(np.tile(np.eye(4), (3, 1, 1)), [0.0, 0.1, 0.2]).format
+            'tum'
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        if timestamps is None:
+            return cls(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
+        timestamps = np.asarray(timestamps, dtype=np.float64)
+        if timestamps.shape != (len(poses),):
+            raise ValueError(f"{len(timestamps)} timestamps for {len(poses)} frames")
+        return cls(poses=poses, timestamps=timestamps, format="tum")
+
     def subset(self, index: np.ndarray) -> Trajectory:
         """The trajectory restricted to ``index`` (an integer array of rows)."""
         return Trajectory(

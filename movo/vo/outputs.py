@@ -83,18 +83,13 @@ def load_partial(out: Path, stem: str) -> Any:
 
 def ground_truth(dataset: Any, sequence: str, estimate: Any) -> Any:
     """The ground truth of a sequence as a trajectory of the estimate's kind (timestamps or frame ids)."""
-    poses = dataset.trajectory(sequence)
-    if estimate.timestamps is not None:
-        return Trajectory(poses=poses, timestamps=estimate.timestamps.copy(), format="tum")
-    return Trajectory(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
+    times = None if estimate.timestamps is None else estimate.timestamps.copy()
+    return Trajectory.of_frames(dataset.trajectory(sequence), times)
 
 
 def write(path: Path, trajectory: Any) -> None:
-    """Write a trajectory as TUM where it has timestamps, else as KITTI 12 columns (atomically)."""
-    if trajectory.timestamps is not None:
-        write_trajectory(path, trajectory.poses, "tum", timestamps=trajectory.timestamps)
-    else:
-        write_trajectory(path, trajectory.poses, "kitti")
+    """Write a trajectory in its format (:meth:`movo.metrics.Trajectory.of_frames`'s rule), atomically."""
+    write_trajectory(path, trajectory.poses, trajectory.format, timestamps=trajectory.timestamps)
 
 
 def plot_estimate(path: Path, positions: Any, title: str) -> None:

@@ -143,13 +143,9 @@ def relative_poses(
 def to_trajectory(T_rel: np.ndarray, timestamps: np.ndarray | None = None) -> Trajectory:
     """The trajectory of a sequence's relative poses: TUM-like (timestamps) where the frames have times,
     KITTI-like (frame ids 0 .. N-1) otherwise."""
-    poses = accumulate_poses(torch.as_tensor(np.asarray(T_rel, dtype=np.float64))).numpy()
-    if timestamps is not None:
-        timestamps = np.asarray(timestamps, dtype=np.float64)
-        if timestamps.shape != (len(poses),):
-            raise ValueError(f"{len(timestamps)} timestamps for {len(poses)} frames")
-        return Trajectory(poses=poses, timestamps=timestamps, format="tum")
-    return Trajectory(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
+    return Trajectory.of_frames(
+        accumulate_poses(torch.as_tensor(np.asarray(T_rel, dtype=np.float64))).numpy(), timestamps
+    )
 
 
 def _timestamps(dataset: Any, sequence: str) -> np.ndarray | None:
