@@ -1,4 +1,4 @@
-"""The sample schema of movo's frame pairs (DESIGN.md): its keys and shapes, their checks, and its resize.
+"""The sample schema of movo's frame pairs (docs/conventions.md): keys and shapes, their checks, the resize.
 
 One frame pair is a dict of tensors:
 
@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from movo.geometry._checks import check_image_size
-from movo.geometry.camera import resize_camera_matrix
+from movo.geometry.camera import resize_camera_matrix, valid_depth
 
 __all__ = [
     "OPTIONAL_KEYS",
@@ -48,6 +48,7 @@ __all__ = [
     "resize_flow",
     "resize_image",
     "resize_sample",
+    "valid_pixels",
     "validate_sample",
 ]
 
@@ -174,6 +175,47 @@ def check_batch(batch: Mapping[str, Any], keys: Sequence[str], owner: str = "the
     _check_shapes(batch, keys, 1, "batch")
 
 
+def valid_pixels(
+    flow: torch.Tensor | None, depth: torch.Tensor | None = None, valid: torch.Tensor | None = None
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """The ``flow`` and ``valid`` of a sample: the one valid-pixel rule of movo (docs/conventions.md).
+
+    **Convention:** a pixel is valid where its flow is finite and not marked invalid by the flow's source
+    (``valid``: the generator's occlusion mask, a flow file's NaN entries) and, when ``depth`` is given, its
+    depth is a measurement (:func:`movo.geometry.valid_depth`). The flow is set to 0 where the flow itself
+    is invalid, so every value of a sample is finite; a pixel that only lacks depth keeps its flow (it is
+    still a measured displacement, and the rotation motion maps use it). Every reader, cache and stream of
+    pairs builds ``valid`` with this function, so a pair gets the same mask wherever it comes from.
+
+    Args:
+        flow: ``(2, H, W)`` or ``(B, 2, H, W)`` forward flow, or ``None`` (a source without flow).
+        depth: ``(1, H, W)`` / ``(B, 1, H, W)`` depth of frame t, or ``None``.
+        valid: ``(1, H, W)`` / ``(B, 1, H, W)`` bool mask of the flow's source, or ``None``.
+
+    Returns:
+        ``(flow, valid)``: the flow with its invalid entries 0 (``None`` without flow) and the bool mask
+        (``None`` when there is neither flow nor depth).
+
+    Example:
+        >>> flow = torch.tensor([[[1.0, float("nan"), 3.0]], [[0.0, 0.0, 0.0]]])
+        >>> flow, valid = valid_pixels(flow, depth=torch.tensor([[[2.0, 2.0, 0.0]]]))
+        >>> flow[0].tolist(), valid.tolist()
+        ([[1.0, 0.0, 3.0]], [[[True, False, False]]])
+    """
+    if flow is not None:
+        usable = torch.isfinite(flow).all(dim=-3, keepdim=True)
+        if valid is not None:
+            usable = usable & valid.to(torch.bool)
+        flow = torch.where(usable, flow, torch.zeros_like(flow))
+        valid = usable
+    elif valid is not None:
+        valid = valid.to(torch.bool)
+    if depth is not None:
+        measured = valid_depth(depth)
+        valid = measured if valid is None else valid & measured
+    return flow, valid
+
+
 def _as_batch(x: torch.Tensor, name: str) -> tuple[torch.Tensor, bool]:
     """``x`` as (B, C, H, W), and whether it came without the batch dimension."""
     if not isinstance(x, torch.Tensor) or x.ndim not in (3, 4):
@@ -204,10 +246,10 @@ def _nearest(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
 def resize_image(image: torch.Tensor, size: Sequence[int], antialias: bool = True) -> torch.Tensor:
     """Resize ``(C, H, W)`` or ``(B, C, H, W)`` images bilinearly, antialiased when shrinking.
 
-    **Convention:** ``align_corners=False``, i.e. pixel centres follow DESIGN's rule
-    u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`; the result is clamped
-    to [0, 1] (the filter's weights are non-negative, so this removes rounding only). Floating dtypes are
-    kept, integer images become float32.
+    **Convention:** ``align_corners=False``, i.e. pixel centres follow the pixel-centre rule of
+    docs/conventions.md u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`; the
+    result is clamped to [0, 1] (the filter's weights are non-negative, so this removes rounding only).
+    Floating dtypes are kept, integer images become float32.
 
     Args:
         image: ``(C, H, W)`` or ``(B, C, H, W)`` in [0, 1].
@@ -304,9 +346,9 @@ def resize_sample(sample: Mapping[str, Any], size: Sequence[int], antialias: boo
     - ``camera_matrix``: :func:`movo.geometry.resize_camera_matrix` with s_x = W'/W, s_y = H'/H.
     - every other key (poses, names, timestamps) is passed on unchanged.
 
-    **Convention:** DESIGN's pixel-centre rule u' = (u + 0.5)·s − 0.5 throughout. The mapping is
-    differentiable for floating inputs: a flow or depth network before a resizing representation gets the
-    gradient of the pixels it sampled.
+    **Convention:** the pixel-centre rule of docs/conventions.md u' = (u + 0.5)·s − 0.5 throughout. The
+    mapping is differentiable for floating inputs: a flow or depth network before a resizing representation
+    gets the gradient of the pixels it sampled.
 
     Args:
         sample: one sample (``(C, H, W)`` maps, ``(3, 3)`` K) or a batch (``(B, C, H, W)``, ``(B, 3, 3)``).

@@ -1,4 +1,4 @@
-"""Data of movo: frame-pair datasets in DESIGN.md's sample schema, flow and depth front ends, caches.
+"""Data of movo: frame-pair datasets in the sample schema, flow and depth front ends, caches.
 
 Readers of real datasets (KITTI odometry, TUM RGB-D, DISCOMAN) and of a user's own frame folders
 (:class:`FrameFolder`), with or without ground truth, the synthetic scene generator, the flow
@@ -32,10 +32,11 @@ _EXPORTS: dict[str, str] = {
     ),
     **dict.fromkeys(["KITTI_TRAIN_SEQUENCES", "KITTI_VAL_SEQUENCES", "KittiOdometry"], "movo.data.kitti"),
     **dict.fromkeys(["EVERY_SECOND_FRAME", "make_pairs", "sequence_name"], "movo.data.pairs"),
-    **dict.fromkeys(["RENDER_VERSION"], "movo.data.render"),
-    **dict.fromkeys(["validate_sample"], "movo.data.sample"),
+    **dict.fromkeys(["RENDER_VERSION"], "movo.data.synthetic.render"),
+    **dict.fromkeys(["validate_sample"], "movo.sample"),
     **dict.fromkeys(["SynthesizedPairs"], "movo.data.synthesized"),
-    **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset", "write_kitti"], "movo.data.synthetic"),
+    **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset"], "movo.data.synthetic.dataset"),
+    **dict.fromkeys(["write_kitti"], "movo.data.synthetic.kitti_writer"),
     **dict.fromkeys(["TUM_CAMERAS", "TumRgbd"], "movo.data.tum"),
 }
 

@@ -1,8 +1,8 @@
 """The common machinery of movo's frame-pair datasets: pairs, resizing, optional poses, times and flow.
 
 A reader subclasses :class:`FramePairDataset` and implements a handful of per-frame loaders; the base
-class turns them into DESIGN.md's sample schema (:mod:`movo.data.sample`), resizing images, depth and
-flow to ``image_size`` with the intrinsics update of :func:`movo.geometry.resize_camera_matrix`.
+class turns them into the sample schema (docs/conventions.md, :mod:`movo.sample`), resizing images, depth
+and flow to ``image_size`` with the intrinsics update of :func:`movo.geometry.resize_camera_matrix`.
 Ground truth and timestamps are per sequence and optional: a sequence without poses yields samples
 without ``T_rel`` / ``pose``, and ``trajectory`` raises :class:`MissingGroundTruthError`.
 """
@@ -20,17 +20,16 @@ from torch.utils.data import Dataset
 
 from movo.data.depth_sources import StereoSGBMDepth
 from movo.data.flow_estimators import FLOW_ESTIMATORS, build_flow_estimator
-from movo.data.io import image_to_tensor, read_times
+from movo.data.io import image_to_tensor
 from movo.data.pairs import Pair, make_pairs
-from movo.data.sample import resize_depth, resize_flow, resize_image
 from movo.geometry import pose_to_vector, relative_pose, resize_camera_matrix
 from movo.geometry._checks import check_image_size
+from movo.sample import resize_depth, resize_flow, resize_image, valid_pixels
 
 __all__ = [
     "FramePairDataset",
     "MissingGroundTruthError",
     "StereoFramePairDataset",
-    "read_times",
     "resolve_flow_estimator",
     "split_depth_argument",
 ]
@@ -120,7 +119,7 @@ class FramePairDataset(Dataset):
             (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``: :func:`resolve_flow_estimator`); ``None``
             leaves ``flow`` to the reader's own files, or absent.
         depth_estimator: a depth source run on each (resized) image, e.g.
-            :class:`~movo.data.frontends.TorchDepth`; ``None`` leaves ``depth`` to the reader.
+            :class:`~movo.data.depth_sources.TorchDepth`; ``None`` leaves ``depth`` to the reader.
     """
 
     def __init__(
@@ -180,7 +179,7 @@ class FramePairDataset(Dataset):
 
         Checked against the size of the sequence's frames; non-finite and negative values become 0
         (unknown); ``remap`` (e.g. an undistortion, nearest neighbour) runs on the native map; the resize
-        is :func:`movo.data.sample.resize_depth`'s.
+        is :func:`movo.sample.resize_depth`'s.
         """
         height, width = self.native_size(sequence)
         if depth.shape != (height, width):
@@ -321,7 +320,6 @@ class FramePairDataset(Dataset):
         flow = None
         if self.flow_estimator is not None:
             flow = self.flow_estimator(sample["image"], sample["image_next"]).float()
-            valid = torch.isfinite(flow).all(dim=0, keepdim=True)
         else:
             loaded = self.load_flow(sequence, frame, frame_next)
             if loaded is not None:
@@ -329,14 +327,8 @@ class FramePairDataset(Dataset):
                 flow_t = torch.from_numpy(np.ascontiguousarray(native, dtype=np.float32))
                 valid_t = torch.from_numpy(np.ascontiguousarray(native_valid))[None]
                 flow, valid = resize_flow(flow_t, size, valid_t)
-        if flow is not None:
-            # Invalid flow is NaN in files; the sample keeps finite numbers and says so in ``valid``.
-            valid = valid & torch.isfinite(flow).all(dim=0, keepdim=True)
-            flow = torch.where(valid, flow, torch.zeros_like(flow))
-        if "depth" in sample:
-            has_depth = sample["depth"] > 0
-            valid = has_depth if valid is None else valid & has_depth
-        return flow, valid
+        # invalid flow is NaN in files; the sample keeps finite numbers and says so in ``valid``
+        return valid_pixels(flow, sample.get("depth"), valid)
 
 
 class StereoFramePairDataset(FramePairDataset):

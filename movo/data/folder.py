@@ -1,4 +1,4 @@
-"""Frame folders: a user's own footage in DESIGN.md's layout, read as frame pairs.
+"""Frame folders: a user's own footage in the layout of docs/conventions.md, read as frame pairs.
 
 Layout of one sequence folder::
 
@@ -30,7 +30,7 @@ from movo.data.base import StereoFramePairDataset, split_depth_argument
 from movo.data.calib import FolderCalibration, read_folder_calib
 from movo.data.depth_sources import StereoSGBMDepth
 from movo.data.io import read_depth_png, read_image, read_npy, read_times
-from movo.data.tum import associate
+from movo.metrics.association import associate_timestamps
 from movo.metrics.trajectory import read_trajectory
 
 __all__ = ["IMAGE_SUFFIXES", "FrameFolder", "is_frame_folder"]
@@ -55,7 +55,7 @@ def _frames(folder: Path) -> list[Path]:
 
 
 class FrameFolder(StereoFramePairDataset):
-    """Frame pairs of a user's own footage (DESIGN.md's "Frame folders" layout) in the sample schema.
+    """Frame pairs of a user's own footage (docs/conventions.md's layout) as sample pairs.
 
     **Convention:** frames are the image files sorted by name; K is ``calib.txt``'s (rescaled with the
     images to ``image_size``). Distorted footage (non-zero k's) is undistorted with OpenCV onto the same
@@ -76,11 +76,11 @@ class FrameFolder(StereoFramePairDataset):
         depth: ``"files"`` (``depth/``), ``"stereo"`` (``left/`` + ``right/`` and a ``baseline`` line),
             ``None`` (no depth), ``"auto"`` (files when ``depth/`` exists, else stereo when the folder is
             a stereo one with a baseline and OpenCV is installed, else none), or a depth source called on
-            each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            each image (e.g. :class:`~movo.data.depth_sources.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``) or ``None``.
         image_size: ``(H, W)`` of the samples; ``None`` keeps the native size.
         stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
-        stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
+        stereo: the :class:`~movo.data.depth_sources.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         max_time_difference: largest gap (s) between a frame time and its TUM pose.
 
@@ -221,7 +221,7 @@ class FrameFolder(StereoFramePairDataset):
             raise ValueError(
                 f"{path} is a TUM file (timestamps): associating it to the frames needs times.txt"
             )
-        matches = dict(associate(times, trajectory.timestamps, self.max_time_difference))
+        matches = dict(associate_timestamps(times, trajectory.timestamps, self.max_time_difference).pairs())
         unmatched = [i for i in range(count) if i not in matches]
         if unmatched:
             i = unmatched[0]

@@ -1,6 +1,6 @@
 """Differentiable geometry of movo: camera, poses, rigid flow and the scene motion decomposition.
 
-Pure tensor ops (no file I/O, no Lightning); conventions in DESIGN.md and docs/geometry.md.
+Pure tensor ops (no file I/O, no Lightning); conventions in docs/conventions.md and docs/geometry.md.
 """
 
 from movo.geometry.camera import (
@@ -16,6 +16,7 @@ from movo.geometry.camera import (
 )
 from movo.geometry.direct import RGBDAlignment, align_rgbd, rgbd_residuals
 from movo.geometry.flow import depth_flow, rigid_flow, warp_by_flow
+from movo.geometry.least_squares import LeastSquaresSolver
 from movo.geometry.motion_maps import (
     MOTION_MAP_CHANNELS,
     PAPER_4_CHANNELS,
@@ -37,6 +38,7 @@ from movo.geometry.pose import (
 from movo.geometry.pose_solver import solve_pose
 
 __all__ = [
+    "LeastSquaresSolver",
     "MOTION_MAP_CHANNELS",
     "PAPER_4_CHANNELS",
     "MotionMapLayer",

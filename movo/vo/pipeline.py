@@ -155,13 +155,9 @@ def relative_poses(
 def to_trajectory(T_rel: np.ndarray, timestamps: np.ndarray | None = None) -> Trajectory:
     """The trajectory of a sequence's relative poses: TUM-like (timestamps) where the frames have times,
     KITTI-like (frame ids 0 .. N-1) otherwise."""
-    poses = accumulate_poses(torch.as_tensor(np.asarray(T_rel, dtype=np.float64))).numpy()
-    if timestamps is not None:
-        timestamps = np.asarray(timestamps, dtype=np.float64)
-        if timestamps.shape != (len(poses),):
-            raise ValueError(f"{len(timestamps)} timestamps for {len(poses)} frames")
-        return Trajectory(poses=poses, timestamps=timestamps, format="tum")
-    return Trajectory(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
+    return Trajectory.of_frames(
+        accumulate_poses(torch.as_tensor(np.asarray(T_rel, dtype=np.float64))).numpy(), timestamps
+    )
 
 
 def _timestamps(dataset: Any, sequence: str) -> np.ndarray | None:
@@ -187,8 +183,8 @@ def odometry(
     """Visual odometry of one sequence of a dataset, without its ground truth.
 
     **Convention:** the trajectory starts at the identity and chains the relative poses of consecutive
-    frames (DESIGN.md); it has the frames' timestamps (TUM-like) where the dataset has times and frame
-    ids otherwise. The method never sees ``T_rel`` or ``pose``. ``checkpoint`` runs the network on pairs
+    frames (docs/conventions.md); it has the frames' timestamps (TUM-like) where the dataset has times and
+    frame ids otherwise. The method never sees ``T_rel`` or ``pose``. ``checkpoint`` runs the network on pairs
     of the dataset's size, resized by its input representation; build the dataset at the network's
     ``input_size`` (``movo odometry`` does) to give it flow computed at that size.
 

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from movo.data.render import TextureBank, ray_grid, render_frame
-from movo.data.scene import Scene
-from movo.data.synthetic import KITTI_PAPER_INTRINSICS, SyntheticDataset, pair_flow, write_kitti
+from movo.data.synthetic.dataset import KITTI_PAPER_INTRINSICS, SyntheticDataset
+from movo.data.synthetic.exact_flow import pair_flow
+from movo.data.synthetic.kitti_writer import write_kitti
+from movo.data.synthetic.render import TextureBank, ray_grid, render_frame
+from movo.data.synthetic.scene import Scene
 from movo.geometry import pose_to_vector, warp_by_flow
 
 SIZE = (48, 160)
@@ -53,7 +55,8 @@ def test_convention_flow_warps_next_frame_onto_frame(dataset):
 
 
 def test_convention_flow_is_unproject_transform_project(dataset):
-    # an independent float64 transcription of DESIGN.md: P_t = d K^-1 p, P_t+1 = R^T (P_t - t), p' = K P_t+1
+    # an independent float64 transcription of docs/conventions.md: P_t = d K^-1 p, P_t+1 = R^T (P_t - t), p' =
+    # K P_t+1
     for sample in _moving_pairs(dataset, count=2):
         K = sample["camera_matrix"].double()
         T = sample["T_rel"].double()
@@ -325,7 +328,7 @@ def test_dataloader_workers_render_their_own_samples():
 
 # -- schema and pairs -------------------------------------------------------------------------------------
 def test_schema_dtypes_and_shapes(dataset):
-    from movo.data.sample import validate_sample
+    from movo.sample import validate_sample
 
     sample = dataset[3]
     validate_sample(sample)

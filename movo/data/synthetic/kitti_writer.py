@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from movo._atomic import atomic_write
 
-if TYPE_CHECKING:  # (the dataset module re-exports write_kitti: a run-time import would be a cycle)
-    from movo.data.synthetic import SyntheticDataset
+if TYPE_CHECKING:
+    from movo.data.synthetic.dataset import SyntheticDataset
 
 __all__ = ["write_kitti"]
 

@@ -1,15 +1,16 @@
 """The synthetic frame-pair dataset: procedural rooms and streets with exact depth, flow and poses.
 
 :class:`SyntheticDataset` is movo's built-in data: a map-style dataset that renders each frame pair on
-the fly (:mod:`movo.data.render`) from a per-sequence scene (:mod:`movo.data.scene`) and camera path
-(:mod:`movo.data.trajectories`), all determined by the seed, so DataLoader workers render their own samples
-and a pair never requires rendering the frames before it. :func:`write_kitti` writes sequences in the
-KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads
-(:mod:`movo.data.kitti_writer`).
+the fly (:mod:`movo.data.synthetic.render`) from a per-sequence scene (:mod:`movo.data.synthetic.scene`) and
+camera path (:mod:`movo.data.synthetic.trajectories`), all determined by the seed, so DataLoader workers
+render their own samples and a pair never requires rendering the frames before it. :func:`write_kitti` writes
+sequences in the KITTI odometry layout (plus depth and flow files) that :class:`movo.data.KittiOdometry` reads
+(:mod:`movo.data.synthetic.kitti_writer`).
 
 The flow is :func:`movo.geometry.rigid_flow` of the exact depth and relative pose; ``valid`` is that
 flow's validity, inside the next image, and not occluded there (a depth test against the next frame;
-:mod:`movo.data.exact_flow`). Depth noise, holes and brightness changes are :mod:`movo.data.sensor`.
+:mod:`movo.data.synthetic.exact_flow`). Depth noise, holes and brightness changes are
+:mod:`movo.data.synthetic.sensor`.
 """
 
 from __future__ import annotations
@@ -24,16 +25,15 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from movo.data.exact_flow import pair_flow
-from movo.data.kitti_writer import write_kitti
-from movo.data.render import RenderedFrame, TextureBank, ray_grid, render_views
-from movo.data.scene import Scene
-from movo.data.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
-from movo.data.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
+from movo.data.synthetic.exact_flow import pair_flow
+from movo.data.synthetic.render import RenderedFrame, TextureBank, ray_grid, render_views
+from movo.data.synthetic.scene import Scene
+from movo.data.synthetic.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
+from movo.data.synthetic.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
 from movo.geometry import from_paper_intrinsics, pose_to_vector
 from movo.geometry._checks import check_image_size
 
-__all__ = ["SyntheticDataset", "write_kitti", "KITTI_PAPER_INTRINSICS", "pair_flow"]
+__all__ = ["KITTI_PAPER_INTRINSICS", "SyntheticDataset"]
 
 #: (fx / W, fy / H, cx / W, cy / H) of KITTI odometry sequences 00-02 (camera 2), the paper's numbers for
 #: fx / W and fy / H; the default intrinsics of outdoor scenes at any image size.
@@ -41,7 +41,7 @@ KITTI_PAPER_INTRINSICS = (0.5792, 1.9119, 0.4893, 0.4926)
 
 
 class SyntheticDataset(Dataset):
-    """Frame pairs of procedural indoor or outdoor scenes, rendered on the fly, in DESIGN.md's schema.
+    """Frame pairs of procedural indoor or outdoor scenes, rendered on the fly, in the sample schema.
 
     Scenes: ``"indoor"`` (a stand-in for DISCOMAN) is a room 4.5-9 m wide with textured walls, floor and
     ceiling and furniture boxes; the camera is a home robot 0.8 m above the floor, planar motion with yaw
@@ -393,7 +393,7 @@ class SyntheticDataset(Dataset):
             sample["moving"] = moving
         return sample
 
-    # -- sensor model (movo.data.sensor) -------------------------------------------------------------
+    # -- sensor model (movo.data.synthetic.sensor) -----------------------------------------------------------
     def _generator(self, sequence: str, frame: int, purpose: int) -> torch.Generator:
         key = (self.seed, SCENE_TYPES[self.scene_type], self.sequences.index(sequence))
         return frame_generator(key, frame, purpose)
