@@ -16,6 +16,7 @@ from movo.metrics.association import (
     match_frames,
     match_trajectories,
 )
+from movo.metrics.comparison import OdometryScores, score_odometry
 from movo.metrics.errors import (
     AbsoluteTrajectoryError,
     ErrorStatistics,
@@ -55,6 +56,7 @@ __all__ = [
     "KittiOdomEvalResult",
     "KittiRMSE",
     "Matching",
+    "OdometryScores",
     "RelativePoseError",
     "Trajectory",
     "TrajectoryFileError",
@@ -72,6 +74,7 @@ __all__ = [
     "read_trajectory",
     "rpe",
     "rpe_pairs",
+    "score_odometry",
     "sequence_metrics",
     "trajectory_distances",
     "umeyama_alignment",

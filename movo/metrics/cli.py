@@ -5,6 +5,7 @@ Examples::
     movo eval --gt dataset/poses --pred results/ --align sim3 --plot figures/ --json metrics.json
     movo eval --gt gt_poses --pred result/example_0 --protocol kitti-odom-eval --align sim3
     movo eval --gt groundtruth.txt --pred estimate.txt --format tum --align se3 --delta 1 --delta-unit m
+    movo eval --gt groundtruth.txt --pred estimate.txt --delta 1 --delta-unit s   # TUM's drift, m/s, deg/s
     movo eval --gt groundtruth.txt --pred estimate.txt --align se3 --association evo   # as evo_ape -a
 """
 
@@ -91,7 +92,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--step", type=int, default=10, help="frames between KITTI segment starts")
     parser.add_argument("--delta", type=float, default=1, help="RPE pair distance")
-    parser.add_argument("--delta-unit", choices=("frames", "m"), default="frames", help="unit of --delta")
+    parser.add_argument(
+        "--delta-unit",
+        choices=("frames", "m", "s"),
+        default="frames",
+        help="unit of --delta; s (TUM files): TUM evaluate_rpe.py's pairs --delta seconds apart, from every "
+        "pose (with --delta 1 the RPE is in m/s and deg/s)",
+    )
     parser.add_argument("--all-pairs", action="store_true", help="RPE over every start frame")
     parser.add_argument(
         "--association",

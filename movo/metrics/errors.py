@@ -12,6 +12,7 @@ from movo.metrics._inputs import pair_inputs
 from movo.metrics._se3 import as_poses, rotation_angle
 from movo.metrics.alignment import _align
 from movo.metrics.association import Matching
+from movo.metrics.trajectory import Trajectory
 
 __all__ = [
     "AbsoluteTrajectoryError",
@@ -181,9 +182,16 @@ def _path_steps(positions: np.ndarray) -> np.ndarray:
 
 
 def rpe_pairs(
-    poses: Any, delta: float = 1, unit: str = "frames", all_pairs: bool = False, rel_delta_tol: float = 0.1
+    poses: Any,
+    delta: float = 1,
+    unit: str = "frames",
+    all_pairs: bool = False,
+    rel_delta_tol: float = 0.1,
+    *,
+    timestamps: Any = None,
 ) -> np.ndarray:
-    """Index pairs (i, j) of evo's RPE (``filters.filter_pairs_by_index`` / ``filter_pairs_by_path``).
+    """Index pairs (i, j) of evo's RPE (``filters.filter_pairs_by_index`` / ``filter_pairs_by_path``), or of
+    TUM's ``evaluate_rpe.py`` for a delta in seconds.
 
     - frames, consecutive: ``i = 0, δ, 2δ, ...`` and ``j`` the next one.
     - frames, all pairs: ``(i, i + δ)`` for every i.
@@ -191,19 +199,33 @@ def rpe_pairs(
       reaches ``δ`` (``>=``); pairs join consecutive ends, starting at frame 0.
     - metres, all pairs: for every i, the j > i whose path distance from i is nearest to ``δ`` (first on
       ties), kept when within ``rel_delta_tol · δ``.
+    - seconds (TUM ``evaluate_rpe.py --fixed_delta --delta_unit s``; evo has no time unit): for every i,
+      the j whose timestamp is nearest to ``t_i + δ`` (the earlier of two equally near), and the pair is
+      dropped when j is the last pose, as TUM's script drops it (which also drops pairs that would run
+      past the end). Pairs start at every frame, with or without ``all_pairs``, as TUM's do.
 
     Args:
         poses: (N, 4, 4) the trajectory whose path defines the pairs.
-        delta: frames (integer) or metres.
-        unit: ``"frames"`` or ``"m"``.
-        all_pairs: every start frame instead of consecutive pairs.
+        delta: frames (integer), metres or seconds.
+        unit: ``"frames"``, ``"m"`` or ``"s"``.
+        all_pairs: every start frame instead of consecutive pairs (seconds: always every start frame).
         rel_delta_tol: relative tolerance of the all-pairs metre rule (evo's ``--delta_tol``).
+        timestamps: (N,) non-decreasing seconds of the poses; needed for ``unit="s"`` only.
 
     Returns:
         (K, 2) int64.
+
+    Example:
+        >>> poses = np.eye(4)[None].repeat(5, 0)
+        >>> rpe_pairs(poses, 1.0, "s", timestamps=[0.0, 0.4, 0.9, 1.5, 2.0]).tolist()  # last pose: dropped
+        [[0, 2], [1, 3]]
     """
     poses = as_poses(poses)
     n = len(poses)
+    if unit == "s":
+        return _pairs_by_time(n, delta, timestamps)
+    if timestamps is not None:
+        raise ValueError(f"timestamps are for unit='s'; unit {unit!r} pairs poses by index or path")
     if unit == "frames":
         if delta != int(delta) or delta < 1:
             raise ValueError(f"delta must be a positive integer for unit='frames', got {delta}")
@@ -214,7 +236,7 @@ def rpe_pairs(
         ids = np.arange(0, n, delta)
         return np.stack([ids[:-1], ids[1:]], axis=1)
     if unit not in ("m", "meters", "metres"):
-        raise ValueError(f"unit must be 'frames' or 'm', got {unit!r}")
+        raise ValueError(f"unit must be 'frames', 'm' or 's', got {unit!r}")
     if not delta > 0:
         raise ValueError(f"delta must be positive, got {delta}")
     steps = _path_steps(poses[:, :3, 3])
@@ -257,6 +279,28 @@ def rpe_pairs(
     return np.stack([first[keep], best[keep]], axis=1)
 
 
+def _pairs_by_time(n: int, delta: float, timestamps: Any) -> np.ndarray:
+    """TUM ``evaluate_rpe.py``'s fixed-delta pairs in seconds (see :func:`rpe_pairs`)."""
+    if timestamps is None:
+        raise ValueError("unit='s' pairs poses by time: pass their timestamps")
+    stamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
+    if stamps.shape != (n,):
+        raise ValueError(f"{stamps.size} timestamps for {n} poses")
+    if not np.all(np.isfinite(stamps)) or np.any(np.diff(stamps) < 0):
+        raise ValueError("timestamps must be finite and non-decreasing")
+    if not delta > 0:
+        raise ValueError(f"delta must be positive, got {delta}")
+    if n == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    target = stamps + delta
+    above = np.minimum(np.searchsorted(stamps, target, side="left"), n - 1)  # first stamp >= target
+    below = np.maximum(above - 1, 0)
+    nearest = np.where(np.abs(stamps[above] - target) < np.abs(stamps[below] - target), above, below)
+    first = np.arange(n)
+    keep = nearest != n - 1
+    return np.stack([first[keep], nearest[keep]], axis=1).astype(np.int64)
+
+
 @dataclass(repr=False)
 class RelativePoseError(_RotationStatistics):
     """Result of :func:`rpe`.
@@ -269,7 +313,7 @@ class RelativePoseError(_RotationStatistics):
         rotation: statistics of the rotation errors (deg), computed when first read.
         pairs: (K, 2) index pairs (i, j).
         delta: the pair distance.
-        unit: ``"frames"`` or ``"m"``.
+        unit: ``"frames"``, ``"m"`` or ``"s"``.
         all_pairs: whether every start frame was used.
         align: the alignment applied before.
         scale: the alignment's scale.
@@ -289,7 +333,7 @@ class RelativePoseError(_RotationStatistics):
 
     def __repr__(self) -> str:
         t = self.translation
-        pairs = "all pairs" if self.all_pairs else "consecutive"
+        pairs = "all pairs" if self.all_pairs or self.unit == "s" else "consecutive"
         return (
             f"RelativePoseError(translation rmse={t.rmse:.6g} m, mean={t.mean:.6g} m, n={t.n}, "
             f"delta={self.delta:g} {self.unit} ({pairs}), align={self.align!r}, scale={self.scale:.9g}, "
@@ -313,13 +357,16 @@ def rpe(
     rel_delta_tol: float = 0.1,
     max_difference: float | None = None,
     association: str = "unique",
+    timestamps: Any = None,
 ) -> RelativePoseError:
     """Relative pose error as evo's ``evo_rpe`` (Sturm et al. 2012, the TUM ``evaluate_rpe`` error).
 
     For each pair (i, j) of :func:`rpe_pairs` (evo's pairing rule, computed by default on the estimate's
-    path as evo does), ``E = inv(inv(G_i) G_j) inv(P_i) P_j``; the translation error is ``|t_E|`` (m), the
-    rotation error the angle of ``R_E`` (deg). With ``align``, the estimate is first aligned as in
-    :func:`ate` (only the scale matters for RPE).
+    path as evo does; for ``unit="s"`` TUM ``evaluate_rpe.py``'s pairs one ``delta`` apart in time, on the
+    estimate's timestamps), ``E = inv(inv(G_i) G_j) inv(P_i) P_j``; the translation error is ``|t_E|`` (m),
+    the rotation error the angle of ``R_E`` (deg): per ``delta`` seconds for ``unit="s"``, so m/s and deg/s
+    at ``delta=1``, the drift figures TUM RGB-D papers publish. With ``align``, the estimate is first
+    aligned as in :func:`ate` (only the scale matters for RPE).
 
     **Convention:** poses ``T_w_c`` matched row by row (two :class:`~movo.metrics.Trajectory` objects are
     paired first, as in :func:`ate`). Inverses are rigid (transposed rotation), as in
@@ -329,15 +376,17 @@ def rpe(
     Args:
         gt: (N, 4, 4) ground truth, or a :class:`~movo.metrics.Trajectory`.
         pred: (N, 4, 4) estimate, or a :class:`~movo.metrics.Trajectory` (then both are).
-        delta: pair distance in frames or metres.
-        unit: ``"frames"`` or ``"m"``.
-        all_pairs: use every start frame (evo ``--all_pairs``).
+        delta: pair distance in frames, metres or seconds.
+        unit: ``"frames"``, ``"m"`` or ``"s"``.
+        all_pairs: use every start frame (evo ``--all_pairs``); seconds always do.
         align: ``"none"``, ``"origin"``, ``"se3"``, ``"sim3"`` or ``"scale"``.
         pairs_from: ``"pred"`` (evo's default) or ``"gt"`` (evo ``--pairs_from_reference``): whose path
             defines metre-based pairs.
         rel_delta_tol: relative tolerance of all-pairs metre pairs.
         max_difference: timestamp tolerance (s) for trajectories, as in :func:`ate`.
         association: ``"unique"`` or ``"evo"``, as in :func:`ate`.
+        timestamps: (N,) seconds of the rows, for ``unit="s"`` with pose arrays; trajectories give
+            their matched estimated timestamps (an explicit value is then an error).
 
     Returns:
         :class:`RelativePoseError`.
@@ -349,13 +398,27 @@ def rpe(
         >>> r.translation.n, round(r.translation.mean, 12), r.rotation.max
         (4, 0.1, 0.0)
     """
+    trajectory = pred if isinstance(pred, Trajectory) else None
     gt, pred, _, matching = pair_inputs(gt, pred, max_difference=max_difference, association=association)
+    if trajectory is not None and unit == "s":
+        if timestamps is not None:
+            raise ValueError("timestamps= is for pose arrays; trajectories carry their own")
+        if trajectory.timestamps is None:
+            raise ValueError(f"unit='s' needs timestamps; {trajectory.path} has frame ids (KITTI)")
+        timestamps = trajectory.timestamps[matching.pred_index]
     gt = as_poses(gt, "gt")
     pred = as_poses(pred, "pred")
     if pairs_from not in ("pred", "gt"):
         raise ValueError(f"pairs_from must be 'pred' or 'gt', got {pairs_from!r}")
     aligned, _, scale = _align(gt, pred, align)
-    pairs = rpe_pairs(aligned if pairs_from == "pred" else gt, delta, unit, all_pairs, rel_delta_tol)
+    pairs = rpe_pairs(
+        aligned if pairs_from == "pred" else gt,
+        delta,
+        unit,
+        all_pairs,
+        rel_delta_tol,
+        timestamps=timestamps,
+    )
     i, j = pairs[:, 0], pairs[:, 1]
     # E = inv(dG) dP with dX = inv(X_i) X_j, all inverses rigid (transposed rotations), on 3x3 blocks
     rotation_gt_rel, translation_gt_rel = _relative(gt, i, j)
@@ -369,7 +432,7 @@ def rpe(
         rotation_matrices=rotation_gt_rel_t @ rotation_pred_rel,
         pairs=pairs,
         delta=delta,
-        unit="frames" if unit == "frames" else "m",
+        unit=unit if unit in ("frames", "s") else "m",
         all_pairs=all_pairs,
         align=align,
         scale=scale,

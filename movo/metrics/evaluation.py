@@ -79,6 +79,8 @@ class EvaluationSettings:
             raise ValueError(
                 f"align must be one of {allowed} for protocol {self.protocol!r}, got {self.align!r}"
             )
+        if self.delta_unit not in ("frames", "m", "s"):
+            raise ValueError(f"delta_unit must be 'frames', 'm' or 's', got {self.delta_unit!r}")
         self.lengths = tuple(float(x) for x in self.lengths)
         if self.protocol == "kitti-odom-eval" and (
             self.lengths != KITTI_LENGTHS
@@ -118,11 +120,19 @@ class EvaluationSettings:
                     "RMSE_t, RMSE_r: per-length RMS of the same errors from every start frame, mean over "
                     "lengths (SamsungLabs/odometry)",
                 ]
-            lines += [
-                "ATE: RMSE of position errors after alignment (evo APE, translation part)",
-                f"RPE: RMSE over {pairs} at delta = {self.delta:g} {self.delta_unit} of |t_E| (m) and "
-                "SO(3)-log angle of R_E (deg), E = inv(inv(G_i) G_j) inv(P_i) P_j (evo RPE)",
-            ]
+            if self.delta_unit == "s":
+                rpe_line = (
+                    f"RPE: RMSE over pairs {self.delta:g} s apart of |t_E| (m) and SO(3)-log angle of R_E "
+                    f"(deg), per {self.delta:g} s (m/s and deg/s at 1 s), "
+                    "E = inv(inv(G_i) G_j) inv(P_i) P_j; pairs from every estimated pose i to the one "
+                    "nearest t_i + delta, dropped when that is the last (TUM evaluate_rpe.py --fixed_delta)"
+                )
+            else:
+                rpe_line = (
+                    f"RPE: RMSE over {pairs} at delta = {self.delta:g} {self.delta_unit} of |t_E| (m) and "
+                    "SO(3)-log angle of R_E (deg), E = inv(inv(G_i) G_j) inv(P_i) P_j (evo RPE)"
+                )
+            lines += ["ATE: RMSE of position errors after alignment (evo APE, translation part)", rpe_line]
         if self.association == "evo":
             rule = (
                 f"nearest timestamp within {self.max_difference:g} s (<=) for each pose of the shorter "
@@ -257,8 +267,22 @@ def evaluate_sequence(
             rpe_statistic="mean",
         )
     ate_result: AbsoluteTrajectoryError = ate(gt_m, pred_m, settings.align)
+    timestamps = None
+    if settings.delta_unit == "s":
+        if pred.timestamps is None:
+            raise ValueError(
+                f"sequence {name}: an RPE delta in seconds needs timestamps (TUM files); {pred.path} has "
+                "frame ids"
+            )
+        timestamps = pred.timestamps[matching.pred_index]
     rpe_result: RelativePoseError = rpe(
-        gt_m, pred_m, settings.delta, settings.delta_unit, all_pairs=settings.all_pairs, align=settings.align
+        gt_m,
+        pred_m,
+        settings.delta,
+        settings.delta_unit,
+        all_pairs=settings.all_pairs,
+        align=settings.align,
+        timestamps=timestamps,
     )
     kitti = rmse = None
     if settings.kitti_metrics and gt.frames is not None:

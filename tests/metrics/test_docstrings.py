@@ -7,7 +7,7 @@ import pytest
 from movo.testing import assert_docstring_examples
 
 MODULES = ["_se3", "alignment", "association", "errors", "kitti", "kitti_odom_eval", "trajectory",
-           "evaluation", "plots", "sequence"]  # fmt: skip
+           "evaluation", "plots", "sequence", "comparison"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODULES)
