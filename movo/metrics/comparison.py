@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from movo.metrics.evaluation import EvaluationSettings, evaluate_sequence
 from movo.metrics.trajectory import Trajectory
 
@@ -60,7 +62,10 @@ def score_odometry(
     The ATE is taken after ``align`` (``"se3"``: the rigid Umeyama fit of the matched positions, evo's
     ``-a``); the RPE uses no alignment but its scale (none for ``"se3"``). "One frame" means consecutive
     matched poses. The per-second RPE pairs every matched estimated pose with the one nearest ``seconds``
-    later (:func:`~movo.metrics.rpe_pairs` with ``unit="s"``), its errors divided by ``seconds``.
+    later (:func:`~movo.metrics.rpe_pairs` with ``unit="s"``), its errors divided by ``seconds``. An
+    estimate that never moves (every position equal) has no direction to align: its best rigid (or
+    similarity) fit puts it on the centroid of the matched ground truth, and its ATE is the RMS distance
+    of the ground-truth positions from that centroid.
 
     Args:
         estimate: the method's trajectory.
@@ -82,10 +87,20 @@ def score_odometry(
         ...                         align="none")
         >>> round(scores.rpe_t * 1000, 6), round(scores.rpe_t_per_second, 6), scores.pairs_per_second
         (5.0, 0.05, 20)
+        >>> still = Trajectory(np.eye(4)[None].repeat(31, 0), timestamps=stamps)
+        >>> round(score_odometry(still, Trajectory(gt, timestamps=stamps)).ate, 6)  # std of 0..3 m
+        0.894427
     """
-    settings = dict(align=align, max_difference=max_difference, kitti_metrics=False, association="unique")
+    positions = estimate.poses[:, :3, 3]
+    still = align in ("se3", "sim3") and bool(np.all(positions == positions[:1]))
+    # a standing estimate has no direction to align; its best rigid fit moves it onto the centroid
+    settings = dict(align="none" if still else align, max_difference=max_difference, kitti_metrics=False,
+                    association="unique")  # fmt: skip
     frame = evaluate_sequence("estimate", ground_truth, estimate, EvaluationSettings(**settings))
     numbers = frame.headline()
+    if still:
+        spread = frame.gt_positions - frame.gt_positions.mean(axis=0)
+        numbers["ate"] = float(np.sqrt(np.mean(np.sum(spread**2, axis=1))))
     rpe_t_s = rpe_r_s = math.nan
     pairs_s = 0
     if estimate.timestamps is not None and ground_truth.timestamps is not None:
