@@ -19,11 +19,11 @@ reader's StereoSGBM of the left/right pair, :class:`movo.data.StereoSGBMDepth`) 
 for every tool. The rows (``--movo-methods``, ``--peers``), each at the native size and at ``--size``:
 
 - ``standing still``: the identity for every pair.
-- movo: :func:`movo.odometry` with a method of :data:`MOVO_METHODS`, a name of
+- movo: :func:`movo.odometry`'s loop with DIS flow and a method of :data:`MOVO_METHODS`, a name of
   :func:`movo.vo.build_method` (``checkpoint`` / ``hybrid`` with ``--checkpoint`` / ``--prior``), or
-  ``module:factory`` (a callable returning a method). A method may count the pairs it failed on in an
-  attribute ``failed_pairs`` (read after the run); non-finite poses count as failed and become the
-  identity.
+  ``module:factory`` (a callable returning a method). A method may flag the pairs it failed on in an
+  attribute ``failed_pairs`` (pair indices or a boolean mask over the sequence's pairs, read after the
+  run); non-finite poses count as failed and become the identity.
 - OpenCV 5 ``cv2.Odometry`` (``opencv-python-headless``, the ``opencv`` extra), types RGB (photometric,
   with the first frame's depth), DEPTH (ICP) and RGB_DEPTH, ``OdometryAlgoType_COMMON``, OpenCV's
   default settings but the camera matrix; on KITTI the depth range and motion bounds of a car
@@ -419,16 +419,22 @@ def resolve_movo_method(spec: str, checkpoint: Path | None = None, prior: Path |
 
 
 def movo_odometry(dataset: Any, method: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``movo.odometry`` with DIS flow; relative poses of the chained trajectory and the failed pairs."""
-    trajectory = _vo().odometry(dataset, method, flow="dis")
-    poses = trajectory.poses
-    T_rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    """The relative poses of :func:`movo.odometry` (its loop :func:`movo.vo.relative_poses`, DIS flow) and
+    the failed pairs: non-finite poses (made the identity) and those the method counted itself."""
+    from movo.data import build_flow_estimator
+
+    T_rel = _vo().relative_poses(dataset, dataset.sequences[0], method, build_flow_estimator("dis"))
     failed = ~np.all(np.isfinite(T_rel), axis=(1, 2))
     T_rel[failed] = np.eye(4)
-    counted = getattr(method, "failed_pairs", None)
-    if counted is not None:
-        mask = np.asarray(counted)
-        failed |= mask if mask.shape == failed.shape else np.arange(len(failed)) < int(counted)
+    flagged = getattr(method, "failed_pairs", None)
+    if flagged is not None:
+        flagged = np.asarray(flagged)
+        if flagged.dtype == bool:
+            if flagged.shape != failed.shape:
+                raise ValueError(f"failed_pairs: a mask of {flagged.shape} for {len(failed)} pairs")
+            failed |= flagged
+        else:
+            failed[flagged.astype(np.int64)] = True
     return T_rel, failed
 
 
