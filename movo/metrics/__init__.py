@@ -15,6 +15,7 @@ from movo.metrics.association import (
     match_frames,
     match_trajectories,
 )
+from movo.metrics.comparison import OdometryScores, score_odometry
 from movo.metrics.errors import (
     AbsoluteTrajectoryError,
     ErrorStatistics,
@@ -54,6 +55,7 @@ __all__ = [
     "KittiOdomEvalResult",
     "KittiRMSE",
     "Matching",
+    "OdometryScores",
     "RelativePoseError",
     "Trajectory",
     "TrajectoryFileError",
@@ -71,6 +73,7 @@ __all__ = [
     "read_trajectory",
     "rpe",
     "rpe_pairs",
+    "score_odometry",
     "sequence_metrics",
     "trajectory_distances",
     "umeyama_alignment",
