@@ -106,7 +106,7 @@ class FramePairDataset(Dataset):
     source has times, ``self._times`` (sequence -> ``(N,)`` float64 seconds) and, where they check the
     frames' sizes, ``self._sizes`` (sequence -> native ``(H, W)``); they implement
     :meth:`load_image`, :meth:`native_camera_matrix` and, when they have them, :meth:`load_depth` and
-    :meth:`load_flow`, then call :meth:`_finish`.
+    :meth:`load_flow`, then call ``_finish``.
 
     **Convention:** a sample has ``T_rel`` / ``pose`` only when its sequence has ground truth, and
     ``timestamp`` (0-dim float64, seconds: the time of frame t) only when it has times; absent keys
@@ -114,13 +114,13 @@ class FramePairDataset(Dataset):
 
     Args:
         image_size: ``(H, W)`` of the samples; ``None`` keeps the native size.
-        stride: gap inside a pair (see :func:`movo.data.pairs.make_pairs`).
+        stride: gap inside a pair (see :func:`movo.data.make_pairs`).
         step: gap between successive pairs.
         flow_estimator: a flow estimator run on the (resized) images of each pair, or its name
-            (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``: :func:`resolve_flow_estimator`); ``None``
+            (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``: ``resolve_flow_estimator``); ``None``
             leaves ``flow`` to the reader's own files, or absent.
         depth_estimator: a depth source run on each (resized) image, e.g.
-            :class:`~movo.data.frontends.TorchDepth`; ``None`` leaves ``depth`` to the reader.
+            :class:`~movo.data.TorchDepth`; ``None`` leaves ``depth`` to the reader.
     """
 
     def __init__(
@@ -284,7 +284,7 @@ class FramePairDataset(Dataset):
         return self.make_sample(sequence, frame, frame_next)
 
     def make_sample(self, sequence: str, frame: int, frame_next: int) -> dict[str, Any]:
-        """The sample of any pair of frames of a sequence (not only those in :attr:`pairs`)."""
+        """The sample of any pair of frames of a sequence (not only those in ``pairs``)."""
         self._check_sequence(sequence)
         size = self.output_size(sequence)
         sample: dict[str, Any] = {

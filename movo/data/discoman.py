@@ -103,11 +103,12 @@ class Discoman(FramePairDataset):
     along its +z (forward) and the sample's images agree with that reading (a yaw whose quaternion turns
     +z towards −x shows the scene moving left in the images, i.e. a turn to the right). movo's camera is
     x right, y down, z forward, so ``T_w_c = T_w_body · diag(−1, −1, 1, 1)``
-    (:data:`DISCOMAN_TO_MOVO_CAMERA`); the world frame stays the renderer's y-up one (only relative poses
+    (``DISCOMAN_TO_MOVO_CAMERA``); the world frame stays the renderer's y-up one (only relative poses
     matter for odometry). Frames are the every-``frame_step``-th JSON entries (frame index k is id
     ``k·frame_step``), at ``timestamp`` = entry index · ``delta_time`` seconds; depth is millimetres /
     1000. A folder without ``0_traj.json`` has no ground truth (samples without ``T_rel`` / ``pose``,
-    :meth:`trajectory` raises :class:`~movo.data.MissingGroundTruthError`) and no times.
+    :meth:`~movo.data.FramePairDataset.trajectory` raises
+    :class:`~movo.data.MissingGroundTruthError`) and no times.
 
     Args:
         root: a trajectory folder (with ``0_traj.json``, or only ``*_raycast.jpg`` renders) or a folder

@@ -65,7 +65,7 @@ class FrameFolder(StereoFramePairDataset):
     output size). ``poses.txt`` holds ``T_w_c`` of the (left) camera: a KITTI file has one line per
     frame; a TUM file is associated to ``times.txt`` by TUM's rule (``associate``, within
     ``max_time_difference``), and every frame must get a pose. Without ``poses.txt`` a sequence has no
-    ground truth (samples lack ``T_rel`` / ``pose``; :meth:`trajectory` raises
+    ground truth (samples lack ``T_rel`` / ``pose``; :meth:`~movo.data.FramePairDataset.trajectory` raises
     :class:`~movo.data.MissingGroundTruthError`); with ``times.txt`` every sample has ``timestamp``.
     Image sizes are checked as frames are read (the error names the frame); the presence of depth
     files, and the counts of times and poses, when the dataset is built.
@@ -76,11 +76,11 @@ class FrameFolder(StereoFramePairDataset):
         depth: ``"files"`` (``depth/``), ``"stereo"`` (``left/`` + ``right/`` and a ``baseline`` line),
             ``None`` (no depth), ``"auto"`` (files when ``depth/`` exists, else stereo when the folder is
             a stereo one with a baseline and OpenCV is installed, else none), or a depth source called on
-            each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            each image (e.g. :class:`~movo.data.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``) or ``None``.
         image_size: ``(H, W)`` of the samples; ``None`` keeps the native size.
-        stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
-        stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
+        stride, step: pair sampling (:func:`movo.data.make_pairs`).
+        stereo: the :class:`~movo.data.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         max_time_difference: largest gap (s) between a frame time and its TUM pose.
 

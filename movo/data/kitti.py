@@ -44,6 +44,7 @@ __all__ = [
 
 #: the paper's split (section 5); the authors' code trained on 00, 02, 08, 09 instead.
 KITTI_TRAIN_SEQUENCES = ("00", "01", "02", "08")
+#: the validation split: the other sequences with ground truth (``sequences="val"``).
 KITTI_VAL_SEQUENCES = ("03", "04", "05", "06", "07", "10")
 _SPLITS = {"train": KITTI_TRAIN_SEQUENCES, "val": KITTI_VAL_SEQUENCES}
 _STEREO_PARTNER = {0: 1, 1: 0, 2: 3, 3: 2}
@@ -160,7 +161,7 @@ class KittiOdometry(StereoFramePairDataset):
     """KITTI odometry frame pairs in movo's sample schema.
 
     **Convention:** the poses file holds ``T_w_cam0``. For another camera i the trajectory is
-    ``T_w_ci = T_w_c0 · T_c0_ci`` with ``T_ci_c0`` from :func:`camera_offsets` (a pure translation in the
+    ``T_w_ci = T_w_c0 · T_c0_ci`` with ``T_ci_c0`` from ``camera_offsets`` (a pure translation in the
     rectified rig), so relative poses are conjugated: ``T_rel,i = T_ci_c0 · T_rel,0 · T_c0_ci``.
     Grayscale cameras (0, 1) repeat their channel. Stereo depth is the z-depth of the chosen camera:
     fx·baseline/disparity against its partner (0↔1, 2↔3), computed at the output size (for the right
@@ -174,16 +175,17 @@ class KittiOdometry(StereoFramePairDataset):
             unquoted ``00`` as 0), ``"train"`` / ``"val"`` (``split``), or ``None`` for every sequence
             that has a poses file (every folder under ``sequences/`` when there is no poses file at
             all). A sequence without a poses file has no ground truth: its samples lack ``T_rel`` and
-            ``pose`` and :meth:`trajectory` raises :class:`~movo.data.MissingGroundTruthError`.
+            ``pose`` and :meth:`~movo.data.FramePairDataset.trajectory` raises
+            :class:`~movo.data.MissingGroundTruthError`.
         camera: 0, 1 (gray) or 2, 3 (colour).
         depth: ``"stereo"``, ``"files"`` (``depth_<camera>/*.npy``), ``None`` (no depth), ``"auto"``
             (files when the folder exists, else stereo when OpenCV and the partner images are there), or
-            a depth source called on each image (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            a depth source called on each image (e.g. :class:`~movo.data.TorchDepth`).
         flow: ``"files"`` (``flow_<camera>/*.npy``, stride 1 only), a flow estimator or its name
             (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size: ``(H, W)`` of the samples (the paper: 96x320); ``None`` keeps the native size.
-        stride, step: pair sampling (:func:`movo.data.pairs.make_pairs`).
-        stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
+        stride, step: pair sampling (:func:`movo.data.make_pairs`).
+        stereo: the :class:`~movo.data.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         split: ``{"train": [...], "val": [...]}`` overriding the paper's split.
 

@@ -135,7 +135,7 @@ class SynthesizedPairs(Dataset):
     ``(t_x, t_y, t_z, r_x, r_y, r_z)`` is drawn from the Gaussian motion prior, independently per DoF
     (``mean + std * N(0, 1)``, metres / radians) with a generator seeded by ``(seed, i)``, so an item is
     the same every time it is read; ``T_rel = pose_from_vector(pose)`` is the pose of camera t+1 in camera
-    t (DESIGN.md). ``image_next`` / ``depth_next`` come from :func:`forward_warp` (holes are 0). ``flow`` is
+    t (DESIGN.md). ``image_next`` / ``depth_next`` come from ``forward_warp`` (holes are 0). ``flow`` is
     the ``flow_estimator``'s flow on (image, image_next) or, without an estimator, the exact rigid flow;
     ``valid`` marks the pixels of frame t with measured depth that are visible in the synthesized view
     (not occluded, inside), where the exact rigid flow is the true correspondence. The source's ground
@@ -144,7 +144,7 @@ class SynthesizedPairs(Dataset):
     Args:
         dataset: a frame-pair dataset yielding ``image``, ``depth`` and ``camera_matrix`` (sample schema).
         motion_prior: ``{"std": 6 floats, "mean": 6 floats (optional)}`` or just the 6 standard
-            deviations; e.g. :func:`motion_statistics` of the synthetic training split.
+            deviations; e.g. ``motion_statistics`` of the synthetic training split.
         flow_estimator: a name ("dis", ...; ``movo.data.build_flow_estimator``), a callable
             ``(B, 3, H, W) x 2 -> (B, 2, H, W)``, or ``None`` for the exact flow.
         seed: base seed of the drawn motions.

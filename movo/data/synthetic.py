@@ -310,7 +310,7 @@ class SyntheticDataset(Dataset):
         return self.make_sample(*self.pairs[index])
 
     def make_sample(self, sequence: str, frame: int, frame_next: int) -> dict[str, Any]:
-        """The sample of any two frames of a sequence (not only those in :attr:`pairs`).
+        """The sample of any two frames of a sequence (not only those in ``pairs``).
 
         Rendering runs on one intra-op thread (its tensors are small: on a busy machine more threads mostly
         wait for each other, several times slower); the caller's setting is restored, and the optional flow

@@ -178,9 +178,10 @@ class TumRgbd(FramePairDataset):
     **Convention:** frames are the rgb frames that have an associated depth frame (``associate``,
     ``max_difference``) and a ground-truth pose (interpolated at the rgb timestamp, linear position +
     slerp; frames inside mocap dropouts longer than ``max_gt_gap`` or outside its span are left out with
-    a warning; :attr:`frame_timestamps` lists the kept ones, and every sample carries its rgb time as
+    a warning; ``frame_timestamps`` lists the kept ones, and every sample carries its rgb time as
     ``timestamp``). A recording without ``groundtruth.txt`` keeps every associated frame and has no
-    ground truth: its samples lack ``T_rel`` / ``pose`` and :meth:`trajectory` raises
+    ground truth: its samples lack ``T_rel`` / ``pose`` and
+    :meth:`~movo.data.FramePairDataset.trajectory` raises
     :class:`~movo.data.MissingGroundTruthError`. ``groundtruth.txt`` is the pose of the
     colour camera (x right, y down, z forward, as movo's camera). Depth is value / ``depth_scale``
     (5000) metres, 0 = unknown; it is registered to the colour image and is not undistorted. With
@@ -195,7 +196,7 @@ class TumRgbd(FramePairDataset):
         distortion: (k1, k2, p1, p2, k3) overriding the camera's.
         undistort: undistort the colour images (needs OpenCV).
         depth: ``"sensor"`` (the Kinect files), ``None``, or a depth source called on each image
-            (e.g. :class:`~movo.data.frontends.TorchDepth`).
+            (e.g. :class:`~movo.data.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size, stride, step: as for every reader.
         max_difference: rgb-depth association window (s), TUM's default 0.02.

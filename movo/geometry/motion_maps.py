@@ -115,7 +115,7 @@ def motion_maps(
         - degenerate entries, set to ``fill_value`` and ``False`` in the mask: every map where the flow is
           not within 2e6 focal lengths (:math:`|\Delta x|, |\Delta y| \le 2 \cdot 10^6`; NaN, inf and
           overflowing flows included); the translation maps where the depth is not a measurement
-          (:math:`0 < d \le 10^{10}`, :func:`~movo.geometry.camera.valid_depth`); ``t_z|x`` where
+          (:math:`0 < d \le 10^{10}`, :func:`~movo.geometry.valid_depth`); ``t_z|x`` where
           :math:`|x'| < \epsilon`; ``t_z|y`` where :math:`|y'| < \epsilon`; ``r_z`` where
           :math:`x^2 + y^2 < \epsilon^2` or :math:`x'^2 + y'^2 < \epsilon^2` (the principal point).
         - values and gradients (with respect to flow and depth) are finite for every input: degenerate
@@ -330,7 +330,7 @@ def to_paper_convention(maps: torch.Tensor) -> torch.Tensor:
     for the scene moving relative to a static camera, which for a single-DoF motion is the camera motion
     with the opposite sign. Its normalization of flow and pixel grids by the image size changes no value:
     the paper's intrinsics are divided by the same sizes (fx / W, fy / H, cx / W, cy / H, see
-    :func:`~movo.geometry.camera.to_paper_intrinsics`), so ``x = (u / W - cx / W) / (fx / W) = (u - cx) / fx``
+    :func:`~movo.geometry.to_paper_intrinsics`), so ``x = (u / W - cx / W) / (fx / W) = (u - cx) / fx``
     and ``Δx = (du / W) / (fx / W) = du / fx`` are movo's quantities, and the channel order is already the
     one of those files. The operation is its own inverse: apply it to the authors' maps to compare them with
     movo's. ``fill_value = 0`` degenerate entries stay 0; masks need no conversion.

@@ -2,7 +2,7 @@
 
 A training-free reference for the learnt networks: with exact flow and depth it recovers the motion to
 numerical precision, and it bounds what any regressor of the same inputs can reach. An optional Gaussian
-prior on the pose (:func:`pose_prior_residual`) adds a learnt network's estimate to the same normal
+prior on the pose (``pose_prior_residual``) adds a learnt network's estimate to the same normal
 equations (the ``hybrid`` method of :mod:`movo.vo`).
 """
 
@@ -267,7 +267,7 @@ def solve_pose(
     with the Huber function :math:`\rho_\delta` (:math:`\tfrac12 e^2` below :math:`\delta`) through
     iteratively reweighted least squares: each Gauss-Newton step weights a pixel's residual norm :math:`e`
     by 1 if :math:`e \le \delta`, else :math:`\delta / e`; :math:`N` is the number of usable pixels. The
-    second term is an optional Gaussian prior: :math:`r_0` is :func:`pose_prior_residual` of the pose
+    second term is an optional Gaussian prior: :math:`r_0` is ``pose_prior_residual`` of the pose
     against ``prior_T_rel`` and :math:`\Lambda` is ``prior_information`` (0 without a prior). The unknown
     is :math:`G = T_{rel}^{-1}` (maps points of camera t into camera t+1), updated on the left in se(3):
     :math:`G \leftarrow \exp(\hat\xi) G` with :math:`\xi = (\upsilon, \omega)` (the exponential of
@@ -306,7 +306,7 @@ def solve_pose(
         min_depth: smallest depth in front of camera t+1 for a point to count.
         prior_T_rel: optional prior pose (B, 4, 4), e.g. a network's estimate.
         prior_information: :math:`\Lambda`, (6, 6) or (B, 6, 6) symmetric positive semi-definite, in
-            the units of :func:`pose_prior_residual` (1/m², 1/rad²) relative to a mean squared pixel
+            the units of ``pose_prior_residual`` (1/m², 1/rad²) relative to a mean squared pixel
             residual; required with ``prior_T_rel``.
         sample_stride: use every ``sample_stride``-th row and column of pixels (1: all).
 

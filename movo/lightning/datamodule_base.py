@@ -91,7 +91,7 @@ class VODataModule(LightningDataModule):
     """Frame-pair datasets of ``movo.data`` for training, validation, testing and prediction.
 
     **Convention:** every split yields DESIGN.md's sample schema; training batches are shuffled with
-    :class:`EpochShuffleSampler`, the other splits keep the dataset order (pairs of a sequence in frame
+    ``EpochShuffleSampler``, the other splits keep the dataset order (pairs of a sequence in frame
     order, which is how the trajectory callbacks chain them). ``image_size`` is the size the datasets
     deliver, and in ``movo fit`` also the network's input size (the CLI links ``model.input_size`` to it);
     the task's representation resizes batches of another size. The base class has no data: subclasses
@@ -109,7 +109,7 @@ class VODataModule(LightningDataModule):
         train_step: frames between the first frames of successive training pairs (default ``stride``;
             1 trains on every overlapping pair). Evaluation splits always use ``step = stride``, so their
             pairs chain into a trajectory.
-        cache_in_memory: keep every sample in memory after its first use (:class:`InMemoryDataset`);
+        cache_in_memory: keep every sample in memory after its first use (``InMemoryDataset``);
             for synthetic data rendered on the fly and small images.
     """
 

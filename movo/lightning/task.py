@@ -90,7 +90,7 @@ class VisualOdometryTask(LightningModule):
         input: registry name of the input representation (``movo.nn.build_representation``): "flow",
             "flow_disparity", "motion_maps", "motion_maps_4", "rgbd", "flow_depth_flow".
         input_size: (H, W) of the network input; ``movo fit`` sets it from ``data.image_size``
-            (:func:`movo.lightning.cli.network_input_size`).
+            (``movo.lightning.cli.network_input_size``).
         in_channels: expected channels of the representation; ``None`` takes the representation's own
             ``out_channels``. Given and different, the task refuses to build (a config error).
         network_kwargs: extra keyword arguments of the network (e.g. ``{"batch_norm": true}``).

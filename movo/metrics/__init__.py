@@ -2,7 +2,7 @@
 
 Every function names the reference tool whose definition it follows (the KITTI odometry devkit,
 kitti-odom-eval, evo / the TUM RGB-D tools, the paper authors' code) and reproduces its numbers in float64.
-``movo eval`` (:mod:`movo.metrics.cli`) prints them for trajectory files; :func:`sequence_metrics` is the
+``movo eval`` (``movo.metrics.cli``) prints them for trajectory files; :func:`sequence_metrics` is the
 dictionary training and the experiment tables report.
 """
 

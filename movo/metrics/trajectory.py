@@ -250,7 +250,7 @@ def read_trajectory(
       missing; ids must be integers of at most 2**53 in magnitude and strictly increasing.
     - TUM: ``timestamp tx ty tz qx qy qz qw`` (quaternion scalar last); ``#`` comments. Quaternions are
       normalised, as evo does; a :class:`TrajectoryFileWarning` names the lines whose norm is off 1 by
-      more than :data:`QUATERNION_NORM_WARNING` (1e-3), and a norm below :data:`QUATERNION_NORM_MIN`
+      more than ``QUATERNION_NORM_WARNING`` (1e-3), and a norm below ``QUATERNION_NORM_MIN``
       (1e-6) is refused. Timestamps that repeat or decrease (the official fr2/desk ground truth repeats
       one) are kept, as evo keeps them: the rows are sorted by time (stable: equal timestamps stay in
       file order) and one :class:`TrajectoryFileWarning` names the lines. The association

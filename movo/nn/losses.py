@@ -76,7 +76,7 @@ def pose_loss(
     rotation_weight: float = 50.0,
     translation_weight: float = 1.0,
 ) -> torch.Tensor:
-    r"""Weighted sum of the per-DoF terms of :func:`pose_loss_terms`.
+    r"""Weighted sum of the per-DoF terms of ``pose_loss_terms``.
 
     .. math::
 

@@ -239,7 +239,7 @@ class PhotometricLoss(nn.Module):
         auto_mask: Monodepth2's automatic mask against static / co-moving pixels.
         depth_weight: weight of the depth-consistency term with ``depth_next`` (0 = off).
         scales: number of pyramid levels (1 = full resolution only); level ``s`` evaluates the loss on the
-            batch resized by 1 / 2**s (:func:`movo.sample.resize_sample`: antialiased images, nearest
+            batch resized by 1 / 2**s (``movo.sample.resize_sample``: antialiased images, nearest
             depth and ``valid``, intrinsics by the pixel-centre rule) and the loss is the mean over levels.
             Coarse levels widen the basin of a pose that is several pixels off.
         use_valid: honour the batch's ``valid`` mask (pixels whose flow and depth are trustworthy; on by

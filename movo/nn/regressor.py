@@ -47,7 +47,7 @@ class PoseNetwork(nn.Module):
         self.input_size = check_image_size(input_size, "input_size")
 
     def check_input(self, x: torch.Tensor) -> None:
-        """Raise a ``ValueError`` naming ``x`` when its shape is not (B, in_channels, *input_size)."""
+        """Raise a ``ValueError`` naming ``x`` when its shape is not ``(B, in_channels, *input_size)``."""
         if not isinstance(x, torch.Tensor):
             raise TypeError(f"x must be a tensor, got {type(x).__name__}")
         if x.ndim != 4:

@@ -71,14 +71,14 @@ def normalize_per_sample(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
 class InputRepresentation(nn.Module):
     """Base class: check and optionally resize the batch, compute channels, scale them.
 
-    Subclasses set ``required_keys`` and ``out_channels`` and implement :meth:`compute`.
+    Subclasses set ``required_keys`` and ``out_channels`` and implement ``compute``.
 
     **Convention:** with ``input_size`` set, batches of another size are resized first, the keys the
-    representation reads only, by :func:`movo.sample.resize_sample` (bilinear images; nearest depth, flow
+    representation reads only, by ``movo.sample.resize_sample`` (bilinear images; nearest depth, flow
     and ``valid``; rescaled flow and K: the resize of every sample in movo); without it the batch must
     already be at the network's size (the network checks).
     ``scale`` multiplies the channels by constants (one per channel, or one for all); ``normalize=True``
-    then divides each channel of each sample by its RMS (:func:`normalize_per_sample`). ``mask_invalid``
+    then divides each channel of each sample by its RMS (``normalize_per_sample``). ``mask_invalid``
     sets the output to 0 where the batch's ``valid`` is False.
 
     Args:

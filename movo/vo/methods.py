@@ -58,7 +58,7 @@ class LeastSquaresMethod:
         iterations: Gauss-Newton iterations at most.
         huber_delta: Huber threshold in pixels.
         tolerance: stop when every update component is below it (rad, m).
-        sample_stride: pixel stride, or ``"auto"`` (at most :data:`DEFAULT_MAX_PIXELS` pixels).
+        sample_stride: pixel stride, or ``"auto"`` (at most ``DEFAULT_MAX_PIXELS`` pixels).
         max_pixels: the budget of ``"auto"``.
 
     Example:
@@ -170,14 +170,14 @@ class NetworkMethod:
     """A trained pose network: its 6-DoF output as ``T_rel`` (:func:`movo.geometry.pose_from_vector`).
 
     **Convention:** the network runs at its own input size (``task.input_size``, from the checkpoint's
-    hyperparameters): :attr:`image_size` asks the caller for pairs of that size; pairs of another size
+    hyperparameters): ``image_size`` asks the caller for pairs of that size; pairs of another size
     are resized by the task's input representation. Inference runs without autograd, on a copy of the
-    network whose gated convolutions are fused (:func:`movo.vo.fusion.fuse_gated_convolutions`: the
+    network whose gated convolutions are fused (:func:`movo.vo.fuse_gated_convolutions`: the
     same poses up to float rounding, one convolution per layer instead of two).
 
     Args:
         task: a :class:`~movo.lightning.VisualOdometryTask` (see :func:`load_checkpoint`).
-        checkpoint: the file it came from, recorded in :meth:`config`.
+        checkpoint: the file it came from, recorded in ``config``.
         fuse: fuse the gated convolutions.
     """
 
