@@ -67,13 +67,16 @@ class CacheLayout:
     def write_depth(self, sequence: str, frame: int, depth: torch.Tensor) -> None:
         write_npy(self.depth(sequence, frame), depth.detach().float().cpu().reshape(depth.shape[-2:]).numpy())
 
-    def remove_temporary_files(self) -> list[Path]:
+    def remove_temporary_files(self, targets: set[Path] | None = None) -> list[Path]:
         """Delete the temporary files a killed writer left (nothing else), and return their paths.
 
         Only movo's own names are touched, and only where the cache writes: ``.metadata.json.*.tmp`` in
         the root, ``.<frame>[_<frame>].npy.*.tmp`` in ``<sequence>/flow`` and ``<sequence>/depth``. Two
-        writers must not fill one cache folder at the same time (the one starting would delete the
-        other's file in progress).
+        writers must not fill the same files at the same time (the one starting would delete the
+        other's file in progress): writers of disjoint parts (``movo prepare --shard``) pass ``targets``.
+
+        Args:
+            targets: remove only the temporary files of these final paths (default: all).
         """
         if not self.root.is_dir():
             return []
@@ -82,6 +85,9 @@ class CacheLayout:
         for folder in folders:
             for path in folder.glob(".*.tmp"):
                 if path.is_file() and not path.is_symlink() and _TEMPORARY_NAME.fullmatch(path.name):
+                    # ``.<name>.<8 characters>.tmp`` is the temporary file of ``<name>``.
+                    if targets is not None and path.with_name(path.name[1:-13]) not in targets:
+                        continue
                     path.unlink()
                     removed.append(path)
         return sorted(removed)

@@ -1,8 +1,8 @@
 """Datasets by name from JSON-able options: how a ``movo prepare`` cache rebuilds its dataset.
 
 The cache's ``metadata.json`` records a dataset name (``"kitti"``, ``"tum"``, ``"discoman"``,
-``"synthetic"``) and the keyword arguments of its class; :func:`build_dataset` turns them back into the
-dataset, choosing its depth source by one name for every dataset.
+``"synthetic"``, ``"folder"``) and the keyword arguments of its class; :func:`build_dataset` turns them
+back into the dataset, choosing its depth source by one name for every dataset.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from movo.data.discoman import Discoman
+from movo.data.folder import FrameFolder
 from movo.data.kitti import KittiOdometry
 from movo.data.synthetic import SyntheticDataset
 from movo.data.tum import TumRgbd
@@ -17,19 +18,21 @@ from movo.data.tum import TumRgbd
 __all__ = ["DATASETS", "build_dataset"]
 
 #: the dataset names :func:`build_dataset` knows.
-DATASETS = ("kitti", "tum", "discoman", "synthetic")
-#: ``depth`` of :func:`build_dataset` -> ``KittiOdometry``'s own ``depth`` argument.
-_KITTI_DEPTH = {"stereo": "stereo", "sensor": "files", None: None, "keep": "auto"}
+DATASETS = ("kitti", "tum", "discoman", "synthetic", "folder")
+#: ``depth`` of :func:`build_dataset` -> the ``depth`` argument of ``KittiOdometry`` and ``FrameFolder``.
+_STEREO_DEPTH = {"stereo": "stereo", "sensor": "files", None: None, "keep": "auto"}
 
 
 def build_dataset(name: str, options: dict[str, Any], depth: str | None = "keep") -> Any:
     """Build a dataset from JSON-able options (as recorded in a cache's metadata).
 
     Args:
-        name: ``"kitti"``, ``"tum"``, ``"discoman"`` or ``"synthetic"``.
+        name: ``"kitti"``, ``"tum"``, ``"discoman"``, ``"synthetic"`` or ``"folder"``
+            (:class:`~movo.data.FrameFolder`).
         options: keyword arguments of the dataset class (``root``, ``image_size``, ``stride``, ...);
             ``synthetic`` takes its scene as ``options["scene"]`` (default ``"outdoor"``).
-        depth: ``"stereo"`` (KITTI only), ``"sensor"`` (the dataset's depth files; KITTI ``depth_N``),
+        depth: ``"stereo"`` (KITTI and stereo frame folders), ``"sensor"`` (the dataset's depth files;
+            KITTI ``depth_N``, a frame folder's ``depth/``),
             ``None`` (no depth) or ``"keep"`` (the dataset's default).
 
     Raises:
@@ -46,7 +49,9 @@ def build_dataset(name: str, options: dict[str, Any], depth: str | None = "keep"
     if name not in DATASETS:
         raise ValueError(f"unknown dataset {name!r}; choose one of {DATASETS}")
     if name == "kitti":
-        return KittiOdometry(depth=_KITTI_DEPTH[depth], **options)
+        return KittiOdometry(depth=_STEREO_DEPTH[depth], **options)
+    if name == "folder":
+        return FrameFolder(depth=_STEREO_DEPTH[depth], **options)
     if depth == "stereo":
         has = "renders exact depth" if name == "synthetic" else "has no stereo pair"
         raise ValueError(f"--depth stereo: the {name} dataset {has}; use 'sensor'")

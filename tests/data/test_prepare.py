@@ -41,7 +41,7 @@ def test_prepare_writes_flow_depth_and_metadata(tmp_path):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
     result = main(_args(root, out, "--flow", "dis", "--flow-param", "preset=fast", "--depth", "sensor"))
-    assert result == {"pairs": 3, "computed": 3, "skipped": 0}
+    assert result == {"pairs": 3, "computed": 3, "skipped": 0, "shard": "1/1"}
     layout = CacheLayout(out)
     assert all(layout.flow("00", i, i + 1).is_file() for i in range(3))
     assert all(layout.depth("00", i).is_file() for i in range(4))
@@ -68,7 +68,12 @@ def test_prepare_resumes_and_skips_finished_pairs(tmp_path):
     assert main(_args(root, out, "--depth", "sensor", "--limit", "2"))["computed"] == 2
     kept = CacheLayout(out).flow("00", 0, 1)
     stamp = kept.stat().st_mtime_ns
-    assert main(_args(root, out, "--depth", "sensor")) == {"pairs": 3, "computed": 1, "skipped": 2}
+    assert main(_args(root, out, "--depth", "sensor")) == {
+        "pairs": 3,
+        "computed": 1,
+        "skipped": 2,
+        "shard": "1/1",
+    }
     assert kept.stat().st_mtime_ns == stamp
     CacheLayout(out).flow("00", 1, 2).unlink()
     assert main(_args(root, out, "--depth", "sensor"))["computed"] == 1
@@ -133,7 +138,7 @@ def test_prepare_command_line_errors(tmp_path, capsys):
 def test_movo_prepare_through_the_cli_dispatcher(tmp_path):
     root = _write_kitti(tmp_path / "kitti", frames=2)
     result = movo_main(["prepare", *_args(root, tmp_path / "cache", "--depth", "none", "--flow", "ilk")])
-    assert result == {"pairs": 1, "computed": 1, "skipped": 0}
+    assert result == {"pairs": 1, "computed": 1, "skipped": 0, "shard": "1/1"}
 
 
 def test_prepare_real_kitti_stereo(data_root, tmp_path):
@@ -246,7 +251,12 @@ def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
     for path in stale + kept:
         path.write_bytes(b"partial")
     capsys.readouterr()
-    assert main(_args(root, out, "--depth", "sensor")) == {"pairs": 3, "computed": 2, "skipped": 1}
+    assert main(_args(root, out, "--depth", "sensor")) == {
+        "pairs": 3,
+        "computed": 2,
+        "skipped": 1,
+        "shard": "1/1",
+    }
     assert not any(path.exists() for path in stale)
     assert all(path.read_bytes() == b"partial" for path in kept)  # not movo's, or not where it writes
     assert "removed 3 unfinished temporary file(s)" in capsys.readouterr().err
