@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: import name -> distribution name, where they differ.
 DISTRIBUTION = {
     "PIL": "pillow",
+    "rerun": "rerun-sdk",
     "cv2": "opencv-python-headless",
     "skimage": "scikit-image",
     "yaml": "pyyaml",

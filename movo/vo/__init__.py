@@ -6,6 +6,7 @@
   :class:`~movo.lightning.VisualOdometryTask`), :class:`HybridMethod` (the network's pose as start and
   prior of the solver, with :func:`calibrate_prior` choosing the prior on synthetic validation data).
 - :class:`PairStream`: the pairs of a sequence, each frame read once, flow computed ahead in a thread.
+- :class:`RerunRecording`: a recording of a run for the Rerun viewer (``movo odometry --rerun``).
 
 See docs/odometry.md.
 """
@@ -31,6 +32,7 @@ _MODULES = {
     "odometry": "pipeline",
     "relative_poses": "pipeline",
     "to_trajectory": "pipeline",
+    "RerunRecording": "rerun_log",
 }
 
 __all__ = [
@@ -41,6 +43,7 @@ __all__ = [
     "NetworkMethod",
     "PairStream",
     "PriorCalibration",
+    "RerunRecording",
     "auto_stride",
     "build_method",
     "calibrate_prior",

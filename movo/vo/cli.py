@@ -98,6 +98,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--save-every", type=int, default=64, help="pairs between partial states")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--rerun", type=Path, metavar="FILE.rrd", help="also record the run for the Rerun viewer"
+    )
+    parser.add_argument(
+        "--rerun-every", type=int, default=1, metavar="N", help="--rerun: images of every N-th pair"
+    )
     return parser
 
 
@@ -281,6 +287,14 @@ def _run(args: argparse.Namespace) -> int:
     speed = json.loads(speed_path.read_text()) if speed_path.is_file() else {}
     settings = EvaluationSettings(align=args.align)
     results = []
+    recording = None
+    if args.rerun is not None:  # imports rerun: only when asked for
+        from movo.vo.rerun_log import RerunRecording
+
+        try:
+            recording = RerunRecording(args.rerun, every=args.rerun_every)
+        except (ImportError, ValueError) as error:
+            raise OdometryError(f"--rerun: {error}") from None
     try:
         for sequence in sequences:
             bar.set_postfix_str(sequence)
@@ -307,6 +321,7 @@ def _run(args: argparse.Namespace) -> int:
                     on_batch=lambda poses, s=sequence, f=stem: (
                         _save_partial(out, f, s, poses) if len(poses) % save_every == 0 else None
                     ),
+                    on_pairs=None if recording is None else recording.sequence(sequence, dataset, done),
                 )
                 seconds = time.perf_counter() - start
                 computed = len(T_rel) - (0 if done is None else len(done))
@@ -338,6 +353,8 @@ def _run(args: argparse.Namespace) -> int:
                 outputs.plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
     finally:
         bar.close()
+        if recording is not None:
+            recording.close()
     if results:
         document: dict[str, Any] = {
             "protocol": settings.describe(),

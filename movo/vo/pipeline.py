@@ -84,6 +84,7 @@ def relative_poses(
     batch_size: int = 8,
     prefetch: int = 8,
     on_batch: Callable[[np.ndarray], None] | None = None,
+    on_pairs: Callable[[dict[str, Any], np.ndarray], None] | None = None,
     progress: Any = None,
 ) -> np.ndarray:
     """Relative poses ``T_rel`` of every consecutive pair (t, t+1) of a sequence, (N-1, 4, 4) float64.
@@ -97,6 +98,9 @@ def relative_poses(
         batch_size: pairs per method call.
         prefetch: pairs read ahead in a background thread (0: none).
         on_batch: called with all poses so far after every batch (e.g. to save a partial state).
+        on_pairs: called with every batch of pairs (images, flow, depth, camera matrix, frame ids) and
+            its ``(B, 4, 4)`` estimate, before ``on_batch`` (e.g. to record them,
+            :class:`movo.vo.rerun_log.RerunRecording`).
         progress: a tqdm-like object whose ``update(n)`` is called per batch.
 
     Returns:
@@ -125,6 +129,8 @@ def relative_poses(
         batch = collate_pairs(pending)
         estimate = method(batch).detach().double().cpu().numpy()
         poses.extend(estimate)
+        if on_pairs is not None:
+            on_pairs(batch, estimate)
         pending.clear()
         if progress is not None:
             progress.update(len(estimate))
