@@ -20,9 +20,9 @@ Open the file with the Rerun viewer (``rerun FILE.rrd``). One entity tree per se
 
 The frame, its depth, flow and maps are logged at the time of the pair's first frame ``t``, the camera of
 frame ``t + 1`` and the trajectories at ``t + 1``. ``every`` logs the images of one pair in ``every``
-(cameras and trajectories of all): a recording holds about 14 bytes per pixel and logged pair, so a
-KITTI sequence of thousands of frames wants ``every`` well above 1. Without depth (a flow-only network)
-there are no depth and motion maps.
+(cameras and trajectories of all): a recording holds about 46 bytes per pixel and logged pair (5.4 MB
+per pair at 188 x 620), so a KITTI sequence of thousands of frames wants ``every`` well above 1.
+Without depth (a flow-only network) there are no depth and motion maps.
 
 Rerun is imported only by :class:`RerunRecording`: ``movo odometry`` without ``--rerun`` never imports it.
 """
@@ -39,6 +39,10 @@ import torch
 from movo.geometry import MOTION_MAP_CHANNELS, motion_maps
 
 __all__ = ["RerunRecording", "flow_to_rgb"]
+
+#: colours of the estimated and the ground-truth trajectory (RGB).
+ESTIMATE_COLOUR = (255, 255, 255)
+GROUND_TRUTH_COLOUR = (40, 200, 80)
 
 
 def flow_to_rgb(flow: np.ndarray, max_magnitude: float | None = None) -> np.ndarray:
@@ -111,6 +115,7 @@ class RerunRecording:
         self.path = os.fspath(path)
         self.stream = rr.RecordingStream(application_id)
         self.stream.save(self.path)
+        self._roots: list[str] = []
 
     def __enter__(self) -> RerunRecording:
         return self
@@ -119,7 +124,9 @@ class RerunRecording:
         self.close()
 
     def close(self) -> None:
-        """Write everything logged so far to the file and close it."""
+        """Write everything logged so far, with the viewer's layout, to the file and close it."""
+        if self._roots:
+            self.stream.send_blueprint(self._blueprint())
         self.stream.flush()
         self.stream.disconnect()
 
@@ -139,6 +146,7 @@ class RerunRecording:
         """
         rr, stream = self._rr, self.stream
         root = name.strip("/").replace(".", "_") or "sequence"
+        self._roots.append(root)
         stream.log(f"{root}/world", rr.ViewCoordinates.RDF, static=True)
         T_w_c = np.eye(4)
         for T in [] if done is None else np.asarray(done, dtype=np.float64):
@@ -169,14 +177,48 @@ class RerunRecording:
                 T_w_c = T_w_c @ T_rel[i]
                 centres.append(T_w_c[:3, 3].copy())
                 self._log_camera(root, frame + 1, T_w_c)
-                stream.log(f"{root}/world/trajectory/estimate", rr.LineStrips3D([np.stack(centres)]))
+                stream.log(
+                    f"{root}/world/trajectory/estimate",
+                    rr.LineStrips3D([np.stack(centres)], colors=[ESTIMATE_COLOUR]),
+                )
                 if ground_truth is not None and frame + 1 < len(ground_truth):
                     stream.log(
                         f"{root}/world/trajectory/ground_truth",
-                        rr.LineStrips3D([ground_truth[: frame + 2]], colors=[(40, 200, 80)]),
+                        rr.LineStrips3D([ground_truth[: frame + 2]], colors=[GROUND_TRUTH_COLOUR]),
                     )
 
         return log_pairs
+
+    def _blueprint(self) -> Any:
+        """One tab per sequence: the 3-D world (cameras, depth, trajectories), the frame and its depth, the
+        flow, and the seven motion maps."""
+        import rerun.blueprint as rrb
+
+        tabs = []
+        for root in self._roots:
+            image = f"{root}/world/camera/image"
+            maps = [
+                rrb.TensorView(origin=f"{root}/motion_maps/{name.replace('|', '_')}", name=name)
+                for name in MOTION_MAP_CHANNELS
+            ]
+            tabs.append(
+                rrb.Horizontal(
+                    rrb.Spatial3DView(
+                        origin=f"{root}/world", name="world: estimate white, ground truth green"
+                    ),
+                    rrb.Vertical(
+                        rrb.Spatial2DView(
+                            origin=image, contents=["$origin", f"- {image}/depth"], name="frame"
+                        ),
+                        rrb.Spatial2DView(origin=image, contents=[f"{image}/depth"], name="depth (m)"),
+                        rrb.Spatial2DView(origin=f"{root}/flow", contents=["$origin"], name="flow"),
+                    ),
+                    rrb.Grid(*maps, grid_columns=2, name="motion maps"),
+                    column_shares=[2, 1, 1.2],
+                    name=root,
+                )
+            )
+        return rrb.Blueprint(rrb.Tabs(*tabs) if len(tabs) > 1 else tabs[0], collapse_panels=True)
 
     def _log_camera(self, root: str, frame: int, T_w_c: np.ndarray) -> None:
         self.stream.set_time("frame", sequence=frame)
