@@ -113,14 +113,14 @@ class NetworkMethod:
     """A trained pose network: its 6-DoF output as ``T_rel`` (:func:`movo.geometry.pose_from_vector`).
 
     **Convention:** the network runs at its own input size (``task.input_size``, from the checkpoint's
-    hyperparameters): :attr:`image_size` asks the caller for pairs of that size; pairs of another size
+    hyperparameters): ``image_size`` asks the caller for pairs of that size; pairs of another size
     are resized by the task's input representation. Inference runs without autograd, on a copy of the
-    network whose gated convolutions are fused (:func:`movo.vo.fusion.fuse_gated_convolutions`: the
+    network whose gated convolutions are fused (:func:`movo.vo.fuse_gated_convolutions`: the
     same poses up to float rounding, one convolution per layer instead of two).
 
     Args:
         task: a :class:`~movo.lightning.VisualOdometryTask` (see :func:`load_checkpoint`).
-        checkpoint: the file it came from, recorded in :meth:`config`.
+        checkpoint: the file it came from, recorded in ``config``.
         fuse: fuse the gated convolutions.
     """
 
