@@ -67,6 +67,8 @@ import numpy as np
 #: benchmark a new method; other names go to movo.vo.build_method.
 MOVO_METHODS: dict[str, Callable[[], Any]] = {
     "least_squares": lambda: _vo().build_method("least_squares"),
+    "direct": lambda: _vo().build_method("direct"),
+    "direct_pairs": lambda: _vo().DirectMethod(keyframes=False),
 }
 
 #: OpenCV / Open3D settings on KITTI (metres): a Kinect's 4 m depth range would drop every point.
