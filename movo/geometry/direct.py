@@ -125,6 +125,26 @@ def _student_t_weights(
     return weight / variance, variance
 
 
+def _gradient_rows(
+    a: torch.Tensor, b: torch.Tensor, x: torch.Tensor, y: torch.Tensor, iz: torch.Tensor
+) -> torch.Tensor:
+    """(N, 6) rows ``(a, b) @ d pixel / d xi`` of image gradients ``(a, b)`` (already times fx, fy) at the
+    projections of points with normalised coordinates ``(x, y)`` and inverse depth ``iz``, for the left
+    se(3) increment ``xi = (upsilon, omega)`` (the pinhole derivative of
+    ``pose_solver._project_with_jacobian``, contracted with the gradient: 6 columns instead of 12)."""
+    return torch.stack(
+        [
+            a * iz,
+            b * iz,
+            -(a * x + b * y) * iz,
+            -a * x * y - b * (1 + y * y),
+            a * (1 + x * x) + b * x * y,
+            b * x - a * y,
+        ],
+        dim=-1,
+    )
+
+
 def _sample(image: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
     """Bilinear values (C, N) of a (1, C, H, W) image at (N, 2) pixel coordinates (centres at integers)."""
     height, width = image.shape[-2:]
@@ -193,12 +213,16 @@ def _align_level(
     eye = torch.eye(6, dtype=G.dtype, device=G.device)
     zero, one = torch.zeros_like(d), torch.ones_like(d)
     variance_photo = variance_geo = None
+    fx_, fy_, cx_, cy_ = (float(v) for v in (fx, fy, cx, cy))
     for _ in range(iterations):
         Gw = G.to(work)
         moved = points @ Gw[0, :3, :3].T + Gw[0, :3, 3]  # N x 3
-        pixels, jacobian, front = _project_with_jacobian(moved[None], K, min_depth)
-        pixels, jacobian = pixels[0], jacobian[0]  # N x 2, N x 2 x 6
-        inside = front[0] & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
+        X, Y, Z = moved.unbind(-1)
+        front = Z > min_depth
+        iz = 1.0 / torch.where(front, Z, one)
+        x, y = X * iz, Y * iz
+        pixels = torch.stack([fx_ * x + cx_, fy_ * y + cy_], dim=-1)  # N x 2
+        inside = front & (pixels[:, 0] >= 0) & (pixels[:, 0] <= width - 1)
         inside = inside & (pixels[:, 1] >= 0) & (pixels[:, 1] <= height - 1)
         mask = inside.to(work)
         count = mask.sum()
@@ -206,19 +230,19 @@ def _align_level(
             break
         values = _sample(stack, pixels)  # C x N
         r_photo = values[0] - reference
-        j_photo = values[1, :, None] * jacobian[:, 0] + values[2, :, None] * jacobian[:, 1]  # N x 6
+        j_photo = _gradient_rows(values[1] * fx_, values[2] * fy_, x, y, iz)  # N x 6
         w_photo, variance_photo = _student_t_weights(r_photo, mask, nu, variance_photo)
         J, r, w = j_photo, r_photo, w_photo
         if use_depth:
             # depth of frame t+1 at the warped pixel against the warped point's own depth, where all four
             # depth samples of the bilinear interpolation are valid and smooth
             geometric = mask * (values[6] > 0.999).to(work)
-            r_geo = values[3] - moved[:, 2]
-            dz = torch.stack([zero, zero, one, moved[:, 1], -moved[:, 0], zero], dim=-1)  # d z / d xi
-            j_geo = values[4, :, None] * jacobian[:, 0] + values[5, :, None] * jacobian[:, 1] - dz
+            r_geo = values[3] - Z
+            j_geo = _gradient_rows(values[4] * fx_, values[5] * fy_, x, y, iz)
+            j_geo = j_geo - torch.stack([zero, zero, one, Y, -X, zero], dim=-1)  # minus d z / d xi
             if depth_power:
                 # depth sensors' noise grows with distance (Kinect: sigma ~ z^2): residuals in units of it
-                scale = moved[:, 2].detach().clamp_min(min_depth) ** -depth_power
+                scale = Z.detach().clamp_min(min_depth) ** -depth_power
                 r_geo, j_geo = r_geo * scale, j_geo * scale[:, None]
             if float(geometric.sum()) >= 6:
                 w_geo, variance_geo = _student_t_weights(r_geo, geometric, nu, variance_geo)

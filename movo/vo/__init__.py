@@ -31,6 +31,8 @@ _MODULES = {
     "METHODS": "pipeline",
     "build_method": "pipeline",
     "odometry": "pipeline",
+    "recommended_method": "pipeline",
+    "uses_stereo_depth": "pipeline",
     "relative_poses": "pipeline",
     "to_trajectory": "pipeline",
     "RerunRecording": "rerun_log",
@@ -53,8 +55,10 @@ __all__ = [
     "load_checkpoint",
     "odometry",
     "prior_information",
+    "recommended_method",
     "relative_poses",
     "to_trajectory",
+    "uses_stereo_depth",
 ]
 
 

@@ -24,26 +24,52 @@ from movo.vo.frames import PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
 
-__all__ = ["METHODS", "build_method", "odometry", "relative_poses", "to_trajectory"]
+__all__ = [
+    "METHODS",
+    "build_method",
+    "odometry",
+    "recommended_method",
+    "relative_poses",
+    "to_trajectory",
+    "uses_stereo_depth",
+]
 
 #: method names of :func:`odometry` and ``movo odometry --method``.
 METHODS = ("direct", "least_squares", "checkpoint", "hybrid")
+
+
+def uses_stereo_depth(dataset: Any, sequence: str) -> bool:
+    """Whether a sequence's depth comes from stereo matching (a driving rig) rather than a depth sensor
+    or depth files."""
+    depth_mode = getattr(dataset, "depth_mode", None)
+    return callable(depth_mode) and depth_mode(sequence) == "stereo"
+
+
+def recommended_method(dataset: Any, sequence: str) -> Any:
+    """The method :func:`odometry` and ``movo odometry`` use when none is named: ``direct``
+    (:class:`~movo.vo.direct.DirectMethod`), with keyframes for depth from a sensor or files (hand-held
+    RGB-D) and pair by pair for stereo depth (driving), the variant each kind of synthetic validation
+    sequence favoured (docs/odometry.md, "Which method")."""
+    return build_method("direct", keyframes=not uses_stereo_depth(dataset, sequence))
 
 
 def build_method(
     method: str,
     checkpoint: str | os.PathLike | None = None,
     prior: Any = None,
+    *,
+    keyframes: bool = True,
     **solver_kwargs: Any,
 ) -> Any:
     """A pose method by name.
 
     Args:
-        method: ``"least_squares"``, ``"checkpoint"`` or ``"hybrid"``.
+        method: ``"direct"``, ``"least_squares"``, ``"checkpoint"`` or ``"hybrid"``.
         checkpoint: the trained network (``checkpoint`` and ``hybrid``).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
             ``(sigma, weight)``.
-        **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings.
+        keyframes: ``direct`` tracks against keyframes (``False``: pair by pair).
+        **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
     Raises:
         ValueError: an unknown method, a missing checkpoint or prior.
@@ -55,7 +81,7 @@ def build_method(
         if checkpoint is not None:
             raise ValueError(f"method {method!r} uses no checkpoint; drop checkpoint or pick 'hybrid'")
         if method == "direct":
-            return DirectMethod(LeastSquaresMethod(**solver_kwargs))
+            return DirectMethod(LeastSquaresMethod(**solver_kwargs), keyframes=keyframes)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
         raise ValueError(f"method {method!r} needs a checkpoint of a trained VisualOdometryTask")
@@ -123,7 +149,9 @@ def relative_poses(
     resume_frame = getattr(method, "resume_frame", None)
     first = int(resume_frame(len(poses))) if callable(resume_frame) and poses else len(poses)
     if not 0 <= first <= len(poses):
-        raise ValueError(f"method.resume_frame({len(poses)}) returned {first}, not a frame in 0 .. {len(poses)}")
+        raise ValueError(
+            f"method.resume_frame({len(poses)}) returned {first}, not a frame in 0 .. {len(poses)}"
+        )
     replay = len(poses) - first
     stream = PairStream(dataset, sequence, flow_estimator, depth=needs_depth, start=first, prefetch=prefetch)
     pending: list[dict[str, Any]] = []
@@ -175,7 +203,7 @@ def _timestamps(dataset: Any, sequence: str) -> np.ndarray | None:
 
 def odometry(
     dataset: Any,
-    method: str | Callable[[dict[str, Any]], torch.Tensor] = "least_squares",
+    method: str | Callable[[dict[str, Any]], torch.Tensor] | None = None,
     *,
     sequence: str | None = None,
     checkpoint: str | os.PathLike | None = None,
@@ -197,8 +225,8 @@ def odometry(
     Args:
         dataset: a :class:`~movo.data.FramePairDataset` (or any dataset with ``num_frames`` and
             ``make_sample``).
-        method: ``"least_squares"``, ``"checkpoint"``, ``"hybrid"`` or a callable
-            ``method(batch) -> (B, 4, 4) T_rel``.
+        method: ``"direct"``, ``"least_squares"``, ``"checkpoint"``, ``"hybrid"``, a callable
+            ``method(batch) -> (B, 4, 4) T_rel``, or ``None`` for :func:`recommended_method`.
         sequence: the sequence (may be omitted when the dataset has one).
         checkpoint: the trained network of ``checkpoint`` / ``hybrid``.
         prior: the hybrid's prior (see :func:`build_method`).
@@ -226,7 +254,11 @@ def odometry(
         sequence = sequences[0]
     elif sequence not in sequences:
         raise KeyError(f"unknown sequence {sequence!r}; the dataset has {sequences}")
-    if isinstance(method, str):
+    if method is None:
+        if checkpoint is not None or prior is not None or solver_kwargs:
+            raise ValueError("name the method that takes checkpoint, prior or solver settings")
+        method = recommended_method(dataset, sequence)
+    elif isinstance(method, str):
         method = build_method(method, checkpoint=checkpoint, prior=prior, **solver_kwargs)
     if isinstance(flow, str):
         flow = build_flow_estimator(flow)

@@ -140,3 +140,30 @@ def test_by_name_and_on_a_synthetic_sequence():
 def test_bad_options_are_named(option, value):
     with pytest.raises(ValueError, match=option):
         DirectMethod(**{option: value})
+
+
+class _Depth:
+    sequences = ["a"]
+
+    def __init__(self, mode):
+        self.mode = mode
+
+    def depth_mode(self, sequence):
+        return self.mode
+
+
+@pytest.mark.parametrize(("mode", "keyframes"), [("stereo", False), ("files", True), (None, True)])
+def test_recommended_method_by_depth_source(mode, keyframes):
+    method = movo.vo.recommended_method(_Depth(mode), "a")
+    assert isinstance(method, DirectMethod) and method.keyframes is keyframes
+    # a reader without depth modes (TUM: a depth sensor) tracks keyframes
+    assert movo.vo.recommended_method(SyntheticDataset("indoor", sequence_length=3), "00").keyframes
+
+
+def test_odometry_without_a_method_runs_the_recommended_one():
+    ds = SyntheticDataset("indoor", sequence_length=4, image_size=(48, 64), seed=5)
+    default = movo.odometry(ds, flow=None)
+    named = movo.odometry(ds, DirectMethod(), flow=None)
+    np.testing.assert_array_equal(default.poses, named.poses)
+    with pytest.raises(ValueError, match="name the method"):
+        movo.odometry(ds, checkpoint="x.ckpt", flow=None)
