@@ -29,7 +29,6 @@ from typing import Any
 
 from tqdm import tqdm
 
-from movo._lazy import lazy_exports
 
 __all__ = ["DATASETS", "main", "merge", "parse_shard", "prepare"]
 

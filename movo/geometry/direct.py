@@ -349,7 +349,8 @@ def align_rgbd(
         >>> K = torch.tensor([[[40.0, 0, 15.5], [0, 40, 11.5], [0, 0, 1]]])
         >>> u = torch.arange(32.0).view(1, 1, 1, 32).expand(1, 1, 24, 32)
         >>> image = (0.5 + 0.4 * torch.sin(u / 3)).expand(1, 3, 24, 32)  # a textured wall 2 m away
-        >>> align_rgbd(image, image, torch.full((1, 1, 24, 32), 2.0), K).T_rel.allclose(torch.eye(4, dtype=torch.float64))
+        >>> result = align_rgbd(image, image, torch.full((1, 1, 24, 32), 2.0), K)
+        >>> result.T_rel.allclose(torch.eye(4, dtype=torch.float64))
         True
     """
     check_inputs(

@@ -116,9 +116,12 @@ def test_blur_and_noise_do_better_than_the_flow_solve_on_blurred_flow():
     torch.manual_seed(0)
     image, image_next, depth, depth_next, T_true = pair(MOTION)
     kernel = torch.ones(3, 1, 1, 5, dtype=torch.float64) / 5  # horizontal motion blur, 5 px
-    blur = lambda x: torch.nn.functional.conv2d(
-        torch.nn.functional.pad(x, (2, 2, 0, 0), mode="replicate"), kernel, groups=3
-    )  # noqa: E731
+
+    def blur(x):
+        return torch.nn.functional.conv2d(
+            torch.nn.functional.pad(x, (2, 2, 0, 0), mode="replicate"), kernel, groups=3
+        )
+
     image_b = blur(image) + 0.01 * torch.randn_like(image)
     image_next_b = blur(image_next) + 0.01 * torch.randn_like(image)
     noisy_depth = depth * (1 + 0.005 * torch.randn_like(depth))
