@@ -29,7 +29,6 @@ from typing import Any
 
 from tqdm import tqdm
 
-
 __all__ = ["DATASETS", "main", "merge", "parse_shard", "prepare"]
 
 #: the names of movo.data.factory.DATASETS and of movo.data.flow_estimators.FLOW_ESTIMATORS, for
