@@ -29,7 +29,14 @@ from movo.geometry import inverse_pose
 from movo.geometry.direct import align_rgbd
 from movo.vo.methods import LeastSquaresMethod
 
-__all__ = ["KEYFRAME_ANGLE", "KEYFRAME_BASELINE", "KEYFRAME_INTERVAL", "MIN_INLIER_FRACTION", "DirectMethod"]
+__all__ = [
+    "KEYFRAME_ANGLE",
+    "KEYFRAME_BASELINE",
+    "KEYFRAME_INTERVAL",
+    "MAX_CORRECTION",
+    "MIN_INLIER_FRACTION",
+    "DirectMethod",
+]
 
 #: a new keyframe when the rotation since the keyframe exceeds this (degrees).
 KEYFRAME_ANGLE = 10.0
@@ -40,6 +47,9 @@ MIN_INLIER_FRACTION = 0.5
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
 #: recomputing at most this many pairs (and equal an uninterrupted run).
 KEYFRAME_INTERVAL = 100
+#: an alignment that moves the pose further from its start than this (degrees; metres per metre of
+#: median depth, or the start's own translation if larger) has diverged: the start is kept instead.
+MAX_CORRECTION = (5.0, 0.05)
 
 
 def _angle_deg(T: torch.Tensor) -> float:
@@ -119,9 +129,14 @@ class DirectMethod:
             **{**alignment, "iterations": 0},
         )
         self.alignment = dict(alignment)
-        self.events = {"keyframes": 0, "failed_keyframe_alignments": 0, "constant_velocity_starts": 0}
-        self._keyframe: tuple[torch.Tensor, torch.Tensor, float] | None = None
-        self._T_kf_t = torch.eye(4, dtype=torch.float64)[None]
+        self.events = {
+            "keyframes": 0,
+            "failed_keyframe_alignments": 0,
+            "implausible_alignments": 0,
+            "constant_velocity_starts": 0,
+        }
+        # the keyframe: image, depth, median depth, and T_kf_t (the pose of the latest frame in it)
+        self._keyframe: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
         self._last_frame: int | None = None
         self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
 
@@ -144,9 +159,8 @@ class DirectMethod:
             **self.alignment,
         )
 
-    def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor) -> None:
-        self._keyframe = (image, depth, _median_depth(depth))
-        self._T_kf_t = torch.eye(4, dtype=torch.float64)[None]
+    def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor, T_w: torch.Tensor) -> None:
+        self._keyframe = (image, depth, _median_depth(depth), T_w)
         self.events["keyframes"] += 1
 
     def _start(self, pair: Mapping[str, Any]) -> torch.Tensor:
@@ -159,53 +173,75 @@ class DirectMethod:
             return self._last_T_rel.clone()
         return T
 
+    def _plausible(self, T_rel: torch.Tensor, start: torch.Tensor, depth: torch.Tensor) -> bool:
+        """Whether an alignment stayed near its start: the refinement corrects a start's error, it does
+        not find another motion (a diverged alignment can keep many pixels as inliers)."""
+        if not bool(torch.isfinite(T_rel).all()):
+            return False
+        change = (inverse_pose(start) @ T_rel)[0]
+        scale = max(float(start[0, :3, 3].norm()), MAX_CORRECTION[1] * _median_depth(depth))
+        return _angle_deg(change) <= MAX_CORRECTION[0] and float(change[:3, 3].norm()) <= scale
+
+    def _distance(self, T_kf_t: torch.Tensor) -> float:
+        """How far a pose is from the keyframe, in units of the thresholds (> 1: a new keyframe)."""
+        T = T_kf_t[0]
+        return max(
+            _angle_deg(T) / self.keyframe_angle,
+            float(T[:3, 3].norm()) / self._keyframe[2] / self.keyframe_baseline,
+        )
+
+    def _pair(self, pair: Mapping[str, Any], start: torch.Tensor) -> torch.Tensor:
+        """Frame t against t+1, from the start; the start itself where the alignment is implausible."""
+        T_rel = self._align(
+            pair["image"],
+            pair["depth"],
+            pair["image_next"],
+            pair.get("depth_next"),
+            pair["camera_matrix"],
+            start,
+        ).T_rel
+        if not self._plausible(T_rel, start, pair["depth"]):
+            self.events["implausible_alignments"] += 1
+            return start
+        return T_rel
+
     def _one(self, pair: Mapping[str, Any]) -> torch.Tensor:
         frame = int(pair["frame"][0]) if "frame" in pair else None
         follows = frame is not None and self._last_frame is not None and frame == self._last_frame + 1
         forced = self.keyframes and frame is not None and frame % self.keyframe_interval == 0
         if not follows or forced:  # a resumed run starts here with no memory: neither has this one
             self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
-        if self.keyframes and (not follows or self._keyframe is None or forced):
-            self._new_keyframe(pair["image"], pair["depth"])
+            self._keyframe = None
+        if self.keyframes and self._keyframe is None:
+            self._new_keyframe(pair["image"], pair["depth"], torch.eye(4, dtype=torch.float64)[None])
         self._last_frame = frame
         depth_next = pair.get("depth_next")
         start = self._start(pair)
         if not self.keyframes:
-            T_rel = self._align(
-                pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
-            ).T_rel
+            T_rel = self._pair(pair, start)
+            self._last_T_rel = T_rel.detach()
+            return T_rel
+        image_kf, depth_kf, _, T_kf_t = self._keyframe
+        predicted = T_kf_t @ start
+        aligned = self._align(
+            image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"], predicted
+        )
+        ok = float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction
+        ok = ok and self._plausible(aligned.T_rel, predicted, depth_kf)
+        if ok:
+            T_kf_next = aligned.T_rel
         else:
-            image_kf, depth_kf, _ = self._keyframe
-            aligned = self._align(
-                image_kf,
-                depth_kf,
-                pair["image_next"],
-                depth_next,
-                pair["camera_matrix"],
-                self._T_kf_t @ start,
-            )
-            if float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction:
-                T_rel = inverse_pose(self._T_kf_t) @ aligned.T_rel
-                self._T_kf_t = aligned.T_rel
+            self.events["failed_keyframe_alignments"] += 1
+            T_kf_next = T_kf_t @ self._pair(pair, start)
+        T_rel = inverse_pose(T_kf_t) @ T_kf_next
+        self._keyframe = (*self._keyframe[:3], T_kf_next)
+        if not ok or self._distance(T_kf_next) > 1:
+            if depth_next is not None:
+                self._new_keyframe(pair["image_next"], depth_next, torch.eye(4, dtype=torch.float64)[None])
             else:
-                self.events["failed_keyframe_alignments"] += 1
-                T_rel = self._align(
-                    pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
-                ).T_rel
-                self._T_kf_t = self._T_kf_t @ T_rel
                 self._keyframe = None
-            if self._keyframe is None or self._far_from_keyframe():
-                if depth_next is not None:
-                    self._new_keyframe(pair["image_next"], depth_next)
-                else:
-                    self._keyframe = None
         self._last_T_rel = T_rel.detach()
         return T_rel
-
-    def _far_from_keyframe(self) -> bool:
-        T = self._T_kf_t[0]
-        baseline = float(T[:3, 3].norm()) / self._keyframe[2]
-        return _angle_deg(T) > self.keyframe_angle or baseline > self.keyframe_baseline
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
         missing = [k for k in ("image", "image_next", "depth", "camera_matrix") if k not in batch]
@@ -231,5 +267,6 @@ class DirectMethod:
             "keyframe_baseline": self.keyframe_baseline,
             "min_inlier_fraction": self.min_inlier_fraction,
             "keyframe_interval": self.keyframe_interval,
+            "max_correction": list(MAX_CORRECTION),
             "alignment": dict(self.alignment),
         }

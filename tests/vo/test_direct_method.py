@@ -167,3 +167,34 @@ def test_odometry_without_a_method_runs_the_recommended_one():
     np.testing.assert_array_equal(default.poses, named.poses)
     with pytest.raises(ValueError, match="name the method"):
         movo.odometry(ds, checkpoint="x.ckpt", flow=None)
+
+
+@pytest.mark.parametrize("keyframes", [True, False])
+def test_an_alignment_far_from_its_start_is_not_taken(keyframes, monkeypatch):
+    # a diverged alignment (here: 20 cm and 8 deg away from a start that moved 1 cm) can keep many
+    # inlier pixels; the method keeps the start instead and counts the event
+    poses = _poses(2, [0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    dataset = PlaneSequence(poses, noise=0.0)
+    pairs = [dataset.make_sample("plane", t, t + 1) for t in range(2)]
+    start = poses[1:2]
+
+    class Start:
+        name = "fixed"
+
+        def __call__(self, batch):
+            return start.clone()
+
+        def config(self):
+            return {}
+
+    method = DirectMethod(Start(), keyframes=keyframes)
+    wild = pose_from_vector(torch.tensor([[0.2, 0.0, 0.0, 0.0, 0.14, 0.0]], dtype=torch.float64))
+
+    def diverge(*args, **kwargs):
+        return movo.geometry.RGBDAlignment(wild, torch.zeros(1), torch.ones(1), torch.ones(1))
+
+    monkeypatch.setattr(method, "_align", diverge)
+    T = method(collate_pairs(pairs[:1]))
+    assert torch.equal(T, start)
+    assert method.events["implausible_alignments"] == 1
+    assert method.events["failed_keyframe_alignments"] == (1 if keyframes else 0)
