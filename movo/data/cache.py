@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from movo.data.factory import build_dataset
+from movo.data.factory import sequence_source
 from movo.data.io import read_json, read_npy, write_npy
 from movo.sample import valid_pixels
 
@@ -180,5 +180,5 @@ def open_cache(cache: str | os.PathLike, root: str | os.PathLike | None = None) 
     if root is not None:
         options["root"] = str(root)
     uses_cache_depth = metadata.get("depth") is not None
-    dataset = build_dataset(metadata["dataset"], options, depth=None if uses_cache_depth else "keep")
+    dataset = sequence_source(metadata["dataset"], options, depth=None if uses_cache_depth else "auto")
     return CachedDataset(dataset, cache)

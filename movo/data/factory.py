@@ -1,8 +1,9 @@
-"""Datasets by name from JSON-able options: how a ``movo prepare`` cache rebuilds its dataset.
+"""Sequence sources by name: the one way to build a reader from a name and JSON-able options.
 
-The cache's ``metadata.json`` records a dataset name (``"kitti"``, ``"tum"``, ``"discoman"``,
-``"synthetic"``) and the keyword arguments of its class; :func:`build_dataset` turns them back into the
-dataset, choosing its depth source by one name for every dataset.
+``movo prepare`` builds its dataset with :func:`sequence_source`, and a cache's ``metadata.json`` records
+the same name and options so that :func:`movo.data.open_cache` rebuilds it; the calibration of the hybrid
+builds its synthetic validation data with it. The depth of every source is chosen with one vocabulary,
+:data:`DEPTHS`, whatever the reader calls it.
 """
 
 from __future__ import annotations
@@ -10,48 +11,61 @@ from __future__ import annotations
 from typing import Any
 
 from movo.data.discoman import Discoman
+from movo.data.folder import FrameFolder
 from movo.data.kitti import KittiOdometry
 from movo.data.synthetic.dataset import SyntheticDataset
 from movo.data.tum import TumRgbd
 
-__all__ = ["DATASETS", "build_dataset"]
+__all__ = ["DATASETS", "DEPTHS", "sequence_source"]
 
-#: the dataset names :func:`build_dataset` knows.
-DATASETS = ("kitti", "tum", "discoman", "synthetic")
-#: ``depth`` of :func:`build_dataset` -> ``KittiOdometry``'s own ``depth`` argument.
-_KITTI_DEPTH = {"stereo": "stereo", "sensor": "files", None: None, "keep": "auto"}
+#: the source names :func:`sequence_source` knows.
+DATASETS = ("kitti", "tum", "discoman", "folder", "synthetic")
+#: the depth of a source: ``"files"`` (the depth the dataset ships: KITTI ``depth_N/``, TUM's and
+#: DISCOMAN's sensor images, a frame folder's ``depth/``, the synthetic renderer's exact depth),
+#: ``"stereo"`` (SGBM on a rectified stereo pair: KITTI, stereo frame folders), ``None`` (no depth) or
+#: ``"auto"`` (the reader's default).
+DEPTHS = ("auto", "files", "stereo", None)
+#: source name -> depth of :data:`DEPTHS` -> the reader's own ``depth`` argument (absent: refused).
+_READER_DEPTH: dict[str, dict[Any, Any]] = {
+    "kitti": {"auto": "auto", "files": "files", "stereo": "stereo", None: None},
+    "folder": {"auto": "auto", "files": "files", "stereo": "stereo", None: None},
+    "tum": {"auto": "sensor", "files": "sensor", None: None},
+    "discoman": {"auto": "sensor", "files": "sensor", None: None},
+    "synthetic": {"auto": "files", "files": "files", None: "files"},  # it always renders exact depth
+}
+_READERS = {"kitti": KittiOdometry, "tum": TumRgbd, "discoman": Discoman, "folder": FrameFolder}
 
 
-def build_dataset(name: str, options: dict[str, Any], depth: str | None = "keep") -> Any:
-    """Build a dataset from JSON-able options (as recorded in a cache's metadata).
+def sequence_source(name: str, options: dict[str, Any], depth: str | None = "auto") -> Any:
+    """A dataset of frame pairs by source name, from JSON-able options (as a cache's metadata records them).
 
     Args:
-        name: ``"kitti"``, ``"tum"``, ``"discoman"`` or ``"synthetic"``.
-        options: keyword arguments of the dataset class (``root``, ``image_size``, ``stride``, ...);
-            ``synthetic`` takes its scene as ``options["scene"]`` (default ``"outdoor"``).
-        depth: ``"stereo"`` (KITTI only), ``"sensor"`` (the dataset's depth files; KITTI ``depth_N``),
-            ``None`` (no depth) or ``"keep"`` (the dataset's default).
+        name: one of :data:`DATASETS`.
+        options: keyword arguments of the reader (``root``, ``image_size``, ``stride``, ...); ``synthetic``
+            takes its scene as ``options["scene"]`` (default ``"outdoor"``).
+        depth: one of :data:`DEPTHS`.
 
     Raises:
-        ValueError: an unknown name, or ``depth="stereo"`` for a dataset without a stereo pair.
+        ValueError: an unknown name or depth, or a depth the source does not have (``"stereo"`` for a
+            dataset without a stereo pair).
 
     Example:
-        >>> ds = build_dataset("synthetic", {"scene": "indoor", "sequence_length": 3, "image_size": [24, 40]})
+        >>> options = {"scene": "indoor", "sequence_length": 3, "image_size": [24, 40]}
+        >>> ds = sequence_source("synthetic", options, depth="files")
         >>> type(ds).__name__, len(ds)
         ('SyntheticDataset', 2)
     """
+    if name not in DATASETS:
+        raise ValueError(f"unknown dataset {name!r}; choose one of {DATASETS}")
+    if depth not in DEPTHS:
+        raise ValueError(f"depth must be one of {DEPTHS}, got {depth!r}")
+    readers_depth = _READER_DEPTH[name]
+    if depth not in readers_depth:
+        has = "renders exact depth" if name == "synthetic" else "has no stereo pair"
+        raise ValueError(f"depth {depth!r}: the {name} dataset {has}; use 'files'")
     options = dict(options)
     if options.get("image_size") is not None:
         options["image_size"] = tuple(options["image_size"])
-    if name not in DATASETS:
-        raise ValueError(f"unknown dataset {name!r}; choose one of {DATASETS}")
-    if name == "kitti":
-        return KittiOdometry(depth=_KITTI_DEPTH[depth], **options)
-    if depth == "stereo":
-        has = "renders exact depth" if name == "synthetic" else "has no stereo pair"
-        raise ValueError(f"--depth stereo: the {name} dataset {has}; use 'sensor'")
     if name == "synthetic":
-        scene = options.pop("scene", "outdoor")
-        return SyntheticDataset(scene, **options)
-    reader = TumRgbd if name == "tum" else Discoman
-    return reader(depth=None if depth is None else "sensor", **options)
+        return SyntheticDataset(options.pop("scene", "outdoor"), **options)
+    return _READERS[name](depth=readers_depth[depth], **options)

@@ -27,9 +27,9 @@ __all__ = ["DATASETS", "main", "prepare"]
 
 #: the names of movo.data.factory.DATASETS and of movo.data.flow_estimators.FLOW_ESTIMATORS, for
 #: ``--help`` (those modules import torch and OpenCV).
-DATASETS = ("kitti", "tum", "discoman", "synthetic")
+DATASETS = ("kitti", "tum", "discoman", "folder", "synthetic")
 FLOW_NAMES = ("dis", "farneback", "ilk", "tvl1")
-_DEPTH_CHOICES = ("stereo", "sensor", "none")
+_DEPTH_CHOICES = ("stereo", "files", "none")  # movo.data.factory.DEPTHS, "none" for None
 
 
 def prepare(
@@ -52,14 +52,14 @@ def prepare(
     """
     # Imported here, not at the top, so that ``movo prepare --help`` answers without importing torch.
     from movo.data.cache import CACHE_FORMAT, CacheLayout
-    from movo.data.factory import build_dataset
+    from movo.data.factory import sequence_source
     from movo.data.flow_estimators import build_flow_estimator
     from movo.data.io import read_json, write_json
 
     if flow is None and depth is None:
         raise ValueError("nothing to prepare: give --flow and/or --depth")
     estimator = None if flow is None else build_flow_estimator(flow, **(flow_params or {}))
-    dataset = build_dataset(dataset_name, options, depth=depth)
+    dataset = sequence_source(dataset_name, options, depth=depth)
     layout = CacheLayout(out)
     removed = layout.remove_temporary_files()
     if removed:
@@ -144,8 +144,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--depth",
         choices=_DEPTH_CHOICES,
-        help="depth to cache: stereo (KITTI SGBM), sensor (the dataset's files / exact synthetic), none; "
-        "default stereo for kitti, none otherwise",
+        help="depth to cache: stereo (SGBM of KITTI or a stereo folder), files (the dataset's depth files / "
+        "exact synthetic), none; default stereo for kitti, none otherwise",
     )
     parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"))
     parser.add_argument("--stride", type=int, default=1)

@@ -18,7 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from movo.data import SyntheticDataset, build_flow_estimator
+from movo.data import build_flow_estimator
+from movo.data.factory import sequence_source
 from movo.vo.hybrid import calibrate_prior
 from movo.vo.methods import NetworkMethod, load_checkpoint
 
@@ -58,17 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as error:
         print(f"movo.vo.calibrate: error: {error}", file=sys.stderr)
         return 2
-    dataset = SyntheticDataset(
-        args.scene,
-        num_sequences=args.sequences,
-        sequence_length=args.sequence_length,
-        image_size=tuple(args.image_size),
-        seed=args.seed,
-        depth_noise=args.depth_noise,
-        depth_holes=args.depth_holes,
-    )
-    source = {
-        "dataset": "movo.data.SyntheticDataset",
+    options = {
         "scene": args.scene,
         "num_sequences": args.sequences,
         "sequence_length": args.sequence_length,
@@ -76,6 +67,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "image_size": list(args.image_size),
         "depth_noise": args.depth_noise,
         "depth_holes": args.depth_holes,
+    }
+    dataset = sequence_source("synthetic", options, depth="files")
+    source = {
+        "dataset": "movo.data.SyntheticDataset",
+        **options,
         "flow": args.flow,
         "checkpoint": str(args.checkpoint.resolve()),
     }

@@ -40,14 +40,14 @@ def _args(root, out, *extra):
 def test_prepare_writes_flow_depth_and_metadata(tmp_path):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
-    result = main(_args(root, out, "--flow", "dis", "--flow-param", "preset=fast", "--depth", "sensor"))
+    result = main(_args(root, out, "--flow", "dis", "--flow-param", "preset=fast", "--depth", "files"))
     assert result == {"pairs": 3, "computed": 3, "skipped": 0}
     layout = CacheLayout(out)
     assert all(layout.flow("00", i, i + 1).is_file() for i in range(3))
     assert all(layout.depth("00", i).is_file() for i in range(4))
     assert not list(out.rglob("*.tmp"))
     meta = read_json(out / "metadata.json")
-    assert meta["flow"] == {"name": "dis", "preset": "fast"} and meta["depth"] == {"source": "sensor"}
+    assert meta["flow"] == {"name": "dis", "preset": "fast"} and meta["depth"] == {"source": "files"}
     assert meta["dataset"] == "kitti" and meta["dataset_options"]["root"] == str(root.resolve())
     # Read back: flow is what the estimator gives on the same images, depth is the sensor depth.
     cached = open_cache(out)
@@ -65,25 +65,25 @@ def test_prepare_writes_flow_depth_and_metadata(tmp_path):
 def test_prepare_resumes_and_skips_finished_pairs(tmp_path):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
-    assert main(_args(root, out, "--depth", "sensor", "--limit", "2"))["computed"] == 2
+    assert main(_args(root, out, "--depth", "files", "--limit", "2"))["computed"] == 2
     kept = CacheLayout(out).flow("00", 0, 1)
     stamp = kept.stat().st_mtime_ns
-    assert main(_args(root, out, "--depth", "sensor")) == {"pairs": 3, "computed": 1, "skipped": 2}
+    assert main(_args(root, out, "--depth", "files")) == {"pairs": 3, "computed": 1, "skipped": 2}
     assert kept.stat().st_mtime_ns == stamp
     CacheLayout(out).flow("00", 1, 2).unlink()
-    assert main(_args(root, out, "--depth", "sensor"))["computed"] == 1
+    assert main(_args(root, out, "--depth", "files"))["computed"] == 1
 
 
 def test_prepare_refuses_a_cache_made_with_other_settings(tmp_path, capsys):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
-    main(_args(root, out, "--depth", "sensor", "--limit", "1"))
+    main(_args(root, out, "--depth", "files", "--limit", "1"))
     with pytest.raises(SystemExit):
-        main(_args(root, out, "--depth", "sensor", "--flow", "farneback"))
+        main(_args(root, out, "--depth", "files", "--flow", "farneback"))
     err = capsys.readouterr().err
     assert "other settings" in err and "flow" in err and "farneback" in err
     with pytest.raises(SystemExit):
-        main(_args(root, out, "--depth", "sensor", "--image-size", "16", "24"))
+        main(_args(root, out, "--depth", "files", "--image-size", "16", "24"))
     assert "dataset_options" in capsys.readouterr().err
 
 
@@ -110,7 +110,7 @@ def test_prepare_killed_run_leaves_only_complete_files(tmp_path, monkeypatch):
 def test_cached_dataset_names_missing_pairs(tmp_path):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
-    main(_args(root, out, "--depth", "sensor", "--limit", "1"))
+    main(_args(root, out, "--depth", "files", "--limit", "1"))
     cached = open_cache(out)
     with pytest.raises(FileNotFoundError, match="not in the cache"):
         cached[2]
@@ -206,7 +206,7 @@ def test_prepare_refuses_8_bit_depth_images(tum_desk_copy, tmp_path, capsys):
     cv2.imwrite(str(first), np.full((480, 640), 255, np.uint8))
     out = tmp_path / "cache"
     with pytest.raises(SystemExit) as info:
-        _prepare_tum(tum_desk_copy, out, "--flow", "none", "--depth", "sensor")
+        _prepare_tum(tum_desk_copy, out, "--flow", "none", "--depth", "files")
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert f"movo prepare: error: {first}: a depth image must be 16-bit single-channel" in err
@@ -225,7 +225,7 @@ def test_prepare_names_a_damaged_file_without_a_traceback(tum_desk_copy, tmp_pat
     else:
         cv2.imwrite(str(victim), np.full((480, 640, 3), 5000, np.uint16))
     with pytest.raises(SystemExit) as info:
-        _prepare_tum(tum_desk_copy, tmp_path / "cache", "--flow", "ilk", "--depth", "sensor")
+        _prepare_tum(tum_desk_copy, tmp_path / "cache", "--flow", "ilk", "--depth", "files")
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("movo prepare: error: ") and str(victim) in err
@@ -235,7 +235,7 @@ def test_prepare_names_a_damaged_file_without_a_traceback(tum_desk_copy, tmp_pat
 def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
     root = _write_kitti(tmp_path / "kitti")
     out = tmp_path / "cache"
-    main(_args(root, out, "--depth", "sensor", "--limit", "1"))
+    main(_args(root, out, "--depth", "files", "--limit", "1"))
     # What a run killed by SIGKILL leaves: atomic_write's hidden names, with 8 random characters.
     stale = [
         out / ".metadata.json.k2j3h4g5.tmp",
@@ -246,7 +246,7 @@ def test_prepare_removes_the_temporary_files_of_a_killed_run(tmp_path, capsys):
     for path in stale + kept:
         path.write_bytes(b"partial")
     capsys.readouterr()
-    assert main(_args(root, out, "--depth", "sensor")) == {"pairs": 3, "computed": 2, "skipped": 1}
+    assert main(_args(root, out, "--depth", "files")) == {"pairs": 3, "computed": 2, "skipped": 1}
     assert not any(path.exists() for path in stale)
     assert all(path.read_bytes() == b"partial" for path in kept)  # not movo's, or not where it writes
     assert "removed 3 unfinished temporary file(s)" in capsys.readouterr().err
@@ -262,10 +262,12 @@ def test_prepare_choices_are_the_estimators_and_datasets():
     assert prepare.DATASETS == factory.DATASETS
 
 
-def test_build_dataset_refuses_unknown_names_and_depths():
-    from movo.data.factory import build_dataset
+def test_sequence_source_refuses_unknown_names_and_depths():
+    from movo.data.factory import sequence_source
 
     with pytest.raises(ValueError, match="unknown dataset 'nyu'"):
-        build_dataset("nyu", {})
+        sequence_source("nyu", {})
     with pytest.raises(ValueError, match="the tum dataset has no stereo pair"):
-        build_dataset("tum", {"root": "."}, depth="stereo")
+        sequence_source("tum", {"root": "."}, depth="stereo")
+    with pytest.raises(ValueError, match="depth must be one of"):
+        sequence_source("kitti", {"root": "."}, depth="sensor")  # one vocabulary: KITTI's files are "files"
