@@ -19,7 +19,6 @@ default 96 x 320 unless the config sets it) and the representation resizes the b
 
 from __future__ import annotations
 
-import inspect
 import os
 import re
 import sys
@@ -35,13 +34,12 @@ from lightning.pytorch.utilities import rank_zero_only
 from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
 from movo.lightning.datamodule import VODataModule
 from movo.lightning.task import VisualOdometryTask
+from movo.nn.regressor import DEFAULT_INPUT_SIZE
 
 __all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size"]
 
 _VERSION = re.compile(r"version_(\d+)")
 _LAST = re.compile(rf"^{ModelCheckpoint.CHECKPOINT_NAME_LAST}(-v?\d+)?$")
-#: ``VisualOdometryTask``'s own ``input_size`` default: the value a config that does not set it holds.
-_DEFAULT_INPUT_SIZE = tuple(inspect.signature(VisualOdometryTask).parameters["input_size"].default)
 
 
 def network_input_size(
@@ -72,7 +70,7 @@ def network_input_size(
     if image_size is None:
         return None if input_size is None else tuple(input_size)
     image_size = tuple(image_size)
-    if input_size is not None and tuple(input_size) not in (_DEFAULT_INPUT_SIZE, image_size):
+    if input_size is not None and tuple(input_size) not in (DEFAULT_INPUT_SIZE, image_size):
         raise ValueError(
             f"model.input_size={list(input_size)} (from the config, the command line or the --ckpt_path "
             f"checkpoint) contradicts data.image_size={list(image_size)}: the CLI sets model.input_size from "

@@ -17,6 +17,7 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from movo.geometry._checks import check_image_size
+from movo.nn.regressor import DEFAULT_INPUT_SIZE
 
 __all__ = ["SPLITS", "EpochShuffleSampler", "InMemoryDataset", "VODataModule"]
 
@@ -115,7 +116,7 @@ class VODataModule(LightningDataModule):
 
     def __init__(
         self,
-        image_size: tuple[int, int] | None = (96, 320),
+        image_size: tuple[int, int] | None = DEFAULT_INPUT_SIZE,
         stride: int = 1,
         batch_size: int = 32,
         eval_batch_size: int | None = None,

@@ -19,6 +19,7 @@ from movo.data import MissingGroundTruthError
 from movo.geometry import pose_from_vector, pose_to_vector
 from movo.geometry._checks import check_image_size
 from movo.nn import (
+    DEFAULT_INPUT_SIZE,
     NETWORKS,
     REPRESENTATIONS,
     LeastSquaresPose,
@@ -120,7 +121,7 @@ class VisualOdometryTask(LightningModule):
         self,
         network: str = "gated",
         input: str = "motion_maps",
-        input_size: tuple[int, int] = (96, 320),
+        input_size: tuple[int, int] = DEFAULT_INPUT_SIZE,
         in_channels: int | None = None,
         network_kwargs: dict[str, Any] | None = None,
         input_kwargs: dict[str, Any] | None = None,

@@ -8,7 +8,7 @@ from movo.nn.gated import GatedConv2d, gated_conv2d
 from movo.nn.losses import LOSS_KINDS, PoseLoss, pose_loss
 from movo.nn.photometric import PhotometricLoss, photometric_error, photometric_loss
 from movo.nn.registry import NETWORKS, build_network
-from movo.nn.regressor import ConvEncoder, PoseHead, PoseNetwork, PoseRegressor
+from movo.nn.regressor import DEFAULT_INPUT_SIZE, ConvEncoder, PoseHead, PoseNetwork, PoseRegressor
 from movo.nn.representations import (
     REPRESENTATIONS,
     FlowDepthFlowRepresentation,
@@ -21,6 +21,7 @@ from movo.nn.representations import (
 )
 
 __all__ = [
+    "DEFAULT_INPUT_SIZE",
     "LOSS_KINDS",
     "LSVO",
     "NETWORKS",

@@ -13,7 +13,14 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from movo.nn.regressor import PAPER_KERNELS, PAPER_STRIDES, ConvEncoder, PoseHead, PoseNetwork
+from movo.nn.regressor import (
+    DEFAULT_INPUT_SIZE,
+    PAPER_KERNELS,
+    PAPER_STRIDES,
+    ConvEncoder,
+    PoseHead,
+    PoseNetwork,
+)
 
 __all__ = ["LSVO", "FlowDepthFlowNet", "RTNPose"]
 
@@ -51,7 +58,7 @@ class LSVO(PoseNetwork):
     def __init__(
         self,
         in_channels: int = 2,
-        input_size: Sequence[int] = (96, 320),
+        input_size: Sequence[int] = DEFAULT_INPUT_SIZE,
         autoencoder: bool = True,
         reconstruction_weight: float = 1.0,
         latent_channels: int = 16,
@@ -136,7 +143,7 @@ class FlowDepthFlowNet(PoseNetwork):
     def __init__(
         self,
         in_channels: int = 3,
-        input_size: Sequence[int] = (96, 320),
+        input_size: Sequence[int] = DEFAULT_INPUT_SIZE,
         flow_channels: int = 2,
         branch_channels: int = 32,
         batch_norm: bool = False,

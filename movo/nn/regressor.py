@@ -11,6 +11,7 @@ from movo.geometry._checks import check_image_size
 from movo.nn.gated import GatedConv2d
 
 __all__ = [
+    "DEFAULT_INPUT_SIZE",
     "PAPER_CHANNELS",
     "PAPER_KERNELS",
     "PAPER_STRIDES",
@@ -24,6 +25,10 @@ __all__ = [
 PAPER_CHANNELS: tuple[int, ...] = (64, 64, 64, 64, 64, 64)
 PAPER_KERNELS: tuple[int, ...] = (7, 5, 3, 3, 3, 3)
 PAPER_STRIDES: tuple[int, ...] = (2, 1, 4, 1, 2, 1)
+#: (H, W) of a network's input unless a configuration says otherwise: the paper's KITTI input, which its
+#: encoder turns into 6 x 20 x 64 = 7680 features. The one default of movo's networks, the training task
+#: and its data modules (the CLI reads it here to tell a configured ``input_size`` from the default).
+DEFAULT_INPUT_SIZE: tuple[int, int] = (96, 320)
 
 
 class PoseNetwork(nn.Module):
@@ -175,7 +180,7 @@ class PoseRegressor(PoseNetwork):
     def __init__(
         self,
         in_channels: int,
-        input_size: Sequence[int] = (96, 320),
+        input_size: Sequence[int] = DEFAULT_INPUT_SIZE,
         gated: bool = True,
         batch_norm: bool = False,
         hidden: Sequence[int] = (500, 500),
