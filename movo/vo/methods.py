@@ -16,7 +16,7 @@ from typing import Any
 import torch
 
 from movo.geometry import pose_from_vector
-from movo.geometry.least_squares import DEFAULT_MAX_PIXELS, LeastSquaresSolver
+from movo.geometry.least_squares import LeastSquaresSolver
 from movo.vo.fusion import fuse_gated_convolutions
 
 __all__ = ["LeastSquaresMethod", "NetworkMethod", "load_checkpoint"]
@@ -54,16 +54,6 @@ class LeastSquaresMethod(LeastSquaresSolver):
     name = "least_squares"
     needs_depth = True
     image_size: tuple[int, int] | None = None
-
-    def __init__(
-        self,
-        iterations: int = 20,
-        huber_delta: float | None = 1.0,
-        tolerance: float = 1e-8,
-        sample_stride: int | str = "auto",
-        max_pixels: int = DEFAULT_MAX_PIXELS,
-    ) -> None:
-        super().__init__(iterations, huber_delta, tolerance, sample_stride, max_pixels)
 
     def solve(
         self,
