@@ -21,6 +21,7 @@ from movo.geometry import (
     relative_pose,
 )
 from movo.testing import assert_close, gradcheck
+from tests.helpers import rot_z
 
 
 def _rx(a: float) -> torch.Tensor:
@@ -34,8 +35,7 @@ def _ry(a: float) -> torch.Tensor:
 
 
 def _rz(a: float) -> torch.Tensor:
-    c, s = math.cos(a), math.sin(a)
-    return torch.tensor([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=torch.float64)
+    return torch.from_numpy(rot_z(a))
 
 
 def _random_angles(n: int, generator: torch.Generator, pitch_limit: float = 1.4) -> torch.Tensor:

@@ -5,9 +5,10 @@ import math
 import pytest
 import torch
 
-from movo.geometry import pose_from_vector, pose_to_vector, rigid_flow, solve_pose
+from movo.geometry import pose_to_vector, solve_pose
 from movo.geometry.pose_solver import reprojection_residuals
 from movo.testing import assert_close
+from tests.helpers import rigid_scene
 
 POSES = torch.tensor(
     [
@@ -20,13 +21,7 @@ POSES = torch.tensor(
 
 
 def _scene(dtype=torch.float64, height=24, width=32, seed=0):
-    generator = torch.Generator().manual_seed(seed)
-    batch = POSES.shape[0]
-    camera_matrix = torch.tensor([[40.0, 0.0, 15.5], [0.0, 42.0, 11.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    camera_matrix = camera_matrix.expand(batch, 3, 3).clone()
-    depth = 2.0 + 3.0 * torch.rand(batch, 1, height, width, generator=generator, dtype=torch.float64)
-    T_rel = pose_from_vector(POSES)
-    flow, valid = rigid_flow(depth, T_rel, camera_matrix)
+    flow, depth, camera_matrix, valid, T_rel = rigid_scene(POSES, height, width, seed)
     return flow.to(dtype), depth.to(dtype), camera_matrix.to(dtype), valid, T_rel
 
 

@@ -15,6 +15,7 @@ from movo.metrics import (
     trajectory_distances,
 )
 from movo.metrics._se3 import nearest_rotation, quaternion_to_matrix
+from tests.helpers import rot_y
 
 from ._reference import estimate, gt, reference_values, segment_table
 
@@ -26,11 +27,6 @@ def straight(n: int, step: float = 1.0) -> np.ndarray:
     poses = np.eye(4)[None].repeat(n, 0)
     poses[:, 2, 3] = step * np.arange(n)
     return poses
-
-
-def rot_y(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def test_convention_segments_start_every_10_frames_and_end_past_the_length():

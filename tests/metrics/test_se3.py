@@ -13,11 +13,7 @@ from movo.metrics._se3 import (
     rigid_inverse,
     rotation_angle,
 )
-
-
-def rot_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+from tests.helpers import rot_z
 
 
 def random_rotations(n: int, seed: int = 0) -> np.ndarray:

@@ -8,11 +8,12 @@ import torch
 from kornia.geometry.liegroup import Se3
 
 from movo.data import SyntheticDataset
-from movo.geometry import pose_from_vector, pose_to_vector, rigid_flow, solve_pose
+from movo.geometry import pose_from_vector, pose_to_vector, solve_pose
 from movo.geometry.pose_solver import pose_prior_residual, reprojection_residuals
 from movo.testing import assert_close
 from movo.vo import HybridMethod, LeastSquaresMethod, PriorCalibration, calibrate_prior, prior_information
 from movo.vo.frames import collate_pairs
+from tests.helpers import rigid_scene
 
 POSES = torch.tensor(
     [[0.10, -0.05, 0.30, 0.02, -0.03, 0.01], [-0.20, 0.10, -0.10, 0.05, 0.05, -0.10]], dtype=torch.float64
@@ -20,15 +21,7 @@ POSES = torch.tensor(
 
 
 def _scene(height=24, width=32, seed=0, noise=0.5):
-    generator = torch.Generator().manual_seed(seed)
-    batch = POSES.shape[0]
-    K = torch.tensor([[40.0, 0.0, 15.5], [0.0, 42.0, 11.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    K = K.expand(batch, 3, 3).clone()
-    depth = 2.0 + 3.0 * torch.rand(batch, 1, height, width, generator=generator, dtype=torch.float64)
-    T_rel = pose_from_vector(POSES)
-    flow, valid = rigid_flow(depth, T_rel, K)
-    noisy = flow + noise * torch.randn(flow.shape, generator=generator, dtype=torch.float64)
-    return noisy, depth, K, valid, T_rel
+    return rigid_scene(POSES, height, width, seed, noise)
 
 
 class _Stub:
