@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         workload = f"KITTI 01 excerpt as a stereo frame folder, 1241 x 376, DIS + SGBM, {args.pairs} pairs"
     else:
         options = {"scene": "outdoor", "num_sequences": 1, "sequence_length": args.pairs + 1}
-        job = ("synthetic", {**options, "image_size": list(args.size)}, "sensor")
+        job = ("synthetic", {**options, "image_size": list(args.size)}, "files")
         workload = f"synthetic outdoor {args.size[0]} x {args.size[1]}, DIS + exact depth, {args.pairs} pairs"
     threads = (cv2.getNumThreads(), torch.get_num_threads())
 

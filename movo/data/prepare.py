@@ -33,9 +33,9 @@ __all__ = ["DATASETS", "main", "merge", "parse_shard", "prepare"]
 
 #: the names of movo.data.factory.DATASETS and of movo.data.flow_estimators.FLOW_ESTIMATORS, for
 #: ``--help`` (those modules import torch and OpenCV).
-DATASETS = ("kitti", "tum", "discoman", "synthetic", "folder")
+DATASETS = ("kitti", "tum", "discoman", "folder", "synthetic")
 FLOW_NAMES = ("dis", "farneback", "ilk", "tvl1")
-_DEPTH_CHOICES = ("stereo", "sensor", "none")
+_DEPTH_CHOICES = ("stereo", "files", "none")  # movo.data.factory.DEPTHS, "none" for None
 
 
 def _cache_files(
@@ -83,11 +83,11 @@ class _Job:
     def __init__(self, dataset_name, options, out, flow, flow_params, depth) -> None:
         self.settings = (dataset_name, options, str(out), flow, dict(flow_params or {}), depth)
         from movo.data.cache import CacheLayout
-        from movo.data.factory import build_dataset
+        from movo.data.factory import sequence_source
         from movo.data.flow_estimators import build_flow_estimator
 
         self.estimator = None if flow is None else build_flow_estimator(flow, **(flow_params or {}))
-        self.dataset = build_dataset(dataset_name, options, depth=depth)
+        self.dataset = sequence_source(dataset_name, options, depth=depth)
         self.layout = CacheLayout(out)
         self.depth = depth
 
@@ -159,7 +159,7 @@ def prepare(
         out: the cache folder.
         flow: a flow estimator's name, or ``None`` for no flow.
         flow_params: the estimator's keyword arguments.
-        depth: ``"stereo"``, ``"sensor"`` or ``None``.
+        depth: ``"stereo"``, ``"files"`` or ``None`` (:data:`movo.data.factory.DEPTHS`).
         limit: only the first ``limit`` pairs.
         progress: show a progress bar.
         workers: processes computing pairs (1: this process, with OpenCV's and torch's own threads).
@@ -280,7 +280,7 @@ def merge(out: str | Path, root: str | Path | None = None) -> dict[str, Any]:
             has no ``metadata.json``.
     """
     from movo.data.cache import CacheLayout
-    from movo.data.factory import build_dataset
+    from movo.data.factory import sequence_source
     from movo.data.io import read_json
 
     layout = CacheLayout(out)
@@ -290,7 +290,7 @@ def merge(out: str | Path, root: str | Path | None = None) -> dict[str, Any]:
     options = dict(metadata["dataset_options"])
     if root is not None:
         options["root"] = str(Path(root).expanduser().resolve())
-    dataset = build_dataset(metadata["dataset"], options, depth=None)  # only its pairs are needed
+    dataset = sequence_source(metadata["dataset"], options, depth=None)  # only its pairs are needed
     pairs = list(dataset.pairs)
     owned = _cache_files(pairs, metadata.get("flow") is not None, metadata.get("depth") is not None)
     expected = []
@@ -349,7 +349,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--depth",
         choices=_DEPTH_CHOICES,
-        help="depth to cache: stereo (SGBM of KITTI or a left/right frame folder), sensor (the dataset's "
+        help="depth to cache: stereo (SGBM of KITTI or a left/right frame folder), files (the dataset's depth "
         "files / exact synthetic), none; default stereo for kitti, none otherwise",
     )
     parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"))

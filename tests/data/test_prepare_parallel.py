@@ -24,7 +24,7 @@ def _files(folder) -> dict[str, bytes]:
 
 
 def _synthetic(out, **kwargs):
-    return prepare("synthetic", SYNTHETIC, out, flow="dis", depth="sensor", progress=False, **kwargs)
+    return prepare("synthetic", SYNTHETIC, out, flow="dis", depth="files", progress=False, **kwargs)
 
 
 def test_each_file_has_one_owner():
@@ -109,7 +109,7 @@ def test_a_shard_leaves_the_other_shards_files_in_progress(tmp_path):
 
 
 def test_prepare_command_line_of_workers_shards_and_merge(tmp_path, capsys):
-    common = ["--dataset", "synthetic", "--out", str(tmp_path / "c"), "--quiet", "--depth", "sensor"]
+    common = ["--dataset", "synthetic", "--out", str(tmp_path / "c"), "--quiet", "--depth", "files"]
     for bad, message in (
         (["--workers", "0"], "--workers must be at least 1"),
         (["--shard", "3/2"], "K must be between 1 and N"),
