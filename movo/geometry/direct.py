@@ -291,7 +291,7 @@ def align_rgbd(
     initial_T_rel: torch.Tensor | None = None,
     valid: torch.Tensor | None = None,
     levels: int = 3,
-    iterations: int | Sequence[int] = (10, 6, 3),
+    iterations: int | Sequence[int] = (5, 3, 2),
     geometric_weight: float = 1.0,
     nu: float = 5.0,
     tolerance: float = 1e-5,

@@ -35,6 +35,7 @@ __all__ = [
     "KEYFRAME_INTERVAL",
     "MAX_CORRECTION",
     "MIN_INLIER_FRACTION",
+    "START_SETTINGS",
     "DirectMethod",
 ]
 
@@ -44,6 +45,9 @@ KEYFRAME_ANGLE = 10.0
 KEYFRAME_BASELINE = 0.1
 #: a keyframe alignment with fewer inlier pixels than this share of the keyframe's has failed.
 MIN_INLIER_FRACTION = 0.5
+#: the settings of the start (:class:`LeastSquaresMethod`): the alignment refines it, so a coarser
+#: solve does (the same accuracy on the validation sequences at a third of the solve's cost).
+START_SETTINGS = {"max_pixels": 3000, "tolerance": 1e-5}
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
 #: recomputing at most this many pairs (and equal an uninterrupted run).
 KEYFRAME_INTERVAL = 100
@@ -74,7 +78,8 @@ class DirectMethod:
     uninterrupted run.
 
     Args:
-        start: the method that gives each pair's starting pose (default: :class:`LeastSquaresMethod`).
+        start: the method that gives each pair's starting pose (default: :class:`LeastSquaresMethod`
+            with :data:`START_SETTINGS`).
         keyframes: track against keyframes (``False``: each pair on its own, frame t against t+1).
         keyframe_angle: rotation (deg) since the keyframe that triggers a new one.
         keyframe_baseline: translation since the keyframe, as a fraction of its median depth, that
@@ -114,7 +119,7 @@ class DirectMethod:
             raise ValueError(f"min_inlier_fraction must be in [0, 1], got {min_inlier_fraction!r}")
         if not isinstance(keyframe_interval, int) or keyframe_interval < 1:
             raise ValueError(f"keyframe_interval must be a positive integer, got {keyframe_interval!r}")
-        self.start = LeastSquaresMethod() if start is None else start
+        self.start = LeastSquaresMethod(**START_SETTINGS) if start is None else start
         self.keyframes = bool(keyframes)
         self.keyframe_angle = float(keyframe_angle)
         self.keyframe_baseline = float(keyframe_baseline)

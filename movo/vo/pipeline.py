@@ -19,7 +19,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
-from movo.vo.direct import DirectMethod
+from movo.vo.direct import START_SETTINGS, DirectMethod
 from movo.vo.frames import PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
@@ -81,7 +81,8 @@ def build_method(
         if checkpoint is not None:
             raise ValueError(f"method {method!r} uses no checkpoint; drop checkpoint or pick 'hybrid'")
         if method == "direct":
-            return DirectMethod(LeastSquaresMethod(**solver_kwargs), keyframes=keyframes)
+            start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
+            return DirectMethod(start, keyframes=keyframes)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
         raise ValueError(f"method {method!r} needs a checkpoint of a trained VisualOdometryTask")
