@@ -43,12 +43,17 @@ class RGBDAlignment:
             inside frame t+1 and carry weight > 0.5 at the finest level: a small value means little overlap
             or a failed alignment.
         pixels: (B,) number of pixels used at the finest level.
+        information: (B, 6, 6) the Gauss-Newton matrix of the last step at the finest level, summed over
+            the pixels, for the left se(3) increment of ``T_rel^-1`` (``(upsilon, omega)``, each term
+            in units of its robust scale): the inverse of the estimate's covariance if the pixels' errors
+            were independent (they are not; use it to weigh two estimates against each other).
     """
 
     T_rel: torch.Tensor
     photometric_rmse: torch.Tensor
     inlier_fraction: torch.Tensor
     pixels: torch.Tensor
+    information: torch.Tensor
 
 
 def _grey(image: torch.Tensor) -> torch.Tensor:
@@ -267,6 +272,7 @@ def _align_level(
             "variance": variance_photo,
             "mask": mask,
             "count": count,
+            "hessian": hessian.detach() * float(count),
         }
         if float(step.detach().abs().max()) < tolerance:
             break
@@ -278,6 +284,7 @@ def _align_level(
         "photometric_rmse": ((info["r_photo"].detach() ** 2 * mask).sum() / count).sqrt().to(G.dtype),
         "inlier_fraction": inliers.to(G.dtype) / max(len(index), 1),
         "pixels": count.detach().to(G.dtype),
+        "information": info["hessian"],
     }
 
 
@@ -380,7 +387,7 @@ def align_rgbd(
         initial_T_rel = torch.eye(4, dtype=work, device=image.device).expand(batch, 4, 4)
     elif initial_T_rel.shape != (batch, 4, 4):
         raise ValueError(f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}")
-    poses, rmse, inliers, pixels = [], [], [], []
+    poses, rmse, inliers, pixels, information = [], [], [], [], []
     for b in range(batch):
         one = slice(b, b + 1)
         pyramid = _pyramid(
@@ -421,11 +428,13 @@ def align_rgbd(
         rmse.append(info.get("photometric_rmse", zero.new_tensor(math.nan)))
         inliers.append(info.get("inlier_fraction", zero).to(work))
         pixels.append(info.get("pixels", zero))
+        information.append(info.get("information", torch.zeros(6, 6, dtype=work, device=image.device)))
     return RGBDAlignment(
         T_rel=torch.cat(poses),
         photometric_rmse=torch.stack(rmse),
         inlier_fraction=torch.stack(inliers),
         pixels=torch.stack(pixels),
+        information=torch.stack(information),
     )
 
 

@@ -186,3 +186,13 @@ def test_bad_shapes_are_named():
     image, image_next, depth, depth_next, _ = pair(MOTION)
     with pytest.raises(ValueError, match="depth"):
         align_rgbd(image, image_next, depth[:, :, :10], K)
+
+
+def test_information_is_symmetric_positive_definite_and_grows_with_pixels():
+    image, image_next, depth, depth_next, _ = pair(MOTION)
+    few = align_rgbd(image, image_next, depth, K, depth_next=depth_next, max_pixels=1000).information[0]
+    many = align_rgbd(image, image_next, depth, K, depth_next=depth_next, max_pixels=8000).information[0]
+    for H in (few, many):
+        assert torch.allclose(H, H.T, rtol=1e-10, atol=1e-10)
+        assert float(torch.linalg.eigvalsh(H).min()) > 0
+    assert float(torch.trace(many)) > 3 * float(torch.trace(few))  # summed over about 6x the pixels

@@ -191,7 +191,9 @@ def test_an_alignment_far_from_its_start_is_not_taken(keyframes, monkeypatch):
     wild = pose_from_vector(torch.tensor([[0.2, 0.0, 0.0, 0.0, 0.14, 0.0]], dtype=torch.float64))
 
     def diverge(*args, **kwargs):
-        return movo.geometry.RGBDAlignment(wild, torch.zeros(1), torch.ones(1), torch.ones(1))
+        return movo.geometry.RGBDAlignment(
+            wild, torch.zeros(1), torch.ones(1), torch.ones(1), torch.eye(6)[None]
+        )
 
     monkeypatch.setattr(method, "_align", diverge)
     T = method(collate_pairs(pairs[:1]))
