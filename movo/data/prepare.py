@@ -349,8 +349,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--depth",
         choices=_DEPTH_CHOICES,
-        help="depth to cache: stereo (SGBM of KITTI or a left/right frame folder), files (the dataset's depth "
-        "files / exact synthetic), none; default stereo for kitti, none otherwise",
+        help="depth to cache: stereo (SGBM of KITTI or a left/right frame folder), files (the dataset's "
+        "depth files / exact synthetic), none; default stereo for kitti, none otherwise",
     )
     parser.add_argument("--image-size", type=int, nargs=2, metavar=("H", "W"))
     parser.add_argument("--stride", type=int, default=1)
