@@ -11,7 +11,7 @@ alignment (frame t against t+1) is used. A pair whose start cannot be computed (
 and depth) starts at the previous pair's motion (constant velocity). Both events are counted in
 :attr:`DirectMethod.events`.
 
-The thresholds (:data:`KEYFRAME_ANGLE`, :data:`KEYFRAME_BASELINE`, :data:`MIN_INLIER_FRACTION`) and the
+The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``) and the
 alignment's defaults were chosen on synthetic hand-held-like validation sequences (``SyntheticDataset``
 indoor, 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise), never on the real frames
 that docs/odometry.md reports.
@@ -24,9 +24,11 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
+from kornia.geometry.liegroup import Se3
 
 from movo.geometry import inverse_pose
 from movo.geometry.direct import align_rgbd
+from movo.geometry.pose_solver import _se3_exp
 from movo.vo.methods import LeastSquaresMethod
 
 __all__ = [
@@ -61,6 +63,20 @@ def _angle_deg(T: torch.Tensor) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
 
 
+def _fuse(
+    T_a: torch.Tensor, information_a: torch.Tensor, T_b: torch.Tensor, information_b: torch.Tensor
+) -> torch.Tensor:
+    """The information-weighted mean of two estimates of one pose (1, 4, 4), one Gauss-Newton step from
+    ``T_b`` in the alignments' parametrisation (left se(3) increments of the inverse pose)."""
+    G_a, G_b = inverse_pose(T_a), inverse_pose(T_b)
+    difference = Se3.from_matrix(G_a @ inverse_pose(G_b)).log().detach()[0]  # G_a = exp(difference) G_b
+    total = information_a[0] + information_b[0]
+    step, status = torch.linalg.solve_ex(total, information_a[0] @ difference)
+    if int(status) != 0 or not bool(torch.isfinite(step).all()):
+        return T_b
+    return inverse_pose(_se3_exp(step[None]) @ G_b)
+
+
 def _median_depth(depth: torch.Tensor) -> float:
     d = depth[torch.isfinite(depth) & (depth > 0)]
     return float(d.median()) if d.numel() else math.inf
@@ -73,13 +89,13 @@ class DirectMethod:
     ``depth``, ``depth_next``, ``camera_matrix`` and (for the start) ``flow``; it is stateful (the
     keyframe) and processes the pairs of a batch in order, one at a time, so its poses do not depend on
     the batch size. A pair whose ``frame`` does not follow the previous one starts a new keyframe (a new
-    sequence, or a gap). Keyframes are forced every :data:`KEYFRAME_INTERVAL` frames; a resumed run
+    sequence, or a gap). Keyframes are forced every ``KEYFRAME_INTERVAL`` (100) frames; a resumed run
     recomputes the pairs since the last forced keyframe (:meth:`resume_frame`) and so equals an
     uninterrupted run.
 
     Args:
         start: the method that gives each pair's starting pose (default: :class:`LeastSquaresMethod`
-            with :data:`START_SETTINGS`).
+            with ``START_SETTINGS``).
         keyframes: track against keyframes (``False``: each pair on its own, frame t against t+1).
         keyframe_angle: rotation (deg) since the keyframe that triggers a new one.
         keyframe_baseline: translation since the keyframe, as a fraction of its median depth, that
@@ -142,6 +158,7 @@ class DirectMethod:
         }
         # the keyframe: image, depth, median depth, and T_kf_t (the pose of the latest frame in it)
         self._keyframe: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
+        self._keyframe_frame: int | None = None
         self._last_frame: int | None = None
         self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
 
@@ -219,6 +236,7 @@ class DirectMethod:
             self._keyframe = None
         if self.keyframes and self._keyframe is None:
             self._new_keyframe(pair["image"], pair["depth"], torch.eye(4, dtype=torch.float64)[None])
+            self._keyframe_frame = frame
         self._last_frame = frame
         depth_next = pair.get("depth_next")
         start = self._start(pair)
@@ -226,23 +244,36 @@ class DirectMethod:
             T_rel = self._pair(pair, start)
             self._last_T_rel = T_rel.detach()
             return T_rel
-        image_kf, depth_kf, _, T_kf_t = self._keyframe
-        predicted = T_kf_t @ start
-        aligned = self._align(
-            image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"], predicted
+        # two measurements of frame t+1's pose in the keyframe: the pair's own alignment chained after
+        # T_kf_t, and the keyframe's alignment started there; fused by their information
+        pair_alignment = self._align(
+            pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
         )
-        ok = float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction
-        ok = ok and self._plausible(aligned.T_rel, predicted, depth_kf)
-        if ok:
-            T_kf_next = aligned.T_rel
+        T_pair, information_pair = pair_alignment.T_rel, pair_alignment.information
+        if not self._plausible(T_pair, start, pair["depth"]):
+            self.events["implausible_alignments"] += 1
+            T_pair, information_pair = start, torch.zeros_like(information_pair)
+        image_kf, depth_kf, _, T_kf_t = self._keyframe
+        chained = T_kf_t @ T_pair
+        if self._keyframe_frame == frame:  # the keyframe is frame t: the pair's alignment is the measurement
+            T_kf_next, ok = chained, True
         else:
-            self.events["failed_keyframe_alignments"] += 1
-            T_kf_next = T_kf_t @ self._pair(pair, start)
+            aligned = self._align(
+                image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"], chained
+            )
+            ok = float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction
+            ok = ok and self._plausible(aligned.T_rel, chained, depth_kf)
+            if ok:
+                T_kf_next = _fuse(chained, information_pair, aligned.T_rel, aligned.information)
+            else:
+                self.events["failed_keyframe_alignments"] += 1
+                T_kf_next = chained
         T_rel = inverse_pose(T_kf_t) @ T_kf_next
         self._keyframe = (*self._keyframe[:3], T_kf_next)
         if not ok or self._distance(T_kf_next) > 1:
             if depth_next is not None:
                 self._new_keyframe(pair["image_next"], depth_next, torch.eye(4, dtype=torch.float64)[None])
+                self._keyframe_frame = None if frame is None else frame + 1
             else:
                 self._keyframe = None
         self._last_T_rel = T_rel.detach()

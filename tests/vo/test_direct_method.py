@@ -196,7 +196,8 @@ def test_an_alignment_far_from_its_start_is_not_taken(keyframes, monkeypatch):
         )
 
     monkeypatch.setattr(method, "_align", diverge)
-    T = method(collate_pairs(pairs[:1]))
-    assert torch.equal(T, start)
-    assert method.events["implausible_alignments"] == 1
+    T = method(collate_pairs(pairs))
+    assert torch.equal(T, start.expand(2, 4, 4))
+    assert method.events["implausible_alignments"] == 2  # each pair's own alignment
+    # with keyframes, the second pair's alignment with the keyframe (frame 0) fails too
     assert method.events["failed_keyframe_alignments"] == (1 if keyframes else 0)
