@@ -12,6 +12,7 @@ from movo._lazy import lazy_exports
 #: and the modules that need one reader do not import every reader, OpenCV and torch.
 _EXPORTS: dict[str, str] = {
     **dict.fromkeys(["FramePairDataset", "MissingGroundTruthError"], "movo.data.base"),
+    **dict.fromkeys(["FLOW_ESTIMATORS"], "movo.data.flow_estimators"),
     **dict.fromkeys(["CachedDataset", "open_cache"], "movo.data.cache"),
     **dict.fromkeys(["Discoman"], "movo.data.discoman"),
     **dict.fromkeys(["FrameFolder"], "movo.data.folder"),
@@ -36,7 +37,7 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(["validate_sample"], "movo.data.sample"),
     **dict.fromkeys(["SynthesizedPairs"], "movo.data.synthesized"),
     **dict.fromkeys(["KITTI_PAPER_INTRINSICS", "SyntheticDataset", "write_kitti"], "movo.data.synthetic"),
-    **dict.fromkeys(["TUM_CAMERAS", "TumRgbd"], "movo.data.tum"),
+    **dict.fromkeys(["TUM_CAMERAS", "TumRgbd", "UnknownCameraError"], "movo.data.tum"),
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

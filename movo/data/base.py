@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from movo._digest import sha256_value
 from movo.data.depth_sources import StereoSGBMDepth
 from movo.data.flow_estimators import FLOW_ESTIMATORS, build_flow_estimator
 from movo.data.io import image_to_tensor, read_times
@@ -221,6 +222,18 @@ class FramePairDataset(Dataset):
         self._check_sequence(sequence)
         return self._poses.get(sequence) is not None
 
+    def fingerprint(self, sequence: str) -> dict[str, Any]:
+        """What an estimate of a sequence depends on in the input, besides the caller's options: the frame
+        count, the native intrinsics and a digest of the times. ``movo odometry`` records it and refuses
+        to resume a run whose input changed; readers add their calibration and file names.
+        """
+        times = self._times.get(sequence)
+        return {
+            "frames": self.num_frames(sequence),
+            "camera_matrix": np.asarray(self.native_camera_matrix(sequence), dtype=np.float64).tolist(),
+            "times_sha256": None if times is None else sha256_value(times.tolist()),
+        }
+
     def timestamps(self, sequence: str) -> np.ndarray | None:
         """``(N,)`` float64 seconds of every frame of a sequence (a copy), or ``None`` without times."""
         self._check_sequence(sequence)
@@ -292,8 +305,8 @@ class FramePairDataset(Dataset):
             "image_next": self.image(sequence, frame_next),
             "camera_matrix": self.camera_matrix(sequence),
         }
-        if self.has_ground_truth(sequence):
-            T_rel = self.relative_pose(sequence, frame, frame_next)
+        T_rel = self.relative_pose(sequence, frame, frame_next) if self.has_ground_truth(sequence) else None
+        if T_rel is not None and bool(torch.isfinite(T_rel).all()):  # NaN: a frame without a pose
             sample["T_rel"] = T_rel.float()
             sample["pose"] = pose_to_vector(T_rel).float()
         sample["sequence"] = sequence

@@ -23,6 +23,11 @@ __all__ = ["DEFAULT_DEPTH_SCALE", "FolderCalibration", "read_folder_calib"]
 #: PNG depth units per metre when ``calib.txt`` has no ``depth_scale`` line (millimetres).
 DEFAULT_DEPTH_SCALE = 1000.0
 _SETTINGS = ("baseline", "depth_scale")
+#: largest magnitude of a value (pixels, metres, units per metre): far beyond any camera, and small enough
+#: that the float32 camera matrix of the samples (and its products) stays finite.
+_LARGEST = 1e12
+#: smallest focal length (pixels): a focal length below a thousandth of a pixel images nothing.
+_SMALLEST_FOCAL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,10 @@ def _number(text: str, path: Path, number: int, what: str) -> float:
         raise ValueError(f"{path}:{number}: {what} is not a number: {text!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{path}:{number}: {what} must be finite, got {text!r}")
+    if abs(value) > _LARGEST:
+        raise ValueError(
+            f"{path}:{number}: {what} is {text}, beyond the {_LARGEST:.0e} a pixel or metre value may be"
+        )
     return value
 
 
@@ -75,9 +84,9 @@ def read_folder_calib(path: str | os.PathLike) -> FolderCalibration:
 
     Raises:
         FileNotFoundError: the file does not exist.
-        ValueError: naming the file and line, for a first line without 4, 8 or 9 numbers, focal lengths
-            that are not positive, an unknown or repeated setting, or a baseline / depth scale that is
-            not a positive number.
+        ValueError: naming the file and line, for a first line without 4, 8 or 9 numbers, a value beyond
+            1e12 in magnitude, focal lengths below 1e-3 pixels, an unknown or repeated setting, or a
+            baseline / depth scale that is not a positive number. A UTF-8 byte-order mark is skipped.
 
     Example:
         >>> import tempfile, pathlib
@@ -94,7 +103,7 @@ def read_folder_calib(path: str | os.PathLike) -> FolderCalibration:
         )
     lines = [
         (number, line.strip())
-        for number, line in enumerate(path.read_text().splitlines(), start=1)
+        for number, line in enumerate(path.read_text(encoding="utf-8-sig").splitlines(), start=1)
         if line.strip() and not line.strip().startswith("#")
     ]
     if not lines:
@@ -108,8 +117,11 @@ def read_folder_calib(path: str | os.PathLike) -> FolderCalibration:
         )
     values = [_number(text, path, number, f"value {i + 1}") for i, text in enumerate(parts)]
     fx, fy, cx, cy = values[:4]
-    if fx <= 0 or fy <= 0:
-        raise ValueError(f"{path}:{number}: focal lengths must be positive, got fx={fx}, fy={fy}")
+    if not (fx >= _SMALLEST_FOCAL and fy >= _SMALLEST_FOCAL):
+        raise ValueError(
+            f"{path}:{number}: focal lengths must be at least {_SMALLEST_FOCAL} pixels, got fx={fx:g}, "
+            f"fy={fy:g}"
+        )
     distortion = np.zeros(5)
     distortion[: len(values) - 4] = values[4:]
     settings: dict[str, float] = {}

@@ -62,6 +62,8 @@ class _ClassicalFlow(Parameters):
     """Batching and conversion around a per-pair numpy estimator ``_estimate(gray, gray_next)``."""
 
     name = "classical"
+    #: fewest pixels on each side of an image the estimator works on (smaller images are refused).
+    min_size = 2
 
     def __call__(self, image: torch.Tensor, image_next: torch.Tensor) -> torch.Tensor:
         if not isinstance(image, torch.Tensor) or not isinstance(image_next, torch.Tensor):
@@ -71,6 +73,12 @@ class _ClassicalFlow(Parameters):
             return self(image[None], image_next[None])[0]
         if image.ndim != 4:
             raise ValueError(f"image must have shape (3, H, W) or (B, 3, H, W), got {tuple(image.shape)}")
+        height, width = image.shape[-2:]
+        if min(height, width) < self.min_size:
+            raise ValueError(
+                f"{self.name} flow needs images of at least {self.min_size} pixels on each side, got "
+                f"{height}x{width}"
+            )
         flows = [
             torch.from_numpy(self._estimate(to_gray(a, "image"), to_gray(b, "image_next")))
             for a, b in zip(image, image_next)
@@ -172,6 +180,9 @@ class OpenCVDISFlow(_ClassicalFlow):
 
     name = "dis"
     PRESETS = ("ultrafast", "fast", "medium")
+    # OpenCV 5.1's DIS fails, or crashes the process, on images with a side below 16 (heights 12-15 from a
+    # width of 40 on, smaller ones at most widths); every size with both sides >= 16 up to 1300 works.
+    min_size = 16
 
     def __init__(self, preset: str = "medium") -> None:
         _require_cv2("OpenCVDISFlow")
@@ -193,6 +204,7 @@ class OpenCVFarnebackFlow(_ClassicalFlow):
     """
 
     name = "farneback"
+    min_size = 1
 
     def __init__(
         self,

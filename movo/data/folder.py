@@ -16,8 +16,10 @@ A folder holding several such folders is read as several sequences, named after 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from movo._digest import sha256_file, sha256_value
 from movo.data._opencv import cv2, missing_opencv
 from movo.data.base import StereoFramePairDataset, split_depth_argument
 from movo.data.calib import FolderCalibration, read_folder_calib
@@ -33,7 +36,7 @@ from movo.data.io import read_depth_png, read_image, read_npy, read_times
 from movo.data.tum import associate
 from movo.metrics.trajectory import read_trajectory
 
-__all__ = ["IMAGE_SUFFIXES", "FrameFolder", "is_frame_folder"]
+__all__ = ["IMAGE_SUFFIXES", "FrameFolder", "is_frame_folder", "natural_key"]
 
 #: File name endings read as frames (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff")
@@ -45,20 +48,40 @@ def is_frame_folder(folder: str | os.PathLike) -> bool:
     return (folder / "calib.txt").is_file() or (folder / "images").is_dir() or (folder / "left").is_dir()
 
 
+def natural_key(name: str) -> tuple[tuple[int, int | str], ...]:
+    """Sort key of a file name with its digit runs compared as numbers (``8.png`` before ``10.png``).
+
+    Example:
+        >>> sorted(["10.png", "9.png", "frame_2.png", "frame_10.png", "8.png"], key=natural_key)
+        ['8.png', '9.png', '10.png', 'frame_2.png', 'frame_10.png']
+    """
+    return tuple((0, int(part)) if part.isdigit() else (1, part) for part in re.split(r"(\d+)", name) if part)
+
+
 def _frames(folder: Path) -> list[Path]:
     if not folder.is_dir():
         raise FileNotFoundError(f"frame folder not found: {folder}")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
     if not files:
         raise FileNotFoundError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {folder}")
-    return files
+    stems: dict[str, Path] = {}
+    for path in sorted(files):
+        if path.stem in stems:
+            raise ValueError(
+                f"{folder}: two images of frame {path.stem!r} ({stems[path.stem].name} and {path.name}); "
+                "keep one"
+            )
+        stems[path.stem] = path
+    return sorted(files, key=lambda p: natural_key(p.name))
 
 
 class FrameFolder(StereoFramePairDataset):
     """Frame pairs of a user's own footage (DESIGN.md's "Frame folders" layout) in the sample schema.
 
-    **Convention:** frames are the image files sorted by name; K is ``calib.txt``'s (rescaled with the
-    images to ``image_size``). Distorted footage (non-zero k's) is undistorted with OpenCV onto the same
+    **Convention:** frames are the image files sorted by name, digit runs compared as numbers
+    (:func:`natural_key`: ``8.png``, ``9.png``, ``10.png``); two images of one name stem (``4.png`` and
+    ``4.jpg``) are refused. K is ``calib.txt``'s, or ``camera_matrix`` (rescaled with the images to
+    ``image_size``). Distorted footage (non-zero k's) is undistorted with OpenCV onto the same
     K (maps computed once per sequence; images bilinearly, depth files by nearest neighbour so that no
     depth is invented between surfaces). ``left/`` and ``right/`` are a rectified pair sharing K; the
     left camera is the reference, and stereo depth is its z-depth fx·baseline/disparity (SGBM at the
@@ -83,6 +106,8 @@ class FrameFolder(StereoFramePairDataset):
         stereo: the :class:`~movo.data.frontends.StereoSGBMDepth` to use; by default one with a
             disparity range of about a tenth of the image width (16·ceil(W / 160)).
         max_time_difference: largest gap (s) between a frame time and its TUM pose.
+        camera_matrix: ``(3, 3)`` K of the native images, instead of ``calib.txt``'s first line; with it
+            ``calib.txt`` may be missing (no distortion, baseline or depth scale then: the default 1000).
 
     Example:
         >>> ds = FrameFolder("my_footage", image_size=(96, 320), flow="dis")  # doctest: +SKIP
@@ -101,6 +126,7 @@ class FrameFolder(StereoFramePairDataset):
         step: int = 1,
         stereo: StereoSGBMDepth | None = None,
         max_time_difference: float = 0.02,
+        camera_matrix: Any = None,
     ) -> None:
         depth, source = split_depth_argument(depth, ("auto", "files", "stereo"))
         super().__init__(image_size, stride, step, flow, source, stereo=stereo)
@@ -110,6 +136,7 @@ class FrameFolder(StereoFramePairDataset):
         if not self.root.is_dir():
             raise FileNotFoundError(f"frame folder root not found: {self.root}")
         self.max_time_difference = float(max_time_difference)
+        self._camera_matrix = None if camera_matrix is None else _check_camera_matrix(camera_matrix)
         self._folders: dict[str, Path] = {}
         self._images: dict[str, list[Path]] = {}
         self._right: dict[str, list[Path] | None] = {}
@@ -142,7 +169,7 @@ class FrameFolder(StereoFramePairDataset):
 
     # -- building ---------------------------------------------------------------------------------
     def _add_sequence(self, name: str, folder: Path, depth: str | None) -> None:
-        calib = read_folder_calib(folder / "calib.txt")
+        calib = self._read_calib(folder / "calib.txt")
         if calib.distorted and cv2 is None:
             raise missing_opencv(
                 f"{calib.path}: distortion {calib.distortion.tolist()}",
@@ -173,6 +200,14 @@ class FrameFolder(StereoFramePairDataset):
         self._poses[name] = self._read_poses(folder / "poses.txt", times, len(images))
         self._depth_mode[name] = mode = self._choose_depth(name, depth)
         self._depth_files[name] = self._find_depth_files(folder, images) if mode == "files" else None
+
+    def _read_calib(self, path: Path) -> FolderCalibration:
+        if self._camera_matrix is None:
+            return read_folder_calib(path)
+        if not path.is_file():
+            return FolderCalibration(camera_matrix=self._camera_matrix.copy())
+        calib = read_folder_calib(path)
+        return dataclasses.replace(calib, camera_matrix=self._camera_matrix.copy())
 
     def _choose_depth(self, name: str, depth: str | None) -> str | None:
         folder, calib = self._folders[name], self._calib[name]
@@ -227,7 +262,7 @@ class FrameFolder(StereoFramePairDataset):
             i = unmatched[0]
             raise ValueError(
                 f"{path}: {len(unmatched)} of {count} frames have no pose within "
-                f"{self.max_time_difference} s, the first frame {i} at {times[i]!r} s (times.txt)"
+                f"{self.max_time_difference} s, the first frame {i} at {float(times[i])!r} s (times.txt)"
             )
         return trajectory.poses[[matches[i] for i in range(count)]]
 
@@ -244,6 +279,21 @@ class FrameFolder(StereoFramePairDataset):
 
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._calib[sequence].camera_matrix.copy()
+
+    def fingerprint(self, sequence: str) -> dict[str, Any]:
+        """:meth:`FramePairDataset.fingerprint` with a digest of ``calib.txt`` and of the frame (and depth
+        file) names, the distortion, baseline, depth scale and depth mode."""
+        calib = self._calib[sequence]
+        names = [p.name for p in self._images[sequence]] + [p.name for p in self._depth_files[sequence] or []]
+        return {
+            **super().fingerprint(sequence),
+            "calib_sha256": sha256_file(calib.path) if calib.path is not None else None,
+            "distortion": calib.distortion.tolist(),
+            "baseline": calib.baseline,
+            "depth_scale": calib.depth_scale,
+            "depth": self._depth_mode[sequence],
+            "files_sha256": sha256_value(names),
+        }
 
     def native_size(self, sequence: str) -> tuple[int, int]:
         if sequence not in self._sizes:  # frame 0 read as it is: load_image checks every frame against it
@@ -293,6 +343,13 @@ class FrameFolder(StereoFramePairDataset):
     def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
         right = self._read_frame(sequence, self._right[sequence][frame], frame)
         return self.load_image(sequence, frame), right, self._calib[sequence].baseline, False
+
+
+def _check_camera_matrix(camera_matrix: Any) -> np.ndarray:
+    K = np.asarray(camera_matrix, dtype=np.float64)
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"camera_matrix must be a finite (3, 3) K with positive fx, fy, got {K.tolist()}")
+    return K
 
 
 def _span(frames: np.ndarray | None) -> str:

@@ -280,7 +280,7 @@ def read_times(path: str | os.PathLike) -> np.ndarray:
     path = existing_file(path, "timestamp file")
     times: list[float] = []
     previous = None
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
+    for number, line in enumerate(path.read_text(encoding="utf-8-sig").splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue

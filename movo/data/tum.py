@@ -25,6 +25,7 @@ import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from kornia.geometry.quaternion import Quaternion
 
+from movo._digest import sha256_value
 from movo.data._opencv import cv2, missing_opencv
 from movo.data.base import FramePairDataset, split_depth_argument
 from movo.data.io import check_image_sizes, existing_file, read_depth_png, read_image
@@ -34,6 +35,7 @@ from movo.metrics.trajectory import read_trajectory
 __all__ = [
     "TUM_CAMERAS",
     "TumRgbd",
+    "UnknownCameraError",
     "associate",
     "interpolate_poses",
     "read_tum_list",
@@ -158,6 +160,21 @@ def interpolate_poses(
     return T, known
 
 
+class UnknownCameraError(ValueError):
+    """A TUM recording whose folder name does not say its camera (freiburg1, 2 or 3), and no camera given.
+
+    Attributes:
+        folder: the recording's folder.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        super().__init__(
+            f"cannot tell the camera of {folder} from its name: pass camera='freiburg1'|'freiburg2'|"
+            "'freiburg3'|'ros' or camera_matrix="
+        )
+
+
 def _camera_for(folder: Path, camera: str | None) -> str:
     if camera is not None:
         if camera not in TUM_CAMERAS:
@@ -166,21 +183,21 @@ def _camera_for(folder: Path, camera: str | None) -> str:
     for name in ("freiburg1", "freiburg2", "freiburg3"):
         if name in folder.name:
             return name
-    raise ValueError(
-        f"cannot tell the camera of {folder} from its name: pass camera='freiburg1'|'freiburg2'|'freiburg3'"
-        " or camera_matrix="
-    )
+    raise UnknownCameraError(folder)
 
 
 class TumRgbd(FramePairDataset):
     """TUM RGB-D frame pairs in movo's sample schema (Kinect depth, motion-capture ground truth).
 
     **Convention:** frames are the rgb frames that have an associated depth frame (``associate``,
-    ``max_difference``) and a ground-truth pose (interpolated at the rgb timestamp, linear position +
-    slerp; frames inside mocap dropouts longer than ``max_gt_gap`` or outside its span are left out with
-    a warning; :attr:`frame_timestamps` lists the kept ones, and every sample carries its rgb time as
-    ``timestamp``). A recording without ``groundtruth.txt`` keeps every associated frame and has no
-    ground truth: its samples lack ``T_rel`` / ``pose`` and :meth:`trajectory` raises
+    ``max_difference``; rgb frames without one are left out with a warning and listed by
+    :meth:`fingerprint`); :attr:`frame_timestamps` lists them, and every sample carries its rgb time as
+    ``timestamp``. The ground truth never decides which frames there are: it is interpolated at the rgb
+    timestamps (linear position + slerp), and a frame inside a mocap dropout longer than ``max_gt_gap``
+    or outside its span keeps its place with a NaN pose in :meth:`trajectory` (a warning says how
+    many); :attr:`pairs` (the training pairs) holds only pairs with ground truth at both ends. A
+    recording without ``groundtruth.txt``, or with no frame inside its span, has no ground truth: its
+    samples lack ``T_rel`` / ``pose`` and :meth:`trajectory` raises
     :class:`~movo.data.MissingGroundTruthError`. ``groundtruth.txt`` is the pose of the
     colour camera (x right, y down, z forward, as movo's camera). Depth is value / ``depth_scale``
     (5000) metres, 0 = unknown; it is registered to the colour image and is not undistorted. With
@@ -234,6 +251,8 @@ class TumRgbd(FramePairDataset):
         self.frame_timestamps: dict[str, np.ndarray] = {}
         self._rgb: dict[str, list[Path]] = {}
         self._depth_files: dict[str, list[Path]] = {}
+        self._left_out: dict[str, list[float]] = {}
+        self._camera_names: dict[str, str | None] = {}
         self._K: dict[str, np.ndarray] = {}
         self._distortion: dict[str, np.ndarray] = {}
         if sequences is not None:
@@ -254,10 +273,17 @@ class TumRgbd(FramePairDataset):
         for folder in folders:
             self._add_sequence(folder, camera, camera_matrix, distortion, max_gt_gap)
         self._finish()
+        # training pairs need ground truth at both ends; odometry reads every frame (num_frames)
+        self.pairs = [pair for pair in self.pairs if self._known(pair[0], pair[1], pair[2])]
+
+    def _known(self, sequence: str, *frames: int) -> bool:
+        poses = self._poses[sequence]
+        return poses is None or all(bool(np.isfinite(poses[f]).all()) for f in frames)
 
     def _add_sequence(self, folder, camera, camera_matrix, distortion, max_gt_gap) -> None:
         name = folder.name
-        rgb = [(t, folder / f) for t, f in read_tum_list(folder / "rgb.txt") if (folder / f).is_file()]
+        listed = read_tum_list(folder / "rgb.txt")
+        rgb = [(t, folder / f) for t, f in listed if (folder / f).is_file()]
         depth = [(t, folder / f) for t, f in read_tum_list(folder / "depth.txt") if (folder / f).is_file()]
         if not rgb:
             raise FileNotFoundError(f"none of the images listed in {folder / 'rgb.txt'} exist")
@@ -267,31 +293,48 @@ class TumRgbd(FramePairDataset):
             matches = associate([t for t, _ in rgb], [t for t, _ in depth], self.max_difference)
         else:
             matches = [(i, None) for i in range(len(rgb))]
+        # An excerpt ships the full lists: listed files outside the span of the present ones are not
+        # part of it; a listed file missing inside that span is a frame left out.
+        missing = [t for t, f in listed if rgb[0][0] < t < rgb[-1][0] and not (folder / f).is_file()]
+        matched = {i for i, _ in matches}
+        no_depth = [rgb[i][0] for i in range(len(rgb)) if i not in matched]
+        for times, why in (
+            (missing, "have no file"),
+            (no_depth, f"have no depth frame within {self.max_difference} s"),
+        ):
+            if times:
+                warnings.warn(
+                    f"{folder}: {len(times)} rgb frames listed in rgb.txt {why} and are left out (the "
+                    f"first at {times[0]!r} s): the trajectory has a gap there",
+                    stacklevel=3,
+                )
+        self._left_out[name] = sorted(missing + no_depth)
+        if not matches:
+            raise ValueError(f"{folder}: no rgb frame has a depth frame within {self.max_difference} s")
         query = np.array([rgb[i][0] for i, _ in matches])
-        has_gt = (folder / "groundtruth.txt").is_file()
-        if has_gt:
+        poses = None
+        if (folder / "groundtruth.txt").is_file():
             stamps, gt = read_tum_trajectory(folder / "groundtruth.txt")
             poses, known = interpolate_poses(stamps, gt, query, max_gap=max_gt_gap)
-        else:
-            poses, known = None, np.ones(len(matches), dtype=bool)
-        unmatched = len(rgb) - len(matches)
-        if unmatched or not known.all():
-            warnings.warn(
-                f"{folder}: {unmatched} rgb frames without depth within {self.max_difference} s and "
-                f"{int((~known).sum())} without ground truth are left out",
-                stacklevel=3,
-            )
-        keep = [m for m, ok in zip(matches, known) if ok]
-        if not keep:
-            needs = "both depth and ground truth" if has_gt else "a depth frame"
-            raise ValueError(f"{folder}: no rgb frame has {needs}")
-        self._rgb[name] = [rgb[i][1] for i, _ in keep]
+            poses[~known] = np.nan
+            if not known.any():
+                warnings.warn(f"{folder}: no frame lies inside groundtruth.txt's span: no ground truth", stacklevel=3)
+                poses = None
+            elif not known.all():
+                warnings.warn(
+                    f"{folder}: {int((~known).sum())} of {len(known)} frames have no ground-truth pose (a "
+                    f"mocap dropout longer than {max_gt_gap} s, or outside its span): they are estimated, "
+                    "and left out of the metrics and of the training pairs",
+                    stacklevel=3,
+                )
+        self._rgb[name] = [rgb[i][1] for i, _ in matches]
         self._sizes[name] = check_image_sizes(self._rgb[name])
-        self._depth_files[name] = [depth[j][1] for _, j in keep] if self.depth is not None else []
-        self.frame_timestamps[name] = np.array([rgb[i][0] for i, _ in keep], dtype=np.float64)
+        self._depth_files[name] = [depth[j][1] for _, j in matches] if self.depth is not None else []
+        self.frame_timestamps[name] = query.astype(np.float64)
         self._times[name] = self.frame_timestamps[name]
-        self._poses[name] = None if poses is None else poses[known]
-        self._num_frames[name] = len(keep)
+        self._poses[name] = poses
+        self._num_frames[name] = len(matches)
+        self._camera_names[name] = None if camera_matrix is not None else _camera_for(folder, camera)
         if camera_matrix is not None:
             K = np.asarray(camera_matrix, dtype=np.float64)
             if K.shape != (3, 3):
@@ -307,6 +350,20 @@ class TumRgbd(FramePairDataset):
 
     def native_camera_matrix(self, sequence: str) -> np.ndarray:
         return self._K[sequence].copy()
+
+    def fingerprint(self, sequence: str) -> dict[str, Any]:
+        """:meth:`FramePairDataset.fingerprint` with the camera's name, the depth scale, a digest of the
+        rgb and depth file names, and the times of the rgb frames left out (no depth frame)."""
+        files = [p.name for p in self._rgb[sequence]] + [p.name for p in self._depth_files[sequence]]
+        return {
+            **super().fingerprint(sequence),
+            "camera": self._camera_names[sequence],
+            "distortion": self._distortion[sequence].tolist(),
+            "undistort": self.undistort,
+            "depth_scale": self.depth_scale,
+            "files_sha256": sha256_value(files),
+            "left_out": list(self._left_out[sequence]),
+        }
 
     def distortion(self, sequence: str) -> np.ndarray:
         """(k1, k2, p1, p2, k3) of the sequence's colour camera (zeros after ``undistort``)."""

@@ -18,6 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from movo._digest import sha256_file
 from movo.data import SyntheticDataset, build_flow_estimator
 from movo.vo.hybrid import calibrate_prior
 from movo.vo.methods import NetworkMethod, load_checkpoint
@@ -78,6 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "depth_holes": args.depth_holes,
         "flow": args.flow,
         "checkpoint": str(args.checkpoint.resolve()),
+        "checkpoint_sha256": sha256_file(args.checkpoint),
     }
     calibration = calibrate_prior(network, dataset, build_flow_estimator(args.flow), source=source)
     calibration.save(args.out)

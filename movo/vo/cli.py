@@ -8,44 +8,68 @@ Example::
 
 Writes, in ``--out``: ``<sequence>.txt`` (KITTI 12 columns from the identity, or TUM with the frames' own
 timestamps where the frames have times), ``<sequence>.png`` (top view, with the ground truth when there
-is one), ``protocol.json`` (method, sizes, flow and depth sources, checkpoint; a rerun with another
-protocol is refused), ``speed.json``, and where ground truth exists ``ground_truth/<sequence>.txt`` and
-``metrics.json`` (the numbers ``movo eval --gt OUT/ground_truth --pred OUT`` prints). A killed run
-continues where it stopped: finished sequences are skipped and an unfinished one restarts from its last
-partial state (``.partial/<sequence>.npy``, saved atomically every ``--save-every`` pairs).
+is one), ``protocol.json`` (method, sizes, flow and depth sources, checkpoint, and per sequence what the
+result depends on in the input: frame count, intrinsics, digests of the calibration, frame names and
+times, frames the reader left out; a rerun with another protocol is refused), ``speed.json``, and where
+ground truth exists ``ground_truth/<sequence>.txt`` and ``metrics.json`` (the numbers of the ``movo eval``
+command it records). A killed run continues where it stopped: finished sequences are skipped and an
+unfinished one restarts from its last partial state (``.partial/<sequence>.npy``, saved atomically every
+``--save-every`` pairs).
+
+The program is parse (:func:`_parser`) -> build the source and the method (:func:`build`) -> the
+relative poses of each sequence (:func:`movo.vo.pipeline.relative_poses`, whose ``on_batch`` saves the
+partial state) -> write the trajectory, the figure and the metrics (:func:`_write_sequence`,
+:func:`_write_metrics`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 import movo.data as data
 from movo import __version__
 from movo._atomic import atomic_path, write_text_atomic
+from movo._digest import sha256_file
 from movo._json import json_safe
-from movo.metrics import read_trajectory
-from movo.metrics.evaluation import EvaluationSettings, evaluate_sequence, pool_results
-from movo.metrics.plots import plot_top_view
 from movo.vo import outputs
 from movo.vo.outputs import OdometryError
 
 __all__ = ["main"]
 
 DATASETS = ("kitti", "tum", "discoman", "folder")
-FLOWS = ("dis", "tvl1", "ilk", "farneback")
 DEPTHS = ("sensor", "stereo", "files")
-#: called with (sequence, poses so far) after every saved partial state; tests use it to interrupt a run.
-after_save: Callable[[str, Any], None] | None = None
+#: called with (sequence, poses so far) after each saved partial state.
+OnSave = Callable[[str, np.ndarray], None]
+
+
+class _Names:
+    """The names of a constant of another module, imported when argparse first needs them (to check a
+    value or to print ``--help``), so that parsing stays light until then."""
+
+    def __init__(self, module: str, name: str) -> None:
+        self.module, self.name = module, name
+
+    def _names(self) -> list[str]:
+        import importlib
+
+        return list(getattr(importlib.import_module(self.module), self.name))
+
+    def __contains__(self, value: object) -> bool:
+        return value in self._names()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,54 +78,108 @@ def _parser() -> argparse.ArgumentParser:
         description="Visual odometry of every sequence of a dataset (the ground truth, where there is "
         "one, is only used for metrics.json). See docs/odometry.md.",
     )
-    parser.add_argument("--dataset", required=True, choices=DATASETS, help="reader of --root")
-    parser.add_argument("--root", required=True, type=Path, help="dataset folder")
-    parser.add_argument("--sequences", nargs="+", help="sequences to run (default: all)")
-    parser.add_argument(
+    add = parser.add_argument
+    add("--dataset", required=True, choices=DATASETS, help="reader of --root")
+    add("--root", required=True, type=Path, help="dataset folder")
+    add("--sequences", nargs="+", help="sequences to run (default: all)")
+    add(
         "--camera",
         help="KITTI camera 0-3 (default 0, left grey); TUM intrinsics freiburg1|freiburg2|freiburg3|ros "
         "(default: from the recording's folder name)",
     )
-    parser.add_argument(
-        "--intrinsics", nargs=4, type=float, metavar=("FX", "FY", "CX", "CY"), help="DISCOMAN's K (pixels)"
+    add(
+        "--intrinsics",
+        nargs=4,
+        type=float,
+        metavar=("FX", "FY", "CX", "CY"),
+        help="the camera matrix (pixels, native size): needed for DISCOMAN; for TUM instead of --camera, "
+        "for a folder instead of calib.txt's first line",
     )
-    parser.add_argument(
+    add(
         "--method",
         required=True,
-        choices=("least_squares", "checkpoint", "hybrid"),
+        choices=_Names("movo.vo.pipeline", "METHODS"),
         help="robust solver, trained network, or the network's pose as start and prior of the solver",
     )
-    parser.add_argument("--checkpoint", type=Path, help="Lightning checkpoint of a VisualOdometryTask")
-    parser.add_argument(
-        "--prior", type=Path, help="hybrid: prior calibration JSON (python -m movo.vo.calibrate)"
-    )
-    parser.add_argument("--flow", choices=FLOWS, default="dis", help="flow estimator (default dis)")
-    parser.add_argument(
+    add("--checkpoint", type=Path, help="Lightning checkpoint of a VisualOdometryTask")
+    add("--prior", type=Path, help="hybrid: prior calibration JSON (python -m movo.vo.calibrate)")
+    add("--flow", choices=_Names("movo.data", "FLOW_ESTIMATORS"), default="dis", help="(default dis)")
+    add(
         "--depth",
         choices=DEPTHS,
         help="depth source (default: kitti stereo, tum/discoman sensor, folder files)",
     )
-    parser.add_argument(
+    add(
         "--image-size",
         nargs=2,
         type=int,
         metavar=("H", "W"),
         help="solver input size (default native); a checkpoint runs at its own input size",
     )
-    parser.add_argument("--batch-size", type=int, default=8, help="pairs per method call")
-    parser.add_argument(
+    add("--batch-size", type=int, default=8, help="pairs per method call")
+    add(
         "--align",
         choices=("none", "origin", "se3", "sim3"),
         default="se3",
         help="alignment of metrics.json (default se3: the estimate is metric)",
     )
-    parser.add_argument("--save-every", type=int, default=64, help="pairs between partial states")
-    parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add("--save-every", type=int, default=64, help="pairs between partial states")
+    add("--out", required=True, type=Path, help="output folder")
+    add("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
-# -- the dataset --------------------------------------------------------------------------------------
+# -- build: the source and the method ----------------------------------------------------------------
+@dataclass
+class Run:
+    """What one ``movo odometry`` run works with, built from the parsed options."""
+
+    args: argparse.Namespace
+    method: Any
+    flow: Any
+    dataset: Any
+    depth: str | None
+    image_size: tuple[int, int] | None
+    protocol: dict[str, Any] = field(default_factory=dict)
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    for option in ("batch_size", "save_every"):
+        if getattr(args, option) < 1:
+            raise OdometryError(f"--{option.replace('_', '-')} must be positive, got {getattr(args, option)}")
+    if args.image_size is not None and min(args.image_size) < 1:
+        raise OdometryError(f"--image-size must be positive, got {args.image_size}")
+    if args.intrinsics is not None and not (
+        min(args.intrinsics[:2]) > 0 and np.isfinite(args.intrinsics).all()
+    ):
+        raise OdometryError(
+            f"--intrinsics FX FY CX CY: finite numbers, FX and FY positive, got {args.intrinsics}"
+        )
+
+
+def _build_method(args: argparse.Namespace) -> Any:
+    from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
+
+    prior = None if args.prior is None else str(args.prior)
+    try:
+        return build_method(args.method, checkpoint=args.checkpoint, prior=prior)
+    except (FileNotFoundError, ValueError) as error:
+        raise OdometryError(str(error)) from None
+
+
+def _image_size(args: argparse.Namespace, method: Any) -> tuple[int, int] | None:
+    image_size = None if args.image_size is None else tuple(args.image_size)
+    own = method.image_size  # a network runs at its own input size; a solver at any
+    if own is None:
+        return image_size
+    if image_size is not None and image_size != tuple(own):
+        raise OdometryError(
+            f"--image-size {image_size[0]} {image_size[1]}: a checkpoint runs at its own input size "
+            f"{own[0]} {own[1]}; drop --image-size"
+        )
+    return tuple(own)
+
+
 def _depth_mode(args: argparse.Namespace, needs_depth: bool) -> str | None:
     default = {"kitti": "stereo", "tum": "sensor", "discoman": "sensor", "folder": None}[args.dataset]
     depth = args.depth or default
@@ -121,51 +199,45 @@ def _depth_mode(args: argparse.Namespace, needs_depth: bool) -> str | None:
     return depth
 
 
+def _intrinsics(args: argparse.Namespace) -> list[list[float]] | None:
+    if args.intrinsics is None:
+        return None
+    fx, fy, cx, cy = args.intrinsics
+    return [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+
+
+def _reader(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
+    """The reader of ``--dataset`` (its exceptions pass through)."""
+    K, common = _intrinsics(args), {"sequences": args.sequences, "image_size": image_size}
+    if args.dataset == "kitti":
+        return data.KittiOdometry(args.root, camera=_kitti_camera(args.camera), depth=depth, **common)
+    if args.dataset == "tum":
+        return data.TumRgbd(
+            args.root, camera=args.camera, camera_matrix=K, depth="sensor" if depth else None, **common
+        )
+    if args.dataset == "discoman":
+        if K is None:
+            raise OdometryError("--dataset discoman needs --intrinsics FX FY CX CY (not in its files)")
+        return data.Discoman(args.root, camera_matrix=K, depth="sensor" if depth else None, **common)
+    return data.FrameFolder(args.root, camera_matrix=K, **({"depth": depth} if depth else {}), **common)
+
+
 def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
-    root = args.root
-    if not root.exists():
-        raise OdometryError(f"--root {root}: no such folder")
+    if not args.root.exists():
+        raise OdometryError(f"--root {args.root}: no such folder")
     if args.camera is not None and args.dataset not in ("kitti", "tum"):
         raise OdometryError(f"--camera is for KITTI and TUM; --dataset {args.dataset} has its own camera")
+    if args.intrinsics is not None and args.dataset == "kitti":
+        raise OdometryError("--intrinsics: KITTI's calib.txt holds the camera matrix; choose --camera 0-3")
     try:
-        if args.dataset == "kitti":
-            return data.KittiOdometry(
-                root,
-                sequences=args.sequences,
-                camera=_kitti_camera(args.camera),
-                depth=depth,
-                image_size=image_size,
-            )
-        if args.dataset == "tum":
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # frames listed without files
-                return data.TumRgbd(
-                    root,
-                    sequences=args.sequences,
-                    camera=args.camera,
-                    depth="sensor" if depth else None,
-                    image_size=image_size,
-                )
-        if args.dataset == "discoman":
-            if args.intrinsics is None:
-                raise OdometryError("--dataset discoman needs --intrinsics FX FY CX CY (not in its files)")
-            fx, fy, cx, cy = args.intrinsics
-            K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
-            return data.Discoman(
-                root,
-                camera_matrix=K,
-                sequences=args.sequences,
-                depth="sensor" if depth else None,
-                image_size=image_size,
-            )
-        kwargs: dict[str, Any] = {"image_size": image_size}
-        if args.sequences:
-            kwargs["sequences"] = args.sequences
-        if depth is not None:
-            kwargs["depth"] = depth
-        return data.FrameFolder(root, **kwargs)
+        return _reader(args, image_size, depth)
+    except data.UnknownCameraError as error:
+        raise OdometryError(
+            f"--root {args.root}: {error.folder} does not name its camera (freiburg1|2|3): give --camera "
+            "freiburg1|freiburg2|freiburg3|ros, or --intrinsics FX FY CX CY"
+        ) from None
     except (FileNotFoundError, ValueError, KeyError) as error:
-        raise OdometryError(f"--dataset {args.dataset} --root {root}: {error}") from None
+        raise OdometryError(f"--dataset {args.dataset} --root {args.root}: {error}") from None
 
 
 def _kitti_camera(camera: str | None) -> int:
@@ -176,205 +248,249 @@ def _kitti_camera(camera: str | None) -> int:
     return int(camera)
 
 
-def _has_ground_truth(dataset: Any, sequence: str) -> bool:
-    has = getattr(dataset, "has_ground_truth", None)
-    return bool(has(sequence)) if callable(has) else True
+def _check_sizes(dataset: Any, flow: Any) -> None:
+    """Refuse sizes the flow estimator cannot work at, before any pair is computed."""
+    smallest = flow.min_size
+    for sequence in dataset.sequences:
+        height, width = dataset.output_size(sequence)
+        if min(height, width) < smallest:
+            raise OdometryError(
+                f"sequence {sequence}: {height}x{width} pixels is too small for flow {flow.name!r}, which "
+                f"needs at least {smallest} pixels on each side; give a larger --image-size"
+            )
 
 
-# -- protocol and partial state -----------------------------------------------------------------------
-def _protocol(args, method, flow, depth, image_size) -> dict[str, Any]:
+def _protocol(run: Run) -> dict[str, Any]:
+    """What the result depends on: the options, the method's settings and each sequence's inputs."""
+    from movo.vo.methods import LeastSquaresMethod  # torch: see _build_method
+
+    args, method, flow = run.args, run.method, run.flow
     protocol = {
         "movo": __version__,
         "dataset": args.dataset,
         "root": str(args.root.resolve()),
-        "camera": _kitti_camera(args.camera) if args.dataset == "kitti" else args.camera,
+        "camera": _kitti_camera(args.camera) if args.dataset == "kitti" else None,
         "intrinsics": args.intrinsics,
         "method": args.method,
         "method_settings": method.config(),
         "checkpoint": None if args.checkpoint is None else str(args.checkpoint.resolve()),
-        "checkpoint_sha256": None if args.checkpoint is None else outputs.sha256(args.checkpoint),
+        "checkpoint_sha256": None if args.checkpoint is None else sha256_file(args.checkpoint),
         "prior": None if args.prior is None else str(args.prior.resolve()),
-        "flow": flow.config() if hasattr(flow, "config") else str(flow),
-        "depth": depth,
-        "image_size": None if image_size is None else list(image_size),
+        "prior_sha256": None if args.prior is None else sha256_file(args.prior),
+        "flow": flow.config(),
+        "depth": run.depth,
+        "image_size": None if run.image_size is None else list(run.image_size),
+        # a network's float rounding depends on its batch; the solver computes each pair on its own
+        "batch_size": None if isinstance(method, LeastSquaresMethod) else args.batch_size,
+        "sequences": {str(s): run.dataset.fingerprint(s) for s in run.dataset.sequences},
         "ground_truth": "withheld from the method; used only for metrics.json",
     }
-    return json.loads(json.dumps(protocol))
+    return json.loads(json.dumps(json_safe(protocol)))
 
 
-def _save_partial(out: Path, stem: str, sequence: str, poses: Any) -> None:
-    with atomic_path(outputs.partial_path(out, stem)) as temporary:
-        np.save(temporary, poses)
-    if after_save is not None:
-        after_save(sequence, poses)
-
-
-# -- the run -----------------------------------------------------------------------------------------
-def _method(args: argparse.Namespace) -> Any:
-    from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
-
-    if args.method == "least_squares" and args.checkpoint is not None:
-        raise OdometryError("--checkpoint: method least_squares uses no network (did you mean hybrid?)")
-    if args.method != "least_squares" and args.checkpoint is None:
-        raise OdometryError(f"--method {args.method} needs --checkpoint CKPT (a trained VisualOdometryTask)")
-    if args.method == "hybrid" and args.prior is None:
-        raise OdometryError(
-            "--method hybrid needs --prior FILE: the prior calibrated on synthetic validation data by "
-            "'python -m movo.vo.calibrate --checkpoint CKPT --out FILE' (see docs/odometry.md)"
-        )
-    if args.method != "hybrid" and args.prior is not None:
-        raise OdometryError("--prior is for --method hybrid only")
-    try:
-        return build_method(args.method, checkpoint=args.checkpoint, prior=args.prior)
-    except (FileNotFoundError, ValueError) as error:
-        raise OdometryError(str(error)) from None
-
-
-def _relative_poses(sequence: str, function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-    """``function(*args, **kwargs)`` with data errors (a missing depth source, an unreadable frame) turned
-    into user errors naming the sequence."""
-    try:
-        return function(*args, **kwargs)
-    except (ValueError, OSError) as error:
-        message = str(error)
-        raise OdometryError(message if sequence in message else f"sequence {sequence}: {message}") from None
-
-
-def _run(args: argparse.Namespace) -> int:
-    if args.batch_size < 1:
-        raise OdometryError(f"--batch-size must be positive, got {args.batch_size}")
-    if args.save_every < 1:
-        raise OdometryError(f"--save-every must be positive, got {args.save_every}")
-    if args.image_size is not None and min(args.image_size) < 1:
-        raise OdometryError(f"--image-size must be positive, got {args.image_size}")
-    method = _method(args)
-    image_size = None if args.image_size is None else tuple(args.image_size)
-    if args.method == "checkpoint":
-        if image_size is not None and image_size != method.image_size:
-            raise OdometryError(
-                f"--image-size {image_size[0]} {image_size[1]}: a checkpoint runs at its own input size "
-                f"{method.image_size[0]} {method.image_size[1]}; drop --image-size"
-            )
-        image_size = method.image_size
+def build(args: argparse.Namespace) -> Run:
+    """The method, the flow estimator and the dataset of the options, and the run's protocol."""
+    _check_options(args)
+    method = _build_method(args)
+    image_size = _image_size(args, method)
     depth = _depth_mode(args, method.needs_depth)
     dataset = _build_dataset(args, image_size, depth)
-
     flow = data.build_flow_estimator(args.flow)
+    _check_sizes(dataset, flow)
     if depth is None and args.dataset == "folder" and method.needs_depth:
-        modes = {str(s): dataset.depth_mode(s) for s in dataset.sequences if hasattr(dataset, "depth_mode")}
-        depth = f"auto: {modes}" if modes else "auto"
-    protocol = _protocol(args, method, flow, depth, image_size)
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    outputs.check_protocol(out, protocol)
-    print("movo odometry")
-    for key, value in protocol.items():
-        print(f"  {key}: {value}")
+        depth = "auto: " + ", ".join(f"{s} {dataset.depth_mode(s)}" for s in dataset.sequences)
+    run = Run(args, method, flow, dataset, depth, image_size)
+    run.protocol = _protocol(run)
+    return run
 
-    from movo.vo.pipeline import _timestamps, relative_poses, to_trajectory  # torch: see _method
 
-    save_every = -(-args.save_every // args.batch_size) * args.batch_size  # a multiple of the batch size
-    sequences = list(dataset.sequences)
-    total = sum(dataset.num_frames(s) - 1 for s in sequences)
-    bar = tqdm(total=total, desc="movo odometry", unit="pair", file=sys.stderr, disable=args.no_progress)
-    speed_path = out / "speed.json"
-    speed = json.loads(speed_path.read_text()) if speed_path.is_file() else {}
-    settings = EvaluationSettings(align=args.align)
-    results = []
+# -- the relative poses of a sequence ------------------------------------------------------------------
+def _save_partial(out: Path, stem: str, poses: np.ndarray) -> None:
+    with atomic_path(outputs.partial_path(out, stem)) as temporary:
+        np.save(temporary, poses)
+
+
+def _estimate(run: Run, sequence: str, stem: str, bar: Any, on_save: OnSave | None) -> Any:
+    """The trajectory of a sequence from its relative poses, resumed from its partial state."""
+    from movo.vo.pipeline import relative_poses, to_trajectory  # torch: see _build_method
+
+    out, batch = run.args.out, run.args.batch_size
+    save_every = -(-run.args.save_every // batch) * batch  # a multiple of the batch size
+    done = outputs.load_partial(out, stem)
+    bar.update(0 if done is None else len(done))
+
+    def on_batch(poses: np.ndarray) -> None:
+        if len(poses) % save_every == 0:
+            _save_partial(out, stem, poses)
+            if on_save is not None:
+                on_save(sequence, poses)
+
+    start = time.perf_counter()
     try:
+        T_rel = relative_poses(
+            run.dataset,
+            sequence,
+            run.method,
+            run.flow,
+            done=done,
+            batch_size=batch,
+            progress=bar,
+            on_batch=on_batch,
+        )
+    except (ValueError, OSError) as error:  # a pair that failed, an unreadable frame: a user error
+        message = str(error)
+        raise OdometryError(message if sequence in message else f"sequence {sequence}: {message}") from None
+    seconds = time.perf_counter() - start
+    computed = len(T_rel) - (0 if done is None else len(done))
+    speed = {
+        "pairs": computed,
+        "seconds": seconds,
+        "pairs_per_second": computed / seconds if seconds > 0 else None,
+    }
+    return to_trajectory(T_rel, run.dataset.timestamps(sequence)), speed
+
+
+# -- writing -----------------------------------------------------------------------------------------
+def _write_sequence(run: Run, sequence: str, bar: Any, on_save: OnSave | None) -> tuple[str, Any]:
+    """Estimate (or read back) a sequence's trajectory, write it, its speed and its figure; returns its
+    file stem and its metrics (a SequenceResult, a note why there are none, or None without ground truth)."""
+    from movo.metrics import read_trajectory
+
+    out = run.args.out
+    stem = outputs.stem(sequence) or run.args.root.resolve().name
+    path = out / f"{stem}.txt"
+    if path.is_file():
+        estimate = read_trajectory(path)
+        bar.update(run.dataset.num_frames(sequence) - 1)
+        print(f"  {sequence}: finished already ({path}), skipped")
+    else:
+        estimate, speed = _estimate(run, sequence, stem, bar, on_save)
+        outputs.write(path, estimate)
+        outputs.remove_partial(out, stem)
+        outputs.update_speed(out, stem, speed)
+    if not run.dataset.has_ground_truth(sequence):
+        outputs.plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({run.args.method})")
+        return stem, None
+    return stem, _evaluate(run, sequence, stem, read_trajectory(path))
+
+
+def _evaluate(run: Run, sequence: str, stem: str, estimate: Any) -> Any:
+    """The metrics of a sequence against its ground truth (written to ground_truth/), or a note why they
+    cannot be computed (too few poses with ground truth, a degenerate trajectory)."""
+    from movo.metrics import read_trajectory
+    from movo.metrics.evaluation import EvaluationSettings, evaluate_sequence
+    from movo.metrics.plots import plot_top_view
+
+    out, args = run.args.out, run.args
+    gt_path = out / "ground_truth" / f"{stem}.txt"
+    outputs.write(gt_path, outputs.ground_truth(run.dataset, sequence, estimate))
+    try:
+        result = evaluate_sequence(
+            stem, read_trajectory(gt_path), estimate, EvaluationSettings(align=args.align)
+        )
+    except ValueError as error:
+        note = f"no metrics: {error}"
+        print(f"  {sequence}: {note}", file=sys.stderr)
+        outputs.plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
+        return note
+    plot_top_view(
+        out / f"{stem}.png",
+        result.gt_positions,
+        result.aligned_positions,
+        plane="xz" if estimate.frames is not None else "xy",
+        title=f"{sequence} ({args.method}, alignment {args.align})",
+    )
+    return result
+
+
+def _write_metrics(run: Run, results: dict[str, Any]) -> None:
+    """metrics.json: the numbers of the recorded ``movo eval`` command, a note for each sequence without
+    them, and the frames each sequence left out."""
+    from movo.metrics.evaluation import EvaluationSettings, pool_results
+
+    out, align = run.args.out, run.args.align
+    evaluated = {name: r for name, r in results.items() if r is not None and not isinstance(r, str)}
+    if not any(r is not None for r in results.values()):
+        return
+    command = f"movo eval --gt {out / 'ground_truth'} --pred {out} --align {align}"
+    if len(evaluated) < len(results):  # the others have no ground truth file: name those that have one
+        command += " --sequences " + " ".join(evaluated)
+    document: dict[str, Any] = {
+        "protocol": EvaluationSettings(align=align).describe(),
+        "command": command if evaluated else None,
+        "sequences": {name: r.as_dict() for name, r in evaluated.items()},
+        "skipped": {name: r for name, r in results.items() if isinstance(r, str)},
+        "frames": outputs.frame_notes(run.dataset, run.protocol["sequences"]),
+    }
+    if len(evaluated) > 1:
+        pooled = pool_results(list(evaluated.values()))
+        document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}
+    write_text_atomic(out / "metrics.json", json.dumps(json_safe(document), indent=2) + "\n")
+    if evaluated:
+        print(f"\n  metrics ({align} alignment): the numbers of {command}")
+    for name, r in evaluated.items():
+        numbers = r.headline()
+        print(
+            f"  {name}: ATE {numbers['ate']:.4g} m, RPE_t {numbers['rpe_t']:.4g} m, "
+            f"RPE_r {numbers['rpe_r']:.4g} deg"
+        )
+
+
+def _run(args: argparse.Namespace, on_save: OnSave | None) -> int:
+    from tqdm import tqdm
+
+    run = build(args)
+    outputs.prepare_out(args.out, run.protocol)
+    print("movo odometry")
+    for key, value in run.protocol.items():
+        print(f"  {key}: {value}")
+    sequences = list(run.dataset.sequences)
+    total = sum(run.dataset.num_frames(s) - 1 for s in sequences)
+    results: dict[str, Any] = {}
+    with tqdm(
+        total=total, desc="movo odometry", unit="pair", file=sys.stderr, disable=args.no_progress
+    ) as bar:
         for sequence in sequences:
             bar.set_postfix_str(sequence)
-            stem = outputs.stem(sequence) or args.root.resolve().name
-            path = out / f"{stem}.txt"
-            if path.is_file():
-                estimate = read_trajectory(path)
-                bar.update(dataset.num_frames(sequence) - 1)
-                print(f"  {sequence}: finished already ({path}), skipped")
-            else:
-                done = outputs.load_partial(out, stem)
-                bar.update(0 if done is None else len(done))
-                start = time.perf_counter()
-                T_rel = _relative_poses(
-                    sequence,
-                    relative_poses,
-                    dataset,
-                    sequence,
-                    method,
-                    flow,
-                    done=done,
-                    batch_size=args.batch_size,
-                    progress=bar,
-                    on_batch=lambda poses, s=sequence, f=stem: (
-                        _save_partial(out, f, s, poses) if len(poses) % save_every == 0 else None
-                    ),
-                )
-                seconds = time.perf_counter() - start
-                computed = len(T_rel) - (0 if done is None else len(done))
-                estimate = to_trajectory(T_rel, _timestamps(dataset, sequence))
-                outputs.write(path, estimate)
-                outputs.partial_path(out, stem).unlink(missing_ok=True)
-                speed[stem] = {
-                    "pairs": computed,
-                    "seconds": seconds,
-                    "pairs_per_second": computed / seconds if seconds > 0 else None,
-                }
-                write_text_atomic(speed_path, json.dumps(speed, indent=2) + "\n")
-            if _has_ground_truth(dataset, sequence):
-                gt = outputs.ground_truth(dataset, sequence, estimate)
-                gt_path = out / "ground_truth" / f"{stem}.txt"
-                outputs.write(gt_path, gt)
-                gt, estimate = read_trajectory(gt_path), read_trajectory(path)
-                result = evaluate_sequence(stem, gt, estimate, settings)
-                results.append(result)
-                plane = "xz" if gt.frames is not None else "xy"
-                plot_top_view(
-                    out / f"{stem}.png",
-                    result.gt_positions,
-                    result.aligned_positions,
-                    plane=plane,
-                    title=f"{sequence} ({args.method}, alignment {args.align})",
-                )
-            else:
-                outputs.plot_estimate(out / f"{stem}.png", estimate.positions, f"{sequence} ({args.method})")
-    finally:
-        bar.close()
-    if results:
-        document: dict[str, Any] = {
-            "protocol": settings.describe(),
-            "command": f"movo eval --gt {out / 'ground_truth'} --pred {out} --align {args.align}",
-            "sequences": {r.name: r.as_dict() for r in results},
-        }
-        if len(results) > 1:
-            pooled = pool_results(results)
-            document["pooled"] = {k: v for k, v in pooled.items() if k != "kitti"}
-        write_text_atomic(out / "metrics.json", json.dumps(json_safe(document), indent=2) + "\n")
-        print()
-        print(f"  metrics ({settings.align} alignment): the numbers of {document['command']}")
-        for r in results:
-            numbers = r.headline()
-            print(
-                f"  {r.name}: ATE {numbers['ate']:.4g} m, RPE_t {numbers['rpe_t']:.4g} m, "
-                f"RPE_r {numbers['rpe_r']:.4g} deg"
-            )
-    for sequence, entry in speed.items():
-        if entry.get("pairs_per_second"):
-            print(f"  {sequence}: {entry['pairs']} pairs at {entry['pairs_per_second']:.3g} pairs/s")
-    print(f"wrote {out}")
+            stem, results[stem] = _write_sequence(run, sequence, bar, on_save)
+    _write_metrics(run, results)
+    outputs.print_speed(args.out)
+    print(f"wrote {args.out}")
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+@contextlib.contextmanager
+def _warnings_as_messages() -> Iterator[None]:
+    """Warnings (a reader leaving frames out, a prior for another size) printed as the program's own
+    messages, without Python's file and line."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"movo odometry: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = show
+        yield
+
+
+def main(argv: Sequence[str] | None = None, *, on_save: OnSave | None = None) -> int:
     """Run ``movo odometry``.
 
     Args:
-        argv: the arguments after ``odometry``; ``None`` reads ``sys.argv[2:]``.
+        argv: the arguments after ``odometry`` (``None``: argparse's default, ``sys.argv[1:]``).
+        on_save: called with (sequence, poses so far) after each saved partial state (e.g. to watch, or
+            to stop, a run).
 
     Returns:
-        0 on success, 2 on a user error (message on stderr).
+        0 on success, 2 on a user error or a file that cannot be read or written (message on stderr).
     """
-    args = _parser().parse_args(list(sys.argv[2:] if argv is None else argv))
+    args = _parser().parse_args(argv)
     try:
-        return _run(args)
+        with _warnings_as_messages():
+            return _run(args, on_save)
     except OdometryError as error:
         print(f"movo odometry: error: {error}", file=sys.stderr)
-        return 2
+    except OSError as error:  # --out unwritable, a full disk, ...: the path and the reason
+        where = error.filename if error.filename is not None else args.out
+        print(f"movo odometry: error: {where}: {error.strerror or error}", file=sys.stderr)
+    return 2

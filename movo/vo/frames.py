@@ -8,9 +8,11 @@ background thread, so that reading and flow overlap with the pose estimation of 
 (OpenCV, PNG decoding and torch release the GIL). It never reads ground truth: the pairs carry no
 ``T_rel`` or ``pose``.
 
-Datasets without that per-frame access (e.g. :class:`~movo.data.SyntheticDataset`, or a reader whose
-flow comes from its own files) are read through ``make_sample(sequence, t, t + 1)``, with the ground-truth
-keys removed.
+What a dataset must offer is written down as two protocols: :class:`FrameSource` (sequences, frame
+counts, times, ``make_sample``) and :class:`FrameReader` (a source with per-frame access: every movo
+reader). Sources without per-frame access (e.g. :class:`~movo.data.SyntheticDataset`, or a reader whose
+flow comes from its own files) are read through ``make_sample(sequence, t, t + 1)``, with the
+ground-truth keys removed.
 """
 
 from __future__ import annotations
@@ -20,19 +22,57 @@ import threading
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
 import torch
 
-__all__ = ["GROUND_TRUTH_KEYS", "PairStream", "collate_pairs"]
+__all__ = ["GROUND_TRUTH_KEYS", "FrameReader", "FrameSource", "PairStream", "collate_pairs"]
 
 #: sample keys that hold ground truth: never handed to a method.
 GROUND_TRUTH_KEYS = ("T_rel", "pose")
 _END = object()
 
 
-def _has_frame_access(dataset: Any) -> bool:
-    return all(hasattr(dataset, name) for name in ("image", "load_depth", "output_size", "camera_matrix"))
+@runtime_checkable
+class FrameSource(Protocol):
+    """What odometry reads of any dataset: its sequences, their frame counts and times, and the sample of
+    a pair (:class:`~movo.data.SyntheticDataset`, every :class:`~movo.data.FramePairDataset`).
+
+    ``flow_estimator`` is the dataset's own flow estimator, or ``None`` (then ``make_sample`` gives the
+    flow of the reader's files, where it has any).
+    """
+
+    flow_estimator: Any
+
+    @property
+    def sequences(self) -> list[str]: ...
+
+    def num_frames(self, sequence: str) -> int: ...
+
+    def timestamps(self, sequence: str) -> np.ndarray | None: ...
+
+    def make_sample(self, sequence: str, frame: int, frame_next: int) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class FrameReader(FrameSource, Protocol):
+    """A :class:`FrameSource` with per-frame access and optional ground truth: every movo reader
+    (:class:`~movo.data.FramePairDataset`). :class:`PairStream` reads each of its frames once."""
+
+    depth_estimator: Any
+
+    def image(self, sequence: str, frame: int) -> torch.Tensor: ...
+
+    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None: ...
+
+    def output_size(self, sequence: str) -> tuple[int, int]: ...
+
+    def camera_matrix(self, sequence: str) -> torch.Tensor: ...
+
+    def has_ground_truth(self, sequence: str) -> bool: ...
+
+    def trajectory(self, sequence: str) -> np.ndarray: ...
 
 
 class PairStream:
@@ -62,7 +102,7 @@ class PairStream:
 
     def __init__(
         self,
-        dataset: Any,
+        dataset: FrameSource,
         sequence: str,
         flow_estimator: Any = None,
         depth: bool = True,
@@ -80,12 +120,9 @@ class PairStream:
         self.start = int(start)
         self.prefetch = int(prefetch)
         self.workers = int(workers)
-        timestamps = getattr(dataset, "timestamps", None)
-        self.timestamps = timestamps(sequence) if callable(timestamps) else None
-        own_flow = flow_estimator is None and getattr(dataset, "flow_estimator", None) is None
-        self._per_frame = _has_frame_access(dataset) and not (own_flow and hasattr(dataset, "make_sample"))
-        if own_flow and not hasattr(dataset, "make_sample"):
-            raise ValueError("no flow: pass a flow estimator")
+        self.timestamps = dataset.timestamps(sequence)
+        own_flow = flow_estimator is None and dataset.flow_estimator is None
+        self._per_frame = isinstance(dataset, FrameReader) and not own_flow
 
     def __len__(self) -> int:
         return max(self.num_frames - 1 - self.start, 0)
@@ -95,7 +132,7 @@ class PairStream:
         image = self.dataset.image(self.sequence, frame)
         depth = None
         if self.depth:
-            estimator = getattr(self.dataset, "depth_estimator", None)
+            estimator = self.dataset.depth_estimator
             if estimator is not None:
                 depth = estimator(image).float()
             else:

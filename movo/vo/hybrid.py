@@ -29,7 +29,9 @@ for ``movo odometry --method hybrid --prior FILE``.
 from __future__ import annotations
 
 import json
+import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -38,11 +40,19 @@ from typing import Any
 import torch
 
 from movo._atomic import write_text_atomic
+from movo._digest import sha256_file
 from movo.geometry import pose_from_vector, pose_to_vector
 from movo.vo.frames import collate_pairs
 from movo.vo.methods import LeastSquaresMethod
 
-__all__ = ["DEFAULT_WEIGHTS", "HybridMethod", "PriorCalibration", "calibrate_prior", "prior_information"]
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "HybridMethod",
+    "PriorCalibration",
+    "calibrate_prior",
+    "check_prior_checkpoint",
+    "prior_information",
+]
 
 #: prior weights alpha tried by :func:`calibrate_prior`.
 DEFAULT_WEIGHTS: tuple[float, ...] = (0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
@@ -110,9 +120,32 @@ class PriorCalibration:
             )
         except (ValueError, KeyError, TypeError) as error:
             raise ValueError(f"{path}: not a prior calibration ({error!r})") from error
-        if len(calibration.sigma) != 6 or min(calibration.sigma) <= 0 or calibration.weight < 0:
-            raise ValueError(f"{path}: sigma must hold 6 positive numbers and weight be >= 0")
+        sigma, weight = calibration.sigma, calibration.weight
+        if len(sigma) != 6 or not all(0 < s < math.inf for s in sigma):
+            raise ValueError(f"{path}: sigma must hold 6 positive finite numbers, got {sigma}")
+        if not 0 <= weight < math.inf:
+            raise ValueError(f"{path}: weight must be a finite number >= 0, got {weight}")
         return calibration
+
+
+def check_prior_checkpoint(prior: PriorCalibration, checkpoint: str | os.PathLike) -> None:
+    """Refuse a prior calibrated for another network: the SHA-256 of the checkpoint recorded by
+    ``python -m movo.vo.calibrate`` (``source["checkpoint_sha256"]``) must be that of ``checkpoint``.
+    A prior without the record (made by hand, or by an older calibration) is accepted.
+
+    Raises:
+        ValueError: naming both checkpoints.
+    """
+    recorded = prior.source.get("checkpoint_sha256")
+    if recorded is None:
+        return
+    actual = sha256_file(checkpoint)
+    if actual != recorded:
+        raise ValueError(
+            f"the prior was calibrated for checkpoint {prior.source.get('checkpoint')} (SHA-256 "
+            f"{recorded[:12]}...), not for {Path(checkpoint).resolve()} (SHA-256 {actual[:12]}...): "
+            "calibrate a prior for this checkpoint (python -m movo.vo.calibrate)"
+        )
 
 
 class HybridMethod:
@@ -128,6 +161,8 @@ class HybridMethod:
         sigma: its error standard deviation per DoF (m, rad), e.g. from :func:`calibrate_prior`.
         weight: :math:`\\alpha`.
         solver: the least-squares settings (by default :class:`~movo.vo.methods.LeastSquaresMethod`).
+        calibrated_size: ``(H, W)`` the prior was calibrated at (``source["image_size"]`` of a
+            :class:`PriorCalibration`): pairs of another size get a warning naming both, once.
     """
 
     name = "hybrid"
@@ -135,15 +170,32 @@ class HybridMethod:
     image_size: tuple[int, int] | None = None
 
     def __init__(
-        self, network: Any, sigma: Sequence[float], weight: float, solver: LeastSquaresMethod | None = None
+        self,
+        network: Any,
+        sigma: Sequence[float],
+        weight: float,
+        solver: LeastSquaresMethod | None = None,
+        calibrated_size: Sequence[int] | None = None,
     ) -> None:
         prior_information(sigma, weight, torch.eye(3)[None])  # validates
         self.network = network
         self.sigma = [float(s) for s in sigma]
         self.weight = float(weight)
         self.solver = solver if solver is not None else LeastSquaresMethod()
+        self.calibrated_size = None if calibrated_size is None else tuple(int(s) for s in calibrated_size)
+        self._size_checked = False
 
     def __call__(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        size = tuple(batch["flow"].shape[-2:]) if "flow" in batch else None
+        if not self._size_checked and self.calibrated_size is not None and size is not None:
+            self._size_checked = True
+            if size != self.calibrated_size:
+                warnings.warn(
+                    f"the hybrid's prior was calibrated at {self.calibrated_size[0]}x"
+                    f"{self.calibrated_size[1]} but the pairs are {size[0]}x{size[1]}: the prior weight "
+                    "may not suit this size (calibrate at the size you run at)",
+                    stacklevel=2,
+                )
         prior = pose_from_vector(self.network.pose(batch).double())
         information = prior_information(self.sigma, self.weight, batch["camera_matrix"])
         return self.solver.solve(batch, initial=prior, prior=prior, information=information)

@@ -4,12 +4,19 @@
 loop under it, which ``movo odometry`` (:mod:`movo.vo.cli`) drives with its partial-state files. Ground
 truth is never handed to the method: pairs come from :class:`~movo.vo.frames.PairStream`, which reads
 images, depth and intrinsics only.
+
+**Failed pairs.** A pair with fewer than :data:`MIN_VALID_PIXELS` pixels of valid flow (and depth, for a
+method that reads depth), or whose estimate is not a finite rigid motion of the right shape, is never
+passed off as a measurement: :func:`relative_poses` raises :class:`PairError` naming the sequence and
+the pair, and the poses before it stay with the caller (``movo odometry`` keeps them in its partial state).
+The check is :func:`check_pair` / :func:`check_estimate`, outside the methods, so that a method's own
+failure handling runs first and its output is still checked.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -19,14 +26,135 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
-from movo.vo.frames import PairStream, collate_pairs
-from movo.vo.hybrid import HybridMethod, PriorCalibration
+from movo.vo.frames import FrameSource, PairStream, collate_pairs
+from movo.vo.hybrid import HybridMethod, PriorCalibration, check_prior_checkpoint
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
 
-__all__ = ["METHODS", "build_method", "odometry", "relative_poses", "to_trajectory"]
+__all__ = [
+    "METHODS",
+    "MIN_VALID_PIXELS",
+    "PairError",
+    "build_method",
+    "check_estimate",
+    "check_pair",
+    "odometry",
+    "relative_poses",
+    "to_trajectory",
+]
 
-#: method names of :func:`odometry` and ``movo odometry --method``.
-METHODS = ("least_squares", "checkpoint", "hybrid")
+#: method names of :func:`odometry` and ``movo odometry --method``, as the methods call themselves.
+METHODS = (LeastSquaresMethod.name, NetworkMethod.name, HybridMethod.name)
+#: fewest pixels with valid flow (and depth, where the method reads it) a pair needs: each gives two
+#: equations, so 16 give 32 for the 6 unknowns of a pose, a margin over the minimum of 3 points.
+MIN_VALID_PIXELS = 16
+#: largest deviation of a returned rotation from orthonormality (|R^T R - I|, max), of det R from 1 and of
+#: the last row from (0, 0, 0, 1): float32 rounding is 1e-7, a scaled or sheared matrix is off by far more.
+RIGID_TOLERANCE = 1e-5
+
+
+class PairError(ValueError):
+    """A pair odometry cannot estimate, or whose estimate is not a rigid motion; names sequence and pair.
+
+    Example:
+        >>> issubclass(PairError, ValueError)
+        True
+    """
+
+
+def _pair_name(sequence: str, frame: int) -> str:
+    return f"sequence {sequence}, pair {frame} -> {frame + 1}"
+
+
+def check_pair(pair: Mapping[str, Any], needs_depth: bool) -> None:
+    """Refuse a pair that a method cannot estimate: no flow, no depth where the method reads it, or fewer
+    than :data:`MIN_VALID_PIXELS` pixels of valid flow (and depth).
+
+    Raises:
+        ValueError: no flow or no depth source at all (a setup error).
+        PairError: too few valid pixels (e.g. a depth map of zeros), naming the sequence and pair.
+
+    Example:
+        >>> pair = {"flow": torch.zeros(2, 8, 8), "depth": torch.zeros(1, 8, 8), "sequence": "s", "frame": 3}
+        >>> try:
+        ...     check_pair(pair, needs_depth=True)
+        ... except PairError as error:
+        ...     print(error)  # doctest: +ELLIPSIS
+        sequence s, pair 3 -> 4: 0 of 64 pixels have valid flow and depth (at least 16 are needed); ...
+    """
+    sequence, frame = pair.get("sequence"), int(pair.get("frame", 0))
+    if "flow" not in pair:
+        raise ValueError(f"sequence {sequence}: the pairs have no flow: pass a flow estimator")
+    if needs_depth and "depth" not in pair:
+        raise ValueError(
+            f"sequence {sequence}: no depth for a method that reads depth: give the dataset a depth source "
+            "(sensor depth, stereo, or depth files)"
+        )
+    flow = pair["flow"]
+    valid = pair.get("valid")
+    valid = torch.isfinite(flow).all(dim=0, keepdim=True) if valid is None else valid.bool()
+    what = "flow"
+    if needs_depth:
+        depth = pair["depth"]
+        valid = valid & torch.isfinite(depth) & (depth > 0)
+        what = "flow and depth"
+    count = int(valid.sum())
+    if count < MIN_VALID_PIXELS:
+        raise PairError(
+            f"{_pair_name(sequence, frame)}: {count} of {valid.numel()} pixels have valid {what} (at least "
+            f"{MIN_VALID_PIXELS} are needed); check the frames' depth (all zero? another depth_scale?)"
+        )
+
+
+def check_estimate(estimate: Any, pairs: list[Mapping[str, Any]], method: Any) -> torch.Tensor:
+    """A method's output for ``pairs`` as ``(B, 4, 4)`` float64, checked: a tensor of that shape, each pose
+    finite and rigid (orthonormal rotation with det 1, last row (0, 0, 0, 1), within
+    :data:`RIGID_TOLERANCE`).
+
+    Raises:
+        PairError: naming the method, the sequence and the first pair that fails.
+
+    Example:
+        >>> pairs = [{"sequence": "s", "frame": 0}]
+        >>> check_estimate(torch.eye(4)[None], pairs, "m").shape
+        torch.Size([1, 4, 4])
+        >>> try:
+        ...     check_estimate(2 * torch.eye(4)[None], pairs, "m")
+        ... except PairError as error:
+        ...     print(error)  # doctest: +ELLIPSIS
+        sequence s, pair 0 -> 1: method 'm' returned a pose that is not a rigid motion (rotation off by 3, ...
+    """
+    name = getattr(method, "name", method)
+    sequence = pairs[0].get("sequence")
+    if not isinstance(estimate, torch.Tensor):
+        raise PairError(
+            f"sequence {sequence}: method {name!r} returned {type(estimate).__name__}, not a tensor"
+        )
+    if tuple(estimate.shape) != (len(pairs), 4, 4):
+        raise PairError(
+            f"sequence {sequence}: method {name!r} returned shape {tuple(estimate.shape)} for a batch of "
+            f"{len(pairs)} pairs; expected ({len(pairs)}, 4, 4)"
+        )
+    estimate = estimate.detach().double().cpu()
+    rotation = estimate[:, :3, :3]
+    identity = torch.eye(3, dtype=torch.float64)
+    for b, pair in enumerate(pairs):
+        where = _pair_name(pair.get("sequence"), int(pair.get("frame", 0)))
+        pose = estimate[b]
+        if not bool(torch.isfinite(pose).all()):
+            raise PairError(f"{where}: method {name!r} returned a pose that is not finite")
+        off = float((rotation[b].T @ rotation[b] - identity).abs().max())
+        det = float(torch.linalg.det(rotation[b]))
+        row = pose[3].tolist()
+        if (
+            off > RIGID_TOLERANCE
+            or abs(det - 1.0) > RIGID_TOLERANCE
+            or max(abs(a - b) for a, b in zip(row, (0.0, 0.0, 0.0, 1.0))) > RIGID_TOLERANCE
+        ):
+            raise PairError(
+                f"{where}: method {name!r} returned a pose that is not a rigid motion (rotation off by "
+                f"{off:.3g}, last row {row})"
+            )
+    return estimate
 
 
 def build_method(
@@ -45,37 +173,56 @@ def build_method(
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings.
 
     Raises:
-        ValueError: an unknown method, a missing checkpoint or prior.
+        ValueError: an unknown method, a missing checkpoint or prior, a prior for a method without one,
+            a prior calibrated for another checkpoint (its recorded SHA-256).
         FileNotFoundError: the checkpoint or prior file does not exist.
     """
+    least_squares, network_name, hybrid = METHODS
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "least_squares":
+    if prior is not None and method != hybrid:
+        raise ValueError(f"a prior is for method {hybrid!r} only, not {method!r}")
+    if method == least_squares:
         if checkpoint is not None:
-            raise ValueError("method 'least_squares' uses no checkpoint; drop checkpoint or pick 'hybrid'")
+            raise ValueError(
+                f"method {least_squares!r} uses no network: drop the checkpoint (or pick {hybrid!r})"
+            )
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
-        raise ValueError(f"method {method!r} needs a checkpoint of a trained VisualOdometryTask")
+        raise ValueError(
+            f"method {method!r} needs a checkpoint of a trained VisualOdometryTask (--checkpoint CKPT on "
+            "the command line)"
+        )
     network = NetworkMethod(load_checkpoint(checkpoint), checkpoint)
-    if method == "checkpoint":
+    if method == network_name:
         if solver_kwargs:
             raise ValueError(
-                f"method 'checkpoint' runs no solver; got solver settings {sorted(solver_kwargs)}"
+                f"method {network_name!r} runs no solver; got solver settings {sorted(solver_kwargs)}"
             )
         return network
     if prior is None:
         raise ValueError(
-            "method 'hybrid' needs a prior: a calibration file from 'python -m movo.vo.calibrate' "
-            "or the network's error sigma and a weight"
+            f"method {hybrid!r} needs a prior (--prior FILE on the command line): the calibration made on "
+            "synthetic validation data by 'python -m movo.vo.calibrate --checkpoint CKPT --out FILE' "
+            "(docs/odometry.md), or the network's error sigma and a weight"
         )
     if isinstance(prior, str | os.PathLike):
         prior = PriorCalibration.load(prior)
-    sigma, weight = (prior.sigma, prior.weight) if isinstance(prior, PriorCalibration) else prior
+    if isinstance(prior, PriorCalibration):
+        check_prior_checkpoint(prior, checkpoint)
+        return HybridMethod(
+            network,
+            prior.sigma,
+            prior.weight,
+            LeastSquaresMethod(**solver_kwargs),
+            calibrated_size=prior.source.get("image_size"),
+        )
+    sigma, weight = prior
     return HybridMethod(network, sigma, weight, LeastSquaresMethod(**solver_kwargs))
 
 
 def relative_poses(
-    dataset: Any,
+    dataset: FrameSource,
     sequence: str,
     method: Callable[[dict[str, Any]], torch.Tensor],
     flow_estimator: Any = None,
@@ -88,8 +235,11 @@ def relative_poses(
 ) -> np.ndarray:
     """Relative poses ``T_rel`` of every consecutive pair (t, t+1) of a sequence, (N-1, 4, 4) float64.
 
+    Every pair is checked before the method sees it (:func:`check_pair`) and every estimate after
+    (:func:`check_estimate`).
+
     Args:
-        dataset: a frame-pair dataset.
+        dataset: a :class:`~movo.vo.frames.FrameSource`.
         sequence: its sequence.
         method: ``method(batch) -> (B, 4, 4) T_rel``.
         flow_estimator: the flow of the pairs (``None``: the dataset's own).
@@ -101,14 +251,19 @@ def relative_poses(
 
     Returns:
         ``(N-1, 4, 4)`` float64.
+
+    Raises:
+        PairError: a pair without enough valid pixels, or an estimate that is not a rigid motion (the
+            poses before it were handed to ``on_batch``).
     """
-    if batch_size < 1:
-        raise ValueError(f"batch_size must be positive, got {batch_size}")
+    _check_source(dataset)
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     count = dataset.num_frames(sequence) - 1
     poses = [] if done is None else list(np.asarray(done, dtype=np.float64))
     if len(poses) > count:
         raise ValueError(f"sequence {sequence}: {len(poses)} poses done but only {count} pairs")
-    if len(poses) == count:
+    if len(poses) >= count:
         return np.stack(poses) if poses else np.zeros((0, 4, 4))
     needs_depth = getattr(method, "needs_depth", True)
     stream = PairStream(
@@ -117,13 +272,7 @@ def relative_poses(
     pending: list[dict[str, Any]] = []
 
     def flush() -> None:
-        if needs_depth and "depth" not in pending[0]:
-            raise ValueError(
-                f"sequence {sequence}: no depth for the method {getattr(method, 'name', method)!r}: give the "
-                "dataset a depth source (sensor depth, stereo, or depth files)"
-            )
-        batch = collate_pairs(pending)
-        estimate = method(batch).detach().double().cpu().numpy()
+        estimate = check_estimate(method(collate_pairs(pending)), pending, method).numpy()
         poses.extend(estimate)
         pending.clear()
         if progress is not None:
@@ -132,12 +281,32 @@ def relative_poses(
             on_batch(np.stack(poses))
 
     for pair in stream:
+        try:
+            check_pair(pair, needs_depth)
+        except PairError:
+            if pending:  # the pairs before the failed one are good: keep them
+                flush()
+            raise
         pending.append(pair)
         if len(pending) == batch_size:
             flush()
     if pending:
         flush()
     return np.stack(poses)
+
+
+def _check_source(dataset: Any) -> None:
+    if not isinstance(dataset, FrameSource):
+        what = (
+            f"the {type(dataset).__name__} {dataset!r}"
+            if isinstance(dataset, str | os.PathLike)
+            else (f"a {type(dataset).__name__}")
+        )
+        raise TypeError(
+            f"dataset must be a frame source (a movo.data reader such as FrameFolder(path), TumRgbd(path), "
+            f"or any object with sequences, num_frames, timestamps, make_sample and flow_estimator), got "
+            f"{what}"
+        )
 
 
 def to_trajectory(T_rel: np.ndarray, timestamps: np.ndarray | None = None) -> Trajectory:
@@ -152,15 +321,8 @@ def to_trajectory(T_rel: np.ndarray, timestamps: np.ndarray | None = None) -> Tr
     return Trajectory(poses=poses, frames=np.arange(len(poses), dtype=np.int64), format="kitti")
 
 
-def _timestamps(dataset: Any, sequence: str) -> np.ndarray | None:
-    timestamps = getattr(dataset, "timestamps", None)
-    if callable(timestamps):
-        return timestamps(sequence)
-    return None
-
-
 def odometry(
-    dataset: Any,
+    dataset: FrameSource,
     method: str | Callable[[dict[str, Any]], torch.Tensor] = "least_squares",
     *,
     sequence: str | None = None,
@@ -181,8 +343,9 @@ def odometry(
     ``input_size`` (``movo odometry`` does) to give it flow computed at that size.
 
     Args:
-        dataset: a :class:`~movo.data.FramePairDataset` (or any dataset with ``num_frames`` and
-            ``make_sample``).
+        dataset: a :class:`~movo.vo.frames.FrameSource`: a :class:`~movo.data.FramePairDataset`, or any
+            dataset with ``sequences``, ``num_frames``, ``timestamps``, ``make_sample`` and
+            ``flow_estimator`` (e.g. :class:`~movo.data.SyntheticDataset`).
         method: ``"least_squares"``, ``"checkpoint"``, ``"hybrid"`` or a callable
             ``method(batch) -> (B, 4, 4) T_rel``.
         sequence: the sequence (may be omitted when the dataset has one).
@@ -198,6 +361,11 @@ def odometry(
     Returns:
         A :class:`~movo.metrics.Trajectory` of ``num_frames`` poses.
 
+    Raises:
+        TypeError: ``dataset`` is not a frame source (e.g. a path: build a reader first), ``method``
+            neither a name nor a callable.
+        PairError: a pair that cannot be estimated, or an estimate that is not a rigid motion.
+
     Example:
         >>> from movo.data import SyntheticDataset
         >>> ds = SyntheticDataset("indoor", sequence_length=4, image_size=(48, 64))
@@ -205,6 +373,11 @@ def odometry(
         >>> len(trajectory), bool(np.allclose(trajectory.poses, ds.trajectory(ds.sequences[0]), atol=1e-6))
         (4, True)
     """
+    _check_source(dataset)
+    if not isinstance(method, str) and not callable(method):
+        raise TypeError(
+            f"method must be one of {METHODS} or a callable batch -> (B, 4, 4) T_rel, got {method!r}"
+        )
     sequences = list(dataset.sequences)
     if sequence is None:
         if len(sequences) != 1:
@@ -226,4 +399,4 @@ def odometry(
     finally:
         if bar is not None:
             bar.close()
-    return to_trajectory(T_rel, _timestamps(dataset, sequence))
+    return to_trajectory(T_rel, dataset.timestamps(sequence))

@@ -14,7 +14,6 @@ import pytest
 import movo
 from movo.metrics import read_trajectory
 from movo.metrics.cli import main as eval_main
-from movo.vo import cli
 from movo.vo.cli import main
 
 from .conftest import link_kitti, link_tum
@@ -163,7 +162,7 @@ def test_checkpoint_and_hybrid(tum_seq, tiny_checkpoint, tmp_path, capsys):
     np.testing.assert_allclose(hybrid.poses, least_squares.poses, atol=1e-6)
 
 
-def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path, capsys, monkeypatch):
+def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path, capsys):
     args = [
         "--dataset",
         "kitti",
@@ -176,8 +175,10 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path,
         "2",
         "--save-every",
         "2",
+        "--no-progress",
     ]
-    assert _run(*args, "--out", tmp_path / "whole") == 0
+    args = [str(a) for a in args]
+    assert main([*args, "--out", str(tmp_path / "whole")]) == 0
     saves = []
 
     def kill(sequence, poses):
@@ -185,19 +186,17 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(kitti_seq, tmp_path,
         if len(poses) == 4:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "after_save", kill)
     with pytest.raises(KeyboardInterrupt):
-        _run(*args, "--out", tmp_path / "killed")
+        main([*args, "--out", str(tmp_path / "killed")], on_save=kill)
     assert saves == [2, 4] and not (tmp_path / "killed" / "01.txt").exists()
     assert np.load(tmp_path / "killed" / ".partial" / "01.npy").shape == (4, 4, 4)
     resumed = []
-    monkeypatch.setattr(cli, "after_save", lambda sequence, poses: resumed.append(len(poses)))
-    assert _run(*args, "--out", tmp_path / "killed") == 0
+    assert main([*args, "--out", str(tmp_path / "killed")], on_save=lambda s, p: resumed.append(len(p))) == 0
     assert resumed == []  # the 5th pair only: no new partial state, nothing redone
     assert (tmp_path / "killed" / "01.txt").read_text() == (tmp_path / "whole" / "01.txt").read_text()
-    assert not (tmp_path / "killed" / ".partial" / "01.npy").exists()
+    assert not (tmp_path / "killed" / ".partial").exists()  # the partial state, and its empty folder, gone
     capsys.readouterr()
-    assert _run(*args, "--out", tmp_path / "killed") == 0
+    assert main([*args, "--out", str(tmp_path / "killed")]) == 0
     assert "finished already" in capsys.readouterr().out
 
 
@@ -232,8 +231,8 @@ def test_rerun_with_another_protocol_is_refused(kitti_seq, tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--method", "checkpoint"], "needs --checkpoint"),
-        (["--method", "hybrid"], "needs --checkpoint"),
+        (["--method", "checkpoint"], "needs a checkpoint"),
+        (["--method", "hybrid"], "needs a checkpoint"),
         (["--method", "checkpoint", "--checkpoint", "missing.ckpt"], "checkpoint not found: missing.ckpt"),
         (["--method", "least_squares", "--checkpoint", "x.ckpt"], "uses no network"),
         (["--method", "least_squares", "--depth", "sensor"], "--depth sensor"),
@@ -249,9 +248,16 @@ def test_tum_camera_given_for_a_folder_not_named_after_it(data_root, tmp_path, c
     root = link_tum(data_root, tmp_path / "t" / "desk")  # the name does not say freiburg1
     args = ["--dataset", "tum", "--root", root, "--method", "least_squares", *TUM_SIZE]
     assert _run(*args, "--out", tmp_path / "a") == 2
-    assert "cannot tell the camera" in capsys.readouterr().err
+    error = capsys.readouterr().err  # worded for the command line, which has no camera_matrix=
+    assert "does not name its camera" in error and "camera_matrix" not in error
+    assert "--camera freiburg1|freiburg2|freiburg3|ros, or --intrinsics FX FY CX CY" in error
     assert _run(*args, "--camera", "freiburg1", "--out", tmp_path / "b") == 0
-    assert json.loads((tmp_path / "b" / "protocol.json").read_text())["camera"] == "freiburg1"
+    # --intrinsics with freiburg1's K (the images are not undistorted): the same trajectory
+    assert _run(*args, "--intrinsics", "517.3", "516.5", "318.6", "255.3", "--out", tmp_path / "k") == 0
+    np.testing.assert_array_equal(
+        read_trajectory(tmp_path / "b" / "desk.txt").poses, read_trajectory(tmp_path / "k" / "desk.txt").poses
+    )
+    assert json.loads((tmp_path / "b" / "protocol.json").read_text())["sequences"]["desk"]["camera"] == "freiburg1"
     named = link_tum(data_root, tmp_path / "u" / "rgbd_dataset_freiburg1_desk")
     named_args = ["--dataset", "tum", "--root", named, "--method", "least_squares", *TUM_SIZE]
     assert _run(*named_args, "--out", tmp_path / "c") == 0
@@ -327,13 +333,20 @@ def test_without_ground_truth(kind, data_root, tmp_path, capsys):
     )
 
 
-def test_help_is_fast_and_light():
+def test_help_is_light_and_lists_the_owners_names():
+    # the method and flow names come from movo.vo.pipeline.METHODS and movo.data.FLOW_ESTIMATORS (which
+    # import torch); Lightning is never imported for --help
     code = (
         "import sys\nfrom movo.cli import main\ntry:\n    main(['odometry', '--help'])\nexcept SystemExit:\n"
-        "    pass\nprint('lightning' in sys.modules, 'torch' in sys.modules)"
+        "    pass\nprint('lightning' in sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "--method" in result.stdout and result.stdout.strip().endswith("False False")
+    assert result.stdout.strip().endswith("False")
+    from movo.data import FLOW_ESTIMATORS
+    from movo.vo.pipeline import METHODS
+
+    assert "{" + ",".join(METHODS) + "}" in result.stdout
+    assert "{" + ",".join(FLOW_ESTIMATORS) + "}" in result.stdout
 
 
 def test_registered_in_movo_cli():
