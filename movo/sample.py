@@ -207,7 +207,7 @@ def resize_image(image: torch.Tensor, size: Sequence[int], antialias: bool = Tru
     **Convention:** ``align_corners=False``, i.e. pixel centres follow DESIGN's rule
     u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`; the result is clamped
     to [0, 1] (the filter's weights are non-negative, so this removes rounding only). Floating dtypes are
-    kept, integer images become float32.
+    kept (float16 / bfloat16 are filtered in float32), integer images become float32.
 
     Args:
         image: ``(C, H, W)`` or ``(B, C, H, W)`` in [0, 1].
@@ -221,10 +221,13 @@ def resize_image(image: torch.Tensor, size: Sequence[int], antialias: bool = Tru
     if tuple(image.shape[-2:]) == size:
         return image
     x, unbatched = _as_batch(image, "image")
-    x = x if x.is_floating_point() else x.float()
+    dtype = x.dtype if x.is_floating_point() else torch.float32
+    # half precision is filtered in float32 and cast back: PyTorch's CPU kernels of the antialiased
+    # bilinear resize have no float16 / bfloat16 version, and float32 keeps the filter's sums exact enough
+    work = torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
     antialias = bool(antialias) and (size[0] < x.shape[-2] or size[1] < x.shape[-1])
-    out = F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=antialias)
-    out = out.clamp(0.0, 1.0)
+    out = F.interpolate(x.to(work), size=size, mode="bilinear", align_corners=False, antialias=antialias)
+    out = out.clamp(0.0, 1.0).to(dtype)
     return out[0] if unbatched else out
 
 

@@ -318,7 +318,9 @@ class TumRgbd(FramePairDataset):
             poses, known = interpolate_poses(stamps, gt, query, max_gap=max_gt_gap)
             poses[~known] = np.nan
             if not known.any():
-                warnings.warn(f"{folder}: no frame lies inside groundtruth.txt's span: no ground truth", stacklevel=3)
+                warnings.warn(
+                    f"{folder}: no frame lies inside groundtruth.txt's span: no ground truth", stacklevel=3
+                )
                 poses = None
             elif not known.all():
                 warnings.warn(

@@ -76,13 +76,15 @@ def photometric_loss(
         - Frames: ``T_rel`` is the pose of camera t+1 in camera t (DESIGN.md); ``depth`` is frame t's metric
           z-depth; frame t+1 (``image_next``) is warped (bilinear) onto the pixels of frame t, which is
           the target. Both frames share ``camera_matrix``.
-        - Masks: a pixel counts where its depth is measured (finite, > 0) and ``valid`` (if given) is
-          true; it is explained by the warp where, in addition, the moved point is in front of camera t+1
-          and lands inside frame t+1 (``0 <= u' <= W - 1``, ``0 <= v' <= H - 1``, so the bilinear sample
-          reads no padding). Pixels outside this geometric mask are set to 0 in both images before the
-          SSIM, so neither they nor their depth receive any gradient; a measured pixel that the pose
-          sends out of view contributes the error of the unwarped frame t+1 there (a constant), so that
-          throwing pixels out of the image is never cheaper than explaining them. With ``auto_mask``
+        - Masks: a pixel counts where its depth is measured (finite, > 0), both images are finite
+          there, and ``valid`` (if given) is true; it is explained by the warp where, in addition, the
+          moved point is in front of camera t+1 and lands inside frame t+1 (``0 <= u' <= W - 1``,
+          ``0 <= v' <= H - 1``, so the bilinear sample reads no padding) on finite pixels only
+          (non-finite pixels of either image are unknown, as unmeasured depth is, and receive no
+          gradient). Pixels outside this geometric mask are set to 0 in both images before the SSIM, so
+          neither they nor their depth receive any gradient; a measured pixel that the pose sends out of
+          view contributes the error of the unwarped frame t+1 there (a constant), so that throwing
+          pixels out of the image is never cheaper than explaining them. With ``auto_mask``
           (Monodepth2), a pixel whose warped error is not strictly below the unwarped error (static
           camera, objects moving with the camera, textureless areas) contributes that unwarped error
           instead (Monodepth2's per-pixel minimum), again a constant without gradient. The unwarped
@@ -95,7 +97,7 @@ def photometric_loss(
           the same). Degenerate inputs: no measured pixel gives a loss of exactly 0 with a zero gradient,
           never NaN; a pose that sends every pixel out of view gives the mean unwarped error with a zero
           gradient; a pair the unwarped frame explains exactly (static camera) gives 0 under
-          ``auto_mask`` whatever the pose.
+          ``auto_mask`` whatever the pose. A non-finite ``T_rel`` (any element of the batch) gives NaN.
         - Differentiable in ``T_rel``, ``depth``, ``camera_matrix`` and both images.
 
     Args:
@@ -135,26 +137,34 @@ def photometric_loss(
     check_shape(depth, "depth", ["B", 1, "H", "W"])
     if depth.shape[-2:] != image.shape[-2:] or depth.shape[0] != image.shape[0]:
         raise ValueError(f"depth is {tuple(depth.shape)} but image is {tuple(image.shape)}")
+    check_tensor(T_rel, "T_rel")
+    check_shape(T_rel, "T_rel", ["B", 4, 4])
     check_batch("T_rel", T_rel, image.shape[0], "image")
     if valid is not None and valid.shape != depth.shape:
         raise ValueError(f"valid must be {tuple(depth.shape)} like depth, got {tuple(valid.shape)}")
     _check_options(alpha, window_size, depth_weight)
     height, width = image.shape[-2:]
     dtype = torch.promote_types(torch.promote_types(image.dtype, image_next.dtype), depth.dtype)
-    image, image_next = image.to(dtype), image_next.to(dtype)
+    zero = torch.zeros((), dtype=dtype, device=image.device)
+    # Non-finite pixels are unknown, as unmeasured depth is: zeroed (no gradient reaches them) and masked.
+    finite = torch.isfinite(image).all(dim=1, keepdim=True)
+    finite_next = torch.isfinite(image_next).all(dim=1, keepdim=True)
+    image = torch.where(finite, image.to(dtype), zero)
+    image_next = torch.where(finite_next, image_next.to(dtype), zero)
 
     flow, front = rigid_flow(depth, T_rel.to(dtype), camera_matrix.to(dtype), min_depth=min_depth)
     flow = flow.to(dtype)
     with torch.no_grad():
-        measured = torch.isfinite(depth) & (depth > 0)
+        measured = torch.isfinite(depth) & (depth > 0) & finite & finite_next
         if valid is not None:
             measured = measured & valid.to(torch.bool)
         grid = pixel_grid(height, width, image.device, dtype).permute(0, 3, 1, 2)  # 1 x 2 x H x W
         u, v = (grid + flow).split(1, dim=1)  # B x 1 x H x W each
         inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
         geometric = measured & front & inside
+        # a bilinear sample that mixes in an unknown pixel of frame t+1 is unknown
+        geometric = geometric & (warp_by_flow(finite_next.to(dtype), flow) > 1.0 - 1e-6)
     warped = warp_by_flow(image_next, flow)
-    zero = torch.zeros((), dtype=dtype, device=image.device)
     # Masked pixels are the same constant in both images: the SSIM windows of their neighbours see no
     # content (and pass no gradient) from them.
     target = torch.where(geometric, image, zero)
@@ -176,6 +186,9 @@ def photometric_loss(
     weights = measured.to(dtype)
     # Sum over an empty mask is an exact 0 with a zero gradient; the count is clamped to avoid 0 / 0.
     loss = (error * weights).sum() / weights.sum().clamp(min=1.0)
+    # A non-finite pose sends its pixels nowhere, which the masks would score as "out of view", a finite
+    # constant: the loss is NaN instead, so that no optimiser or check mistakes it for a value.
+    loss = torch.where(torch.isfinite(T_rel).all(), loss, torch.full_like(loss, float("nan")))
     if depth_weight > 0 and depth_next is not None:
         loss = loss + depth_weight * _depth_consistency(
             depth, depth_next, T_rel.to(dtype), camera_matrix, flow, geometric

@@ -257,7 +257,10 @@ def test_tum_camera_given_for_a_folder_not_named_after_it(data_root, tmp_path, c
     np.testing.assert_array_equal(
         read_trajectory(tmp_path / "b" / "desk.txt").poses, read_trajectory(tmp_path / "k" / "desk.txt").poses
     )
-    assert json.loads((tmp_path / "b" / "protocol.json").read_text())["sequences"]["desk"]["camera"] == "freiburg1"
+    assert (
+        json.loads((tmp_path / "b" / "protocol.json").read_text())["sequences"]["desk"]["camera"]
+        == "freiburg1"
+    )
     named = link_tum(data_root, tmp_path / "u" / "rgbd_dataset_freiburg1_desk")
     named_args = ["--dataset", "tum", "--root", named, "--method", "least_squares", *TUM_SIZE]
     assert _run(*named_args, "--out", tmp_path / "c") == 0
