@@ -59,6 +59,9 @@ def main(args: Sequence[str] | None = None) -> object:
         print(f"movo: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
     module_name, function_name, _ = SUBCOMMANDS[command]
+    if function_name == "lightning_main" and ("-h" in rest or "--help" in rest or sys.stderr.isatty()):
+        # importing Lightning takes seconds (10 s and more on a loaded machine): say so at once
+        print(f"movo {command}: loading Lightning ...", file=sys.stderr, flush=True)
     function = getattr(importlib.import_module(module_name), function_name)
     if function_name == "lightning_main":
         return function([command, *rest])

@@ -34,9 +34,10 @@ from lightning.pytorch.utilities import rank_zero_only
 
 from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
 from movo.lightning.datamodule import VODataModule
+from movo.lightning.datamodule_base import DataConfigError
 from movo.lightning.task import VisualOdometryTask
 
-__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size"]
+__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size", "user_error"]
 
 _VERSION = re.compile(r"version_(\d+)")
 _LAST = re.compile(rf"^{ModelCheckpoint.CHECKPOINT_NAME_LAST}(-v?\d+)?$")
@@ -245,17 +246,67 @@ def lightning_main(argv: Sequence[str] | None = None, run: bool = True) -> MovoC
     Returns:
         The ``LightningCLI`` object (``cli.trainer``, ``cli.model``, ``cli.datamodule``).
     """
-    with warnings.catch_warnings():
-        # Called from Python (tests, notebooks) while sys.argv holds another program's arguments.
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
-        return MovoCLI(
-            VisualOdometryTask,
-            VODataModule,
-            subclass_mode_model=True,
-            subclass_mode_data=True,
-            seed_everything_default=0,
-            save_config_kwargs={"overwrite": True},
-            args=None if argv is None else list(argv),
-            run=run,
-            auto_configure_optimizers=False,
-        )
+    args = list(sys.argv[1:] if argv is None else argv)
+    program = f"movo {args[0]}" if run and args and not args[0].startswith("-") else "movo"
+    try:
+        with warnings.catch_warnings():
+            # Called from Python (tests, notebooks) while sys.argv holds another program's arguments.
+            warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+            return MovoCLI(
+                VisualOdometryTask,
+                VODataModule,
+                subclass_mode_model=True,
+                subclass_mode_data=True,
+                seed_everything_default=0,
+                save_config_kwargs={"overwrite": True},
+                args=args,
+                run=run,
+                auto_configure_optimizers=False,
+            )
+    except (ValueError, FileNotFoundError, TypeError) as error:
+        cause = user_error(error)
+        if cause is None:
+            raise
+        print(f"{program}: error: {cause}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def user_error(error: BaseException) -> BaseException | None:
+    """The error to show a user of ``movo fit``: a :class:`DataConfigError` (data that cannot be read as
+    configured), or the movo error that jsonargparse wrapped into its "Does not validate against any of
+    the Union subtypes" report while building the model or the data module; ``None`` for anything else
+    (a bug keeps its traceback).
+
+    Example:
+        >>> try:
+        ...     try:
+        ...         raise DataConfigError("data.root: give the folder")
+        ...     except DataConfigError as inner:
+        ...         raise ValueError("Does not validate against any of the Union subtypes") from inner
+        ... except ValueError as outer:
+        ...     print(user_error(outer))
+        data.root: give the folder
+    """
+    seen: set[int] = set()
+    current: BaseException | None = error
+    wrapped = False
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, DataConfigError):
+            return current
+        if wrapped and _raised_by_movo(current):
+            return current
+        wrapped = wrapped or "Does not validate against any of the Union subtypes" in str(current)
+        current = current.__cause__ or current.__context__
+    return None
+
+
+def _raised_by_movo(error: BaseException) -> bool:
+    """Whether ``error`` was raised by movo's own code (the innermost frame of its traceback)."""
+    traceback = error.__traceback__
+    if traceback is None:
+        return False
+    while traceback.tb_next is not None:
+        traceback = traceback.tb_next
+    package = Path(__file__).resolve().parents[1]
+    return Path(traceback.tb_frame.f_code.co_filename).resolve().is_relative_to(package)

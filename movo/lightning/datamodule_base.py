@@ -18,7 +18,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from movo.geometry._checks import check_image_size
 
-__all__ = ["SPLITS", "EpochShuffleSampler", "InMemoryDataset", "VODataModule"]
+__all__ = ["SPLITS", "DataConfigError", "EpochShuffleSampler", "InMemoryDataset", "VODataModule"]
 
 #: Split names, in the order ``setup`` builds them.
 SPLITS: tuple[str, ...] = ("train", "val", "test", "predict")
@@ -85,6 +85,17 @@ class InMemoryDataset(Dataset):
         if name in ("dataset", "_samples"):
             raise AttributeError(name)
         return getattr(self.dataset, name)
+
+
+class DataConfigError(ValueError):
+    """The data as configured cannot be read (a missing folder or file, an unknown sequence, a damaged
+    calibration, a frame range beyond a sequence): ``movo fit|validate|test|predict`` print its message
+    alone, without a traceback.
+
+    Example:
+        >>> issubclass(DataConfigError, ValueError)
+        True
+    """
 
 
 class VODataModule(LightningDataModule):
@@ -168,7 +179,11 @@ class VODataModule(LightningDataModule):
         splits = SPLITS if stage is None else _STAGE_SPLITS.get(stage, SPLITS)
         for split in splits:
             if split not in self.datasets:
-                dataset = self.build_dataset(split)
+                try:
+                    dataset = self.build_dataset(split)
+                except (FileNotFoundError, ValueError, KeyError) as error:  # the data as configured
+                    message = error.args[0] if isinstance(error, KeyError) and error.args else error
+                    raise DataConfigError(f"data ({split} split): {message}") from error
                 if dataset is not None:
                     self.datasets[split] = InMemoryDataset(dataset) if self.cache_in_memory else dataset
 

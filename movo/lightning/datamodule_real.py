@@ -125,6 +125,8 @@ class RealDataModule(VODataModule):
         if not self.sequences[split]:
             return None
         dataset = self.dataset_class(self.root, sequences=self.sequences[split], **self._kwargs(split))
+        if split in self.frames:
+            _check_range(split, self.frames[split], dataset)
         if self.cache is not None:
             dataset = CachedDataset(dataset, self.cache)
         if split not in self.frames:
@@ -329,6 +331,18 @@ class _Subset(InMemoryDataset):
 
     def __getitem__(self, index: int) -> Any:
         return self.dataset[self.indices[index]]
+
+
+def _check_range(split: str, frames: tuple[int, int], dataset: Any) -> None:
+    """Refuse a ``data.frames`` range that reaches beyond a sequence of the split (it would be cut)."""
+    first, last = frames
+    for sequence in dataset.sequences:
+        count = dataset.num_frames(sequence)
+        if last > count - 1:
+            raise ValueError(
+                f"data.frames.{split} [{first}, {last}] reaches beyond sequence {sequence}, which has {count} "
+                f"frames (0-{count - 1})"
+            )
 
 
 def _check_frames(frames: dict[str, Sequence[int]] | None) -> dict[str, tuple[int, int]]:
