@@ -340,8 +340,8 @@ def _check_range(split: str, frames: tuple[int, int], dataset: Any) -> None:
         count = dataset.num_frames(sequence)
         if last > count - 1:
             raise ValueError(
-                f"data.frames.{split} [{first}, {last}] reaches beyond sequence {sequence}, which has {count} "
-                f"frames (0-{count - 1})"
+                f"data.frames.{split} [{first}, {last}] reaches beyond sequence {sequence}, which has "
+                f"{count} frames (0-{count - 1})"
             )
 
 
