@@ -116,11 +116,13 @@ def _read_raw(path: Path, unchanged: bool) -> np.ndarray:
             # or for a file OpenCV cannot decode.
             from skimage import io as skio
 
-            with warnings.catch_warnings():  # imageio's plugin search warns about unrelated formats
-                warnings.simplefilter("ignore", DeprecationWarning)
+            with warnings.catch_warnings():  # imageio's plugin search and decoders warn around the error
+                warnings.simplefilter("ignore")
                 image = skio.imread(str(path))
         except Exception as error:  # skimage raises many types for a corrupt file
-            raise OSError(f"cannot read image {path}: {error}") from error
+            # the first line only: imageio appends advice on plugins to install, which does not apply
+            reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+            raise OSError(f"cannot read image {path}: damaged, or not an image ({reason})") from error
     if image is None or image.size == 0:
         raise OSError(f"cannot read image {path}")
     return np.asarray(image)

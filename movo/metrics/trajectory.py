@@ -324,7 +324,8 @@ def write_trajectory(
 ) -> Path:
     """Write poses as a KITTI or TUM file, atomically (temporary file in the same folder, then rename).
 
-    Numbers are written with 17 significant digits, so reading the file back gives the same float64 values.
+    Numbers are written with 17 significant digits (TUM times as the shortest text that reads back to the
+    same float64), so reading the file back gives the same float64 values.
 
     **Convention:** ``poses`` are camera-to-world ``T_w_c``. TUM quaternions are written ``qx qy qz qw``
     with ``qw >= 0`` (rotations are taken as orthonormal).
@@ -368,7 +369,11 @@ def write_trajectory(
             raise ValueError(f"timestamps must have shape ({n},), got {timestamps.shape}")
         quaternion = matrix_to_quaternion(poses[:, :3, :3])
         table = np.concatenate([timestamps[:, None], poses[:, :3, 3], quaternion], axis=1)
-        lines = ["# timestamp tx ty tz qx qy qz qw"] + [" ".join(f"{v:.17g}" for v in row) for row in table]
+        # the time as the shortest text that reads back to the same float64 (a TUM time is written
+        # 1305031453.423683, not 1305031453.4236829)
+        lines = ["# timestamp tx ty tz qx qy qz qw"] + [
+            " ".join([repr(float(row[0]))] + [f"{v:.17g}" for v in row[1:]]) for row in table
+        ]
     else:
         raise ValueError(f"format must be 'kitti' or 'tum', got {format!r}")
     write_text_atomic(path, "\n".join(lines) + "\n")
