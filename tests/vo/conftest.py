@@ -39,6 +39,39 @@ def link_tum(data_root: Path, target: Path, ground_truth: bool = True) -> Path:
     return target
 
 
+def write_frame_folder(root, seed, times=True, poses=True, frames=6, name=None, depth_png=False):
+    """Frames, exact depth and calib of a synthetic sequence in the frame-folder layout; returns the
+    ground-truth poses. ``name(frame)`` gives the file stems (default six digits); ``depth_png`` writes
+    16-bit PNG millimetres instead of float32 .npy metres."""
+    import cv2
+    import numpy as np
+
+    from movo.data import SyntheticDataset
+    from movo.metrics import write_trajectory
+
+    name = name or (lambda frame: f"{frame:06d}")
+    synthetic = SyntheticDataset("indoor", sequence_length=frames, image_size=(48, 64), seed=seed)
+    sequence = synthetic.sequences[0]
+    (root / "images").mkdir(parents=True)
+    (root / "depth").mkdir()
+    for frame in range(frames):
+        view = synthetic.render(sequence, frame)
+        rgb = (view.image.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        cv2.imwrite(str(root / "images" / f"{name(frame)}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        depth = view.depth[0].numpy().astype(np.float32)
+        if depth_png:
+            cv2.imwrite(str(root / "depth" / f"{name(frame)}.png"), np.round(depth * 1000).astype(np.uint16))
+        else:
+            np.save(root / "depth" / f"{name(frame)}.npy", depth)
+    fx, fy, cx, cy = synthetic.camera_matrix[[0, 1, 0, 1], [0, 1, 2, 2]].tolist()
+    (root / "calib.txt").write_text(f"{fx} {fy} {cx} {cy}\n")
+    if times:
+        (root / "times.txt").write_text("".join(f"{100 + s}\n" for s in synthetic.timestamps(sequence)))
+    if poses:
+        write_trajectory(root / "poses.txt", synthetic.trajectory(sequence))
+    return synthetic.trajectory(sequence)
+
+
 @pytest.fixture
 def kitti_seq(data_root, tmp_path) -> Path:
     return link_kitti(data_root, tmp_path / "kitti" / "01")

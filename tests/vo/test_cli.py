@@ -16,7 +16,7 @@ from movo.metrics import read_trajectory
 from movo.metrics.cli import main as eval_main
 from movo.vo.cli import main
 
-from .conftest import link_kitti, link_tum
+from .conftest import link_kitti, link_tum, write_frame_folder
 
 KITTI_SIZE = ["--image-size", "24", "80"]
 TUM_SIZE = ["--image-size", "48", "64"]
@@ -371,35 +371,10 @@ def test_discoman_sequence_named_after_its_folder(data_root, tmp_path, capsys):
     assert list(metrics["sequences"]) == ["discoman_sample_000001"]
 
 
-def _write_frame_folder(root, seed, times=True, poses=True):
-    """Frames, exact depth and calib of a synthetic sequence in the frame-folder layout."""
-    import cv2
-
-    from movo.data import SyntheticDataset
-    from movo.metrics import write_trajectory
-
-    synthetic = SyntheticDataset("indoor", sequence_length=6, image_size=(48, 64), seed=seed)
-    name = synthetic.sequences[0]
-    (root / "images").mkdir(parents=True)
-    (root / "depth").mkdir()
-    for frame in range(6):
-        view = synthetic.render(name, frame)
-        rgb = (view.image.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-        cv2.imwrite(str(root / "images" / f"{frame:06d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-        np.save(root / "depth" / f"{frame:06d}.npy", view.depth[0].numpy().astype(np.float32))
-    fx, fy, cx, cy = synthetic.camera_matrix[[0, 1, 0, 1], [0, 1, 2, 2]].tolist()
-    (root / "calib.txt").write_text(f"{fx} {fy} {cx} {cy}\n")
-    if times:
-        (root / "times.txt").write_text("".join(f"{100 + s}\n" for s in synthetic.timestamps(name)))
-    if poses:
-        write_trajectory(root / "poses.txt", synthetic.trajectory(name))
-    return synthetic.trajectory(name)
-
-
 def test_frame_folders_with_and_without_ground_truth(tmp_path, capsys):
     root = tmp_path / "footage"
-    truth = _write_frame_folder(root / "walk", seed=1)
-    _write_frame_folder(root / "drive", seed=2, times=False, poses=False)
+    truth = write_frame_folder(root / "walk", seed=1)
+    write_frame_folder(root / "drive", seed=2, times=False, poses=False)
     out = tmp_path / "out"
     assert _run("--dataset", "folder", "--root", root, "--method", "least_squares", "--out", out) == 0
     walk, drive = read_trajectory(out / "walk.txt"), read_trajectory(out / "drive.txt")
@@ -433,7 +408,7 @@ def test_exception_frame_folder_without_depth(tmp_path, capsys):
     import shutil
 
     root = tmp_path / "walk"
-    _write_frame_folder(root, seed=1)
+    write_frame_folder(root, seed=1)
     shutil.rmtree(root / "depth")
     args = ["--dataset", "folder", "--root", root, "--method", "least_squares"]
     assert _run(*args, "--out", tmp_path / "o") == 2
