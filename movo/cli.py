@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from movo import __version__
 
@@ -64,8 +64,23 @@ def main(args: Sequence[str] | None = None) -> object:
         print(f"movo {command}: loading Lightning ...", file=sys.stderr, flush=True)
     function = getattr(importlib.import_module(module_name), function_name)
     if function_name == "lightning_main":
-        return function([command, *rest])
+        return _lightning(function, command, rest)
     return function(rest)
+
+
+def _lightning(function: Callable[[list[str]], object], command: str, rest: list[str]) -> object:
+    """A Lightning subcommand, its configuration errors printed alone (no jsonargparse report, no
+    traceback) with exit status 2."""
+    try:
+        return function([command, *rest])
+    except (ValueError, FileNotFoundError, TypeError) as error:
+        from movo.lightning.cli import user_error
+
+        cause = user_error(error)
+        if cause is None:
+            raise
+        print(f"movo {command}: error: {cause}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def console_main() -> int:

@@ -180,8 +180,9 @@ class OpenCVDISFlow(_ClassicalFlow):
 
     name = "dis"
     PRESETS = ("ultrafast", "fast", "medium")
-    # OpenCV 5.1's DIS fails, or crashes the process, on images with a side below 16 (heights 12-15 from a
-    # width of 40 on, smaller ones at most widths); every size with both sides >= 16 up to 1300 works.
+    # OpenCV 5.1's DIS fails, or crashes the process (a segmentation fault), on most images with a side
+    # below 16 (heights 12-15 from a width of 40 on, smaller heights at most widths, widths below 8); the
+    # few small sizes that work sit among ones that crash. Every size with both sides in 16 .. 1300 works.
     min_size = 16
 
     def __init__(self, preset: str = "medium") -> None:

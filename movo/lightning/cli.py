@@ -246,36 +246,27 @@ def lightning_main(argv: Sequence[str] | None = None, run: bool = True) -> MovoC
     Returns:
         The ``LightningCLI`` object (``cli.trainer``, ``cli.model``, ``cli.datamodule``).
     """
-    args = list(sys.argv[1:] if argv is None else argv)
-    program = f"movo {args[0]}" if run and args and not args[0].startswith("-") else "movo"
-    try:
-        with warnings.catch_warnings():
-            # Called from Python (tests, notebooks) while sys.argv holds another program's arguments.
-            warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
-            return MovoCLI(
-                VisualOdometryTask,
-                VODataModule,
-                subclass_mode_model=True,
-                subclass_mode_data=True,
-                seed_everything_default=0,
-                save_config_kwargs={"overwrite": True},
-                args=args,
-                run=run,
-                auto_configure_optimizers=False,
-            )
-    except (ValueError, FileNotFoundError, TypeError) as error:
-        cause = user_error(error)
-        if cause is None:
-            raise
-        print(f"{program}: error: {cause}", file=sys.stderr)
-        raise SystemExit(2) from None
+    with warnings.catch_warnings():
+        # Called from Python (tests, notebooks) while sys.argv holds another program's arguments.
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+        return MovoCLI(
+            VisualOdometryTask,
+            VODataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            seed_everything_default=0,
+            save_config_kwargs={"overwrite": True},
+            args=None if argv is None else list(argv),
+            run=run,
+            auto_configure_optimizers=False,
+        )
 
 
 def user_error(error: BaseException) -> BaseException | None:
     """The error to show a user of ``movo fit``: a :class:`DataConfigError` (data that cannot be read as
     configured), or the movo error that jsonargparse wrapped into its "Does not validate against any of
     the Union subtypes" report while building the model or the data module; ``None`` for anything else
-    (a bug keeps its traceback).
+    (a bug keeps its traceback). The command line (:mod:`movo.cli`) prints it alone, with exit status 2.
 
     Example:
         >>> try:

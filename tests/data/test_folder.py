@@ -164,7 +164,7 @@ def test_errors_name_the_file_and_line(tmp_path, monkeypatch):
     calib.write_text("500 500 16 oops\n")
     refuses(ValueError, r"calib.txt:1: value 4 is not a number: 'oops'")
     calib.write_text("# my phone\n-500 500 16 12\n")
-    refuses(ValueError, r"calib.txt:2: focal lengths must be positive")
+    refuses(ValueError, r"calib.txt:2: focal lengths must be at least 0.001 pixels, got fx=-500")
     calib.write_text(good + "\nfocal 3\n")
     refuses(ValueError, r"calib.txt:3: unknown setting 'focal'")
     calib.write_text(good + "baseline -0.1\n")
@@ -219,6 +219,41 @@ def test_errors_name_the_file_and_line(tmp_path, monkeypatch):
         FrameFolder(folder / "images")
 
 
+def test_calib_values_beyond_any_camera_and_a_byte_order_mark(tmp_path):
+    folder = tmp_path / "walk"
+    _write_synthetic(folder)
+    calib = folder / "calib.txt"
+    good = calib.read_text()
+    fx, rest = good.split(" ", 1)
+    for value, match in (
+        ("1e300", r"value 1 is 1e300, beyond the 1e\+12"),
+        ("1e-300", "focal lengths must be at least 0.001 pixels, got fx=1e-300"),
+    ):
+        calib.write_text(f"{value} {rest}")
+        with pytest.raises(ValueError, match=f"calib.txt:1: {match}"):
+            FrameFolder(folder)
+    calib.write_text("\ufeff" + good, encoding="utf-8")  # saved by an editor that writes a BOM
+    np.testing.assert_array_equal(
+        FrameFolder(folder).native_camera_matrix("walk"),
+        read_folder_calib(tmp_path / "walk" / "calib.txt").camera_matrix,
+    )
+    assert read_folder_calib(calib).camera_matrix[0, 0] == float(fx)
+
+
+def test_messages_print_plain_numbers(tmp_path):
+    folder = tmp_path / "walk"
+    _write_synthetic(folder)
+    times = (folder / "times.txt").read_text().split()
+    write_trajectory(
+        folder / "poses.txt", np.eye(4)[None].repeat(4, 0), "tum", timestamps=[50.0 + i for i in range(4)]
+    )
+    with pytest.raises(
+        ValueError, match=rf"the first frame 0 at {float(times[0])!r} s \(times.txt\)"
+    ) as error:
+        FrameFolder(folder)
+    assert "np.float64" not in str(error.value)
+
+
 def test_stereo_needs_a_baseline(tmp_path):
     folder = tmp_path / "rig"
     _write_synthetic(folder, poses=False)
@@ -258,11 +293,11 @@ def test_folder_datamodule_and_a_depth_module(tmp_path):
     ds = FrameFolder(tmp_path / "a", depth=TorchDepth(Plane()), flow="farneback")
     assert torch.all(ds[0]["depth"] == 2.0) and ds[0]["flow"].shape == (2, 24, 32)
     dm = FolderDataModule(
-        root=tmp_path, train_sequences=["b"], predict_sequences=["a"], image_size=(12, 16), batch_size=2
+        root=tmp_path, train_sequences=["b"], predict_sequences=["a"], image_size=(16, 24), batch_size=2
     )
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))
-    assert batch["flow"].shape == (2, 2, 12, 16) and batch["T_rel"].shape == (2, 4, 4)
+    assert batch["flow"].shape == (2, 2, 16, 24) and batch["T_rel"].shape == (2, 4, 4)
     dm.setup("predict")
     batch = next(iter(dm.predict_dataloader()))
     assert "T_rel" not in batch and batch["timestamp"].dtype == torch.float64

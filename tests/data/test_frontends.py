@@ -215,3 +215,16 @@ def test_frontends_keeps_every_name_of_its_two_modules():
             if name != "FLOW_ESTIMATORS":
                 assert getattr(movo.data, name) is getattr(module, name), name
     assert sorted(frontends.__all__) == sorted(flow_estimators.__all__ + depth_sources.__all__)
+
+
+def test_exception_images_below_an_estimators_minimum_size_are_refused():
+    # OpenCV's DIS crashes the process (segmentation fault) on 12x40 images: refused before it is called
+    dis = OpenCVDISFlow("medium")
+    for height, width in ((12, 40), (7, 5), (40, 12)):
+        with pytest.raises(
+            ValueError,
+            match=f"dis flow needs images of at least 16 pixels on each side, got {height}x{width}",
+        ):
+            dis(torch.rand(3, height, width), torch.rand(3, height, width))
+    assert dis(torch.rand(3, 16, 40), torch.rand(3, 16, 40)).shape == (2, 16, 40)
+    assert build_flow_estimator("farneback")(torch.rand(3, 1, 5), torch.rand(3, 1, 5)).shape == (2, 1, 5)

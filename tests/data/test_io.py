@@ -176,3 +176,18 @@ def test_read_flo_rejects_bad_files(tmp_path):
         read_flo(tmp_path / "bad.flo")
     with pytest.raises(ValueError, match="shape"):
         write_flo(tmp_path / "x.flo", np.zeros((3, 2, 2)))
+
+
+def test_exception_a_damaged_image_is_one_line_naming_the_file(tmp_path):
+    import warnings
+
+    from movo.data.io import read_image
+
+    path = tmp_path / "frame.png"
+    path.write_bytes(b"not a png at all")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning around the error
+        with pytest.raises(OSError) as error:
+            read_image(path)
+    message = str(error.value)
+    assert message.startswith(f"cannot read image {path}: damaged, or not an image") and "\n" not in message

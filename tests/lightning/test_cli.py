@@ -162,6 +162,50 @@ def test_convention_missing_data_root_is_named(make_config, tmp_path):
         lightning_main(["fit", "--config", str(config)])
 
 
+def test_exception_data_errors_are_printed_alone(make_config, tmp_path, capsys):
+    """``movo fit`` prints a data error as one message, without jsonargparse's Union report or a
+    traceback: an omitted root (raised while jsonargparse builds the module), an unknown sequence and a
+    damaged calib.txt (raised in setup)."""
+    import cv2
+
+    folder = tmp_path / "footage" / "walk" / "images"
+    folder.mkdir(parents=True)
+    for frame in range(3):
+        cv2.imwrite(str(folder / f"{frame:06d}.png"), np.full((32, 64, 3), 40 * frame, np.uint8))
+    (folder.parent / "calib.txt").write_text("nan 50 31.5 15.5\n")
+    cases = [
+        ({"root": None}, "data.root: give the folder of the frame folder dataset"),
+        ({"root": str(tmp_path / "footage"), "train_sequences": ["nosuch"]}, "no frame folders ['nosuch']"),
+        (
+            {"root": str(tmp_path / "footage"), "train_sequences": ["walk"]},
+            "calib.txt:1: value 1 must be finite",
+        ),
+    ]
+    for data, message in cases:
+        config = make_config(data_class="movo.lightning.FolderDataModule", data={**data, "flow": "farneback"})
+        with pytest.raises(SystemExit) as exit_:
+            movo_main(["fit", "--config", str(config), "--trainer.fast_dev_run=true"])
+        error = capsys.readouterr().err
+        assert exit_.value.code == 2 and "Union" not in error and "Traceback" not in error
+        lines = [line for line in error.splitlines() if "error" in line]
+        assert len(lines) == 1 and lines[0].startswith("movo fit: error: ") and message in lines[0]
+
+
+def test_help_says_it_is_loading_at_once():
+    import subprocess
+    import sys
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "movo", "fit", "--help"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    first = process.stderr.readline()  # before Lightning is imported
+    out, _ = process.communicate(timeout=300)
+    assert first.strip() == "movo fit: loading Lightning ..." and "--trainer" in out
+
+
 def test_convention_least_squares_cannot_be_fit_but_validates(make_config):
     config = make_config(network="least_squares")
     cli = lightning_main(["validate", "--config", str(config)])
@@ -227,7 +271,7 @@ def test_tum_options_reach_the_reader(data_root, make_config):
         "--data.depth_scale=2500",
     ]
     cli = lightning_main(argv, run=False)
-    with pytest.warns(UserWarning, match="rgb frames without depth within 0.012 s"):
+    with pytest.warns(UserWarning, match="have no depth frame within 0.012 s"):
         dataset = cli.datamodule.dataset("train")
     np.testing.assert_allclose(
         dataset.camera_matrix(name).numpy(), [[525, 0, 319.5], [0, 525, 239.5], [0, 0, 1]]

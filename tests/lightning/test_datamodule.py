@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from movo.lightning import RealDataModule, SyntheticDataModule
+from movo.lightning.datamodule_base import DataConfigError
 
 
 class _Reader(torch.utils.data.Dataset):
@@ -14,6 +15,9 @@ class _Reader(torch.utils.data.Dataset):
     def __init__(self, root, sequences, stride=1, step=1, **kwargs) -> None:
         self.root, self.sequences, self.stride, self.step, self.kwargs = root, sequences, stride, step, kwargs
         self.pairs = [(s, t, t + stride) for s in sequences for t in range(0, 10 - stride, step)]
+
+    def num_frames(self, sequence) -> int:
+        return 10
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -69,6 +73,18 @@ def test_convention_bad_real_data_module_arguments_are_named(tmp_path):
     with pytest.raises(ValueError, match=r"data\.frames: no pair of the train split lies in frames 8-9"):
         dm = _LayoutDataModule(root=tmp_path, train_sequences=["a"], stride=2, frames={"train": [8, 9]})
         dm.setup("fit")
+
+
+def test_exception_a_frames_range_beyond_a_sequence_is_refused(tmp_path):
+    # adapt_tum.yaml's train range on a 10-frame sequence: refused, not cut to 0-9
+    dm = _LayoutDataModule(root=tmp_path, train_sequences=["a"], frames={"train": [0, 149]})
+    with pytest.raises(
+        DataConfigError,
+        match=r"data \(train split\): data\.frames\.train \[0, 149\] reaches beyond sequence a, "
+        r"which has 10 frames \(0-9\)",
+    ):
+        dm.setup("fit")
+    _LayoutDataModule(root=tmp_path, train_sequences=["a"], frames={"train": [0, 9]}).setup("fit")  # the last
 
 
 @pytest.mark.parametrize("size", [(0, 4), (32,), "32x64", (32.5, 64)])

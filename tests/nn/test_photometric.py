@@ -319,3 +319,69 @@ def test_real_kitti_pair_minimal_at_truth(data_root):
         offsets = [-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15, 0.25, 0.35]
         values = [loss(batch, _perturbed(batch["T_rel"], 2, d)).item() for d in offsets]
         assert 0.0 <= offsets[values.index(min(values))] <= 0.15, (index, values)
+
+
+def _pair(height=12, width=16, batch=1):
+    image = _smooth_image(height, width).expand(batch, -1, -1, -1).clone()
+    image_next = image.roll(1, dims=-1)
+    depth = (2.0 + 0.1 * _smooth_image(height, width)[:, :1]).expand(batch, -1, -1, -1).clone()
+    T_rel = pose_from_vector(torch.tensor([[-0.08, 0.01, 0.0, 0.0, 0.0, 0.01]] * batch))
+    return image, image_next, depth, T_rel, _camera(height, width).expand(batch, 3, 3)
+
+
+@pytest.mark.parametrize("auto_mask", [True, False])
+def test_exception_a_non_finite_pose_gives_nan_never_a_value(auto_mask):
+    image, image_next, depth, T_rel, K = _pair(batch=3)
+    nan_pose = pose_from_vector(torch.full((1, 6), float("nan")))
+    assert torch.isnan(photometric_loss(image, image_next, depth, nan_pose.expand(3, 4, 4), K)).item()
+    one_bad = T_rel.clone()
+    one_bad[1] = nan_pose[0]  # one NaN pose in a batch
+    loss = PhotometricLoss(auto_mask=auto_mask)(
+        {"image": image, "image_next": image_next, "depth": depth, "camera_matrix": K}, one_bad
+    )
+    assert torch.isnan(loss).item()
+    finite = photometric_loss(image, image_next, depth, T_rel, K, auto_mask=auto_mask)
+    assert torch.isfinite(finite).item()
+
+
+def test_convention_non_finite_pixels_count_as_pixels_without_depth():
+    image, image_next, depth, T_rel, K = _pair()
+    patch = torch.zeros(1, 1, 12, 16, dtype=torch.bool)
+    patch[..., 3:6, 4:9] = True
+    for bad in (float("nan"), float("inf")):
+        damaged = torch.where(patch, torch.full_like(image, bad), image).requires_grad_()
+        loss = photometric_loss(damaged, image_next, depth, T_rel, K)
+        # the patch is unknown: as if it had no depth (its values never enter the loss)
+        masked = photometric_loss(torch.where(patch, 0.3, image), image_next, depth, T_rel, K, valid=~patch)
+        assert torch.isfinite(loss) and loss.item() == pytest.approx(masked.item(), rel=1e-6)
+        loss.backward()
+        assert torch.isfinite(damaged.grad).all() and (damaged.grad[patch.expand_as(image)] == 0).all()
+    # in frame t+1, at the identity pose (each pixel samples itself): the patch's pixels are unknown
+    identity = torch.eye(4)[None]
+    damaged_next = torch.where(patch, torch.full_like(image, float("nan")), image_next)
+    loss = photometric_loss(image, damaged_next, depth, identity, K, auto_mask=False)
+    masked = photometric_loss(
+        image, torch.where(patch, 0.3, image_next), depth, identity, K, valid=~patch, auto_mask=False
+    )
+    assert torch.isfinite(loss) and loss.item() == pytest.approx(masked.item(), rel=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_half_precision_pyramid_on_the_cpu(dtype):
+    from movo.sample import resize_image
+
+    image, image_next, depth, T_rel, K = _pair(height=24, width=32)
+    # the pyramid's resize of half images: the float32 resize up to the half dtype's rounding (2^-8)
+    resized = resize_image(image.to(dtype), (6, 8))
+    assert resized.dtype == dtype
+    torch.testing.assert_close(resized.float(), resize_image(image, (6, 8)), atol=2**-8, rtol=0)
+    half = {"image": image, "image_next": image_next, "depth": depth}
+    half = {k: v.to(dtype) for k, v in half.items()} | {"camera_matrix": K}
+    loss = PhotometricLoss(scales=3)(half, T_rel.to(dtype))
+    assert loss.dtype == dtype and torch.isfinite(loss)
+
+
+def test_exception_an_unbatched_pose_is_named():
+    image, image_next, depth, T_rel, K = _pair()
+    with pytest.raises(ValueError, match=r"T_rel must have shape \(B, 4, 4\)"):
+        photometric_loss(image, image_next, depth, torch.eye(4), K)

@@ -271,3 +271,17 @@ def test_calibrate_command_writes_a_prior_file(tmp_path, capsys):
     prior = PriorCalibration.load(tmp_path / "prior.json")
     assert prior.num_pairs == 3 and prior.source["seed"] == 90_000 and prior.source["image_size"] == [48, 64]
     assert prior.scores[f"{prior.weight:g}"] == min(prior.scores.values())
+
+
+@pytest.mark.parametrize(
+    "document, message",
+    [
+        ({"sigma": [0.01] * 6, "weight": float("nan")}, "weight must be a finite number >= 0, got nan"),
+        ({"sigma": [0.01] * 5 + [float("inf")], "weight": 0.0}, "sigma must hold 6 positive finite numbers"),
+    ],
+)
+def test_exception_prior_file_with_non_finite_numbers_is_named(tmp_path, document, message):
+    path = tmp_path / "prior.json"
+    path.write_text(json.dumps(document))  # json writes NaN / Infinity, and reads them back
+    with pytest.raises(ValueError, match=f"{path}: {message}"):
+        PriorCalibration.load(path)
