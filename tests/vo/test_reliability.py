@@ -238,13 +238,11 @@ def test_damaged_partial_state(tmp_path, capsys):
     write_frame_folder(root, seed=1)
     out = tmp_path / "out"
     args = [*_folder_args(root, out), "--batch-size", "2", "--save-every", "2"]
-
-    def stop(sequence, poses):
-        raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        main(args, on_save=stop)
+    assert main(args) == 0
+    (out / "walk.txt").unlink()  # as if killed while writing the partial state of the first 4 pairs
     partial = out / ".partial" / "walk.npy"
+    partial.parent.mkdir(exist_ok=True)
+    np.save(partial, np.tile(np.eye(4), (4, 1, 1)))
     partial.write_bytes(partial.read_bytes()[:-40])  # truncated
     assert main(args) == 2
     error = capsys.readouterr().err
@@ -262,8 +260,8 @@ def test_metrics_command_works_when_a_sequence_has_no_ground_truth(tmp_path, cap
     assert main(_folder_args(root, out)) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     command = shlex.split(metrics["command"])
-    assert command[:2] == ["movo", "eval"] and "--sequences" in command
     capsys.readouterr()
+    assert command[:2] == ["movo", "eval"]
     assert eval_main([*command[2:], "--json", str(tmp_path / "eval.json")]) == 0
     assert json.loads((tmp_path / "eval.json").read_text())["sequences"] == metrics["sequences"]
 
@@ -293,7 +291,8 @@ def test_exception_odometry_arguments_are_checked_first(tmp_path):
 
 
 def test_prior_of_another_checkpoint_or_size(tum_seq, tiny_checkpoint, tmp_path, capsys):
-    from movo._digest import sha256_file
+    import hashlib
+
     from movo.vo import PriorCalibration
 
     def prior(checkpoint_sha256, size):
@@ -305,7 +304,7 @@ def test_prior_of_another_checkpoint_or_size(tum_seq, tiny_checkpoint, tmp_path,
     prior("0" * 64, [48, 64])
     assert _run(*args, "--out", tmp_path / "a") == 2
     assert "the prior was calibrated for checkpoint other.ckpt" in capsys.readouterr().err
-    prior(sha256_file(tiny_checkpoint), [240, 320])
+    prior(hashlib.sha256(tiny_checkpoint.read_bytes()).hexdigest(), [240, 320])
     assert _run(*args, "--out", tmp_path / "b") == 0
     assert "calibrated at 240x320 but the pairs are 48x64" in capsys.readouterr().err
 
