@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from movo import __version__
 
@@ -59,10 +59,28 @@ def main(args: Sequence[str] | None = None) -> object:
         print(f"movo: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         raise SystemExit(2)
     module_name, function_name, _ = SUBCOMMANDS[command]
+    if function_name == "lightning_main" and ("-h" in rest or "--help" in rest or sys.stderr.isatty()):
+        # importing Lightning takes seconds (10 s and more on a loaded machine): say so at once
+        print(f"movo {command}: loading Lightning ...", file=sys.stderr, flush=True)
     function = getattr(importlib.import_module(module_name), function_name)
     if function_name == "lightning_main":
-        return function([command, *rest])
+        return _lightning(function, command, rest)
     return function(rest)
+
+
+def _lightning(function: Callable[[list[str]], object], command: str, rest: list[str]) -> object:
+    """A Lightning subcommand, its configuration errors printed alone (no jsonargparse report, no
+    traceback) with exit status 2."""
+    try:
+        return function([command, *rest])
+    except (ValueError, FileNotFoundError, TypeError) as error:
+        from movo.lightning.cli import user_error
+
+        cause = user_error(error)
+        if cause is None:
+            raise
+        print(f"movo {command}: error: {cause}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def console_main() -> int:

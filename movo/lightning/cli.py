@@ -33,10 +33,11 @@ from lightning.pytorch.utilities import rank_zero_only
 
 from movo.lightning.callbacks import PredictionWriter, StopOnLowLR, TrajectoryMetrics, TrajectoryPlots
 from movo.lightning.datamodule import VODataModule
+from movo.lightning.datamodule_base import DataConfigError
 from movo.lightning.task import VisualOdometryTask
 from movo.nn.regressor import DEFAULT_INPUT_SIZE
 
-__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size"]
+__all__ = ["MovoCLI", "find_last_checkpoint", "lightning_main", "network_input_size", "user_error"]
 
 _VERSION = re.compile(r"version_(\d+)")
 _LAST = re.compile(rf"^{ModelCheckpoint.CHECKPOINT_NAME_LAST}(-v?\d+)?$")
@@ -257,3 +258,44 @@ def lightning_main(argv: Sequence[str] | None = None, run: bool = True) -> MovoC
             run=run,
             auto_configure_optimizers=False,
         )
+
+
+def user_error(error: BaseException) -> BaseException | None:
+    """The error to show a user of ``movo fit``: a :class:`DataConfigError` (data that cannot be read as
+    configured), or the movo error that jsonargparse wrapped into its "Does not validate against any of
+    the Union subtypes" report while building the model or the data module; ``None`` for anything else
+    (a bug keeps its traceback). The command line (:mod:`movo.cli`) prints it alone, with exit status 2.
+
+    Example:
+        >>> try:
+        ...     try:
+        ...         raise DataConfigError("data.root: give the folder")
+        ...     except DataConfigError as inner:
+        ...         raise ValueError("Does not validate against any of the Union subtypes") from inner
+        ... except ValueError as outer:
+        ...     print(user_error(outer))
+        data.root: give the folder
+    """
+    seen: set[int] = set()
+    current: BaseException | None = error
+    wrapped = False
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, DataConfigError):
+            return current
+        if wrapped and _raised_by_movo(current):
+            return current
+        wrapped = wrapped or "Does not validate against any of the Union subtypes" in str(current)
+        current = current.__cause__ or current.__context__
+    return None
+
+
+def _raised_by_movo(error: BaseException) -> bool:
+    """Whether ``error`` was raised by movo's own code (the innermost frame of its traceback)."""
+    traceback = error.__traceback__
+    if traceback is None:
+        return False
+    while traceback.tb_next is not None:
+        traceback = traceback.tb_next
+    package = Path(__file__).resolve().parents[1]
+    return Path(traceback.tb_frame.f_code.co_filename).resolve().is_relative_to(package)
