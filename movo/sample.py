@@ -248,8 +248,9 @@ def resize_image(image: torch.Tensor, size: Sequence[int], antialias: bool = Tru
 
     **Convention:** ``align_corners=False``, i.e. pixel centres follow the pixel-centre rule of
     docs/conventions.md u' = (u + 0.5)·s − 0.5, the rule of :func:`movo.geometry.resize_camera_matrix`;
-    the result is clamped to [0, 1] (the filter's weights are non-negative, so this removes rounding only). Floating dtypes are
-    kept (float16 / bfloat16 are filtered in float32), integer images become float32.
+    the result is clamped to [0, 1] (the filter's weights are non-negative, so this removes rounding
+    only). Floating dtypes are kept (float16 / bfloat16 are filtered in float32), integer images become
+    float32.
 
     Args:
         image: ``(C, H, W)`` or ``(B, C, H, W)`` in [0, 1].
