@@ -23,6 +23,7 @@ class PlaneSequence:
     alignment has an error of its own, which a frame-to-frame chain accumulates."""
 
     sequences = ["plane"]
+    flow_estimator = None  # its pairs carry their own (useless) flow
 
     def __init__(self, poses: torch.Tensor, noise: float = 0.02, seed: int = 0) -> None:
         self.poses = poses
@@ -35,6 +36,9 @@ class PlaneSequence:
 
     def num_frames(self, sequence: str) -> int:
         return len(self.poses)
+
+    def timestamps(self, sequence: str) -> None:
+        return None
 
     def make_sample(self, sequence: str, frame: int, frame_next: int) -> dict:
         (image, depth), (image_next, depth_next) = self.frames[frame], self.frames[frame_next]

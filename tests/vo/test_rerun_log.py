@@ -16,7 +16,7 @@ from movo.testing import assert_docstring_examples
 from movo.vo.cli import main
 from movo.vo.rerun_log import flow_to_rgb
 
-from .test_cli import _write_frame_folder
+from .conftest import write_frame_folder as _write_frame_folder
 
 rerun = pytest.importorskip("rerun", reason="the rerun extra (pip install -e '.[rerun]')")
 cv2 = pytest.importorskip("cv2")
