@@ -69,7 +69,9 @@ LIGHT_HELP = {
     "demo": ("lightning", "torch"),
     "export": ("lightning", "torch"),
     "prepare": ("lightning", "torch"),
-    "odometry": ("lightning", "torch"),
+    # its --method and --flow choices are movo.vo.pipeline.METHODS and movo.data.FLOW_ESTIMATORS, whose
+    # modules import torch: the names are read from their owners, not copied
+    "odometry": ("lightning",),
 }
 _HELP_PROBE = """
 import json, sys
