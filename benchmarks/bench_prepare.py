@@ -13,15 +13,19 @@ cache with each configuration, in alternating order, so that a change of machine
 - ``start-up``: starting those N processes alone (each imports torch and movo and builds the dataset),
   a cost paid once per run, which ``N workers, without start-up`` subtracts: the rate on a long run.
 
-Prints the median wall time per configuration, the ratios to both single-process rows, the load average
+Prints the median wall time per configuration, the ratios to both single-process rows, the CPU time
+(this process and its workers) and the cores that it amounts to over the wall time, the load average
 (1 min) before and after each round (other users of the machine show up there), and checks that all
-configurations wrote the same bytes.
+configurations wrote the same bytes. The CPU time shows what the wall time cannot on a busy machine:
+whether the workers do the same work per pair as one process, so that N free cores give N times the
+rate; "cores used" well below the cores asked for means that other processes took them.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import tempfile
@@ -72,12 +76,17 @@ def main(argv: list[str] | None = None) -> int:
         workload = f"synthetic outdoor {args.size[0]} x {args.size[1]}, DIS + exact depth, {args.pairs} pairs"
     threads = (cv2.getNumThreads(), torch.get_num_threads())
 
-    def run(name: str, out: Path) -> float:
+    def cpu_seconds() -> float:
+        own = resource.getrusage(resource.RUSAGE_SELF)
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers, once they have been joined
+        return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+    def run(name: str, out: Path) -> tuple[float, float]:
         workers = args.workers if name == "workers" else 1
         if name == "one thread":
             cv2.setNumThreads(1)
             torch.set_num_threads(1)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), cpu_seconds()
         try:
             prepare(
                 job[0],
@@ -92,21 +101,26 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             cv2.setNumThreads(threads[0])
             torch.set_num_threads(threads[1])
-        return time.perf_counter() - start
+        return time.perf_counter() - start, cpu_seconds() - cpu
 
-    def start_up(name: str, out: Path) -> float:
+    def start_up(name: str, out: Path) -> tuple[float, float]:
         import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
 
         from movo.data.prepare import _Job, _start_worker
 
         settings = _Job(job[0], job[1], out, "dis", None, job[2]).settings
-        start = time.perf_counter()
-        with multiprocessing.get_context("spawn").Pool(args.workers, _start_worker, (settings,)) as pool:
-            pool.map(abs, range(args.workers))  # returns once every worker has run its initializer
-        return time.perf_counter() - start
+        start, cpu = time.perf_counter(), cpu_seconds()
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            args.workers, mp_context=context, initializer=_start_worker, initargs=(settings,)
+        ) as pool:
+            list(pool.map(abs, range(args.workers)))  # leaving the block waits for every worker's start
+        return time.perf_counter() - start, cpu_seconds() - cpu
 
     names = ["default", "one thread", "workers", "start-up"]
     times: dict[str, list[float]] = {name: [] for name in names}
+    cpus: dict[str, list[float]] = {name: [] for name in names}
     reference: dict[str, bytes] | None = None
     print(f"workload: {workload}; {os.cpu_count()} cores; OpenCV {threads[0]} / torch {threads[1]} threads")
     try:
@@ -115,10 +129,11 @@ def main(argv: list[str] | None = None) -> int:
             before = os.getloadavg()[0]
             for name in order:
                 out = work / f"cache_{r}_{name.replace(' ', '_')}"
+                wall, cpu = (start_up if name == "start-up" else run)(name, out)
+                times[name].append(wall)
+                cpus[name].append(cpu)
                 if name == "start-up":
-                    times[name].append(start_up(name, out))
                     continue
-                times[name].append(run(name, out))
                 files = _files(out)
                 if reference is None:
                     reference = files
@@ -130,19 +145,28 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(work, ignore_errors=True)
     median = {name: statistics.median(values) for name, values in times.items()}
     median["steady"] = median["workers"] - median["start-up"]
+    cpu = {name: statistics.median(values) for name, values in cpus.items()}
+    cpu["steady"] = cpu["workers"] - cpu["start-up"]
     labels = {
         "default": "1 process (own threads)",
         "one thread": "1 process, 1 thread",
         "workers": f"{args.workers} workers",
         "steady": f"{args.workers} workers, without start-up",
     }
-    print(f"\nstart-up of {args.workers} workers: {median['start-up']:.2f} s (median)")
-    print(f"| configuration | s ({args.rounds} rounds, median) | pairs/s | vs 1 process | vs 1 thread |")
-    print("| --- | --- | --- | --- | --- |")
+    print(
+        f"\nstart-up of {args.workers} workers: {median['start-up']:.2f} s wall, {cpu['start-up']:.2f} s CPU "
+        "(medians)"
+    )
+    print(
+        f"| configuration | s ({args.rounds} rounds, median) | pairs/s | vs 1 process | vs 1 thread "
+        "| CPU s | CPU s per pair | cores used |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in ["default", "one thread", "workers", "steady"]:
         print(
             f"| {labels[name]} | {median[name]:.2f} | {args.pairs / median[name]:.2f} "
-            f"| {median['default'] / median[name]:.2f}x | {median['one thread'] / median[name]:.2f}x |"
+            f"| {median['default'] / median[name]:.2f}x | {median['one thread'] / median[name]:.2f}x "
+            f"| {cpu[name]:.2f} | {cpu[name] / args.pairs:.3f} | {cpu[name] / median[name]:.2f} |"
         )
     print("all configurations wrote the same bytes")
     return 0

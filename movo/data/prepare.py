@@ -93,6 +93,11 @@ class _Job:
 
         self.estimator = None if flow is None else build_flow_estimator(flow, **(flow_params or {}))
         self.dataset = build_dataset(dataset_name, options, depth=depth)
+        if getattr(self.dataset, "cache_frames", 0):
+            # The synthetic renderer renders the frames a pair lacks as one batch, and a frame's last bits
+            # depend on that batch (1 ulp of depth): with a cache of frames, a pair's files would depend on
+            # which pairs this process computed before. Without one, every process renders pair i alike.
+            self.dataset.cache_frames = 0
         self.layout = CacheLayout(out)
         self.depth = depth
 
@@ -138,10 +143,11 @@ def _start_worker(settings: tuple) -> None:
     _WORKER_JOB = _Job(*settings)
 
 
-def _work(item: tuple[int, bool, tuple[int, ...]]) -> int:
+def _work(items: list[tuple[int, bool, tuple[int, ...]]]) -> int:
     assert _WORKER_JOB is not None
-    _WORKER_JOB.compute(*item)
-    return item[0]
+    for item in items:
+        _WORKER_JOB.compute(*item)
+    return len(items)
 
 
 def prepare(
@@ -253,14 +259,29 @@ def prepare(
                 bar.update()
         else:
             import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
 
+            # Small chunks: pairs differ in cost (stereo), and each finished chunk moves the progress bar.
+            size = max(1, min(16, len(todo) // (8 * workers)))
+            chunks = [todo[i : i + size] for i in range(0, len(todo), size)]
             # spawn, not fork: a forked copy of a process whose torch/OpenMP threads are running can hang.
+            # An executor, not multiprocessing.Pool: a worker that dies (or whose start fails) ends the run
+            # with an error instead of being replaced forever.
             context = multiprocessing.get_context("spawn")
-            with context.Pool(min(workers, len(todo)), _start_worker, (job.settings,)) as pool:
-                # Small chunks: pairs differ in cost (stereo), and each result moves one progress step.
-                chunksize = max(1, min(16, len(todo) // (8 * workers)))
-                for _ in pool.imap_unordered(_work, todo, chunksize=chunksize):
-                    bar.update()
+            with ProcessPoolExecutor(
+                min(workers, len(chunks)),
+                mp_context=context,
+                initializer=_start_worker,
+                initargs=(job.settings,),
+            ) as pool:
+                futures = [pool.submit(_work, chunk) for chunk in chunks]
+                try:
+                    for future in as_completed(futures):
+                        bar.update(future.result())
+                except BaseException:
+                    for future in futures:
+                        future.cancel()
+                    raise
     finally:
         bar.close()
     return {"pairs": len(mine), "computed": len(todo), "skipped": skipped, "shard": f"{k}/{n}"}

@@ -15,7 +15,7 @@ from movo.data.prepare import _cache_files, main, merge, parse_shard, prepare
 cv2 = pytest.importorskip("cv2")
 
 KITTI_01 = "real/kitti_odom_01_000000-000050"
-SYNTHETIC = {"scene": "outdoor", "num_sequences": 2, "sequence_length": 4, "image_size": [24, 40], "seed": 3}
+SYNTHETIC = {"scene": "outdoor", "num_sequences": 2, "sequence_length": 4, "image_size": [48, 64]}
 
 
 def _files(folder) -> dict[str, bytes]:
@@ -171,3 +171,34 @@ def test_folder_dataset_with_workers_on_real_stereo_frames(data_root, tmp_path):
     torch.testing.assert_close(sample["depth"], reference["depth"], rtol=0, atol=0)
     flow = OpenCVDISFlow()(reference["image"], reference["image_next"])
     np.testing.assert_array_equal(np.load(CacheLayout(tmp_path / "two").flow("drive", 30, 31)), flow.numpy())
+
+
+def test_folder_dataset_with_depth_files(tmp_path):
+    from .test_folder import _write_synthetic
+
+    _, _, _, depths = _write_synthetic(tmp_path / "walk", frames=4)
+    out = tmp_path / "cache"
+    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "sensor", "--out", str(out)]
+    assert main([*args, "--quiet"])["computed"] == 3
+    cached = open_cache(out)
+    assert cached.metadata["dataset"] == "folder" and cached.metadata["depth"] == {"source": "sensor"}
+    for index in range(3):
+        sample = cached[index]
+        np.testing.assert_array_equal(sample["depth"][0].numpy(), depths[index])  # the folder's depth/ files
+        np.testing.assert_array_equal(sample["depth_next"][0].numpy(), depths[index + 1])
+    assert merge(out) == {"pairs": 3, "flow_files": 3, "depth_files": 4}
+
+
+def test_a_damaged_file_stops_the_workers_with_its_name(tmp_path, capsys):
+    from .test_folder import _write_synthetic
+
+    _write_synthetic(tmp_path / "walk", frames=5)
+    (tmp_path / "walk" / "depth" / "000003.npy").write_bytes(b"not an array")
+    out = tmp_path / "cache"
+    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "sensor", "--out", str(out)]
+    with pytest.raises(SystemExit):
+        main([*args, "--quiet", "--workers", "2"])
+    assert "000003.npy" in capsys.readouterr().err
+    assert not list(out.rglob("*.tmp"))  # what was written is complete; the rest is simply missing
+    with pytest.raises(ValueError, match="incomplete"):
+        merge(out)
