@@ -43,7 +43,6 @@ suppress_warnings = ["toc.empty_glob"]
 
 # The guide's headings are linked to as `page.md#heading` (GitHub's anchors): MyST makes the same ones.
 myst_heading_anchors = 4
-myst_enable_extensions = ["dollarmath"]
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
@@ -71,11 +70,9 @@ _BUILTINS = (
     r"|Path|Any|Callable|Sequence|Mapping|Iterable|Iterator|Tensor|ndarray|Module|Dataset|Figure"
     r"|LightningModule|LightningDataModule|Trainer|Callback|PathLike|Literal|Self)"
 )
-# Types of movo's own modules that appear in public signatures but are not public names themselves.
-_INTERNAL_TYPES = (
-    r"movo\.data\.calib\.FolderCalibration|movo\.data\.scene\.Scene|movo\.data\.render\.RenderedFrame"
-    r"|movo\.data\._frontend\.Parameters"
-)
+# Types of movo's own modules that appear in public signatures but are not public names themselves
+# (matched by class name, wherever they live, so that moving a module does not break the build).
+_INTERNAL_TYPES = r"movo\..*\.(FolderCalibration|Scene|RenderedFrame|Parameters)"
 nitpick_ignore_regex = [
     (r"py:class", _INTERNAL_TYPES),
     (r"py:.*", _OTHER_PROJECTS),

@@ -149,9 +149,10 @@ class RerunRecording:
         self._roots.append(root)
         stream.log(f"{root}/world", rr.ViewCoordinates.RDF, static=True)
         T_w_c = np.eye(4)
-        for T in [] if done is None else np.asarray(done, dtype=np.float64):
-            T_w_c = T_w_c @ T
         centres = [T_w_c[:3, 3].copy()]
+        for T in [] if done is None else np.asarray(done, dtype=np.float64):  # a resumed run's path so far
+            T_w_c = T_w_c @ T
+            centres.append(T_w_c[:3, 3].copy())
         first = 0 if done is None else len(done)
         ground_truth = _ground_truth(dataset, name)
         self._log_camera(root, first, T_w_c)
@@ -165,10 +166,8 @@ class RerunRecording:
                 maps = motion_maps(
                     batch["flow"].float(), batch["depth"].float(), batch["camera_matrix"].float()
                 )
-                if batch.get("valid") is not None:
-                    maps = maps * batch["valid"].to(
-                        maps.dtype
-                    )  # the maps of pixels without flow are undefined
+                if batch.get("valid") is not None:  # the maps of pixels without flow are undefined
+                    maps = maps * batch["valid"].to(maps.dtype)
             for i in range(len(T_rel)):
                 frame = int(batch["frame"][i])
                 if frame % self.every == 0:

@@ -148,3 +148,26 @@ def test_flow_colours():
     assert flow_to_rgb(flow).tolist() == [[[0, 128, 128], [128, 0, 255], [0, 0, 0], [0, 0, 0]]]
     with pytest.raises(ValueError, match="flow must be"):
         flow_to_rgb(np.zeros((3, 2, 2)))
+
+
+def test_a_resumed_sequence_starts_from_the_poses_done(tmp_path):
+    from movo.vo import RerunRecording
+
+    step = np.eye(4)
+    step[:3, 3] = (0.0, 0.0, 1.0)  # 1 m forward per pair
+    batch = {
+        "image": torch.rand(1, 3, 4, 6),
+        "flow": torch.zeros(1, 2, 4, 6),
+        "camera_matrix": torch.tensor([[[5.0, 0, 2.5], [0, 5.0, 1.5], [0, 0, 1]]]),
+        "frame": torch.tensor([2]),
+    }
+    with RerunRecording(tmp_path / "r.rrd") as recording:
+        recording.sequence("s", done=np.stack([step, step]))(batch, step[None])
+    entities = {e.lstrip("/"): v for e, v in _read(tmp_path / "r.rrd").items()}
+    # cameras at frame 2 (after the 2 pairs done) and 3; the path includes the 2 pairs done
+    assert sorted(entities["s/world/camera"]) == [2, 3]
+    np.testing.assert_allclose(entities["s/world/camera"][3]["Transform3D:translation"][0], [0, 0, 3])
+    (strip,) = entities["s/world/trajectory/estimate"][3]["LineStrips3D:strips"]
+    np.testing.assert_allclose(np.asarray(strip), [[0, 0, 0], [0, 0, 1], [0, 0, 2], [0, 0, 3]])
+    assert "s/motion_maps/t_x" not in entities and "s/world/camera/image/depth" not in entities  # no depth
+    assert sorted(entities["s/flow/uv"]) == [2]
