@@ -102,6 +102,8 @@ class DirectMethod:
             triggers a new one.
         min_inlier_fraction: below it a keyframe alignment counts as failed.
         keyframe_interval: frames between two forced keyframes.
+        fuse: with keyframes, also align each pair on its own and fuse the two estimates of frame t+1's
+            pose in the keyframe by their information (``False``: the keyframe's alignment alone).
         **alignment: settings of :func:`movo.geometry.align_rgbd` (``levels``, ``iterations``,
             ``geometric_weight``, ``max_pixels``, ...).
 
@@ -126,6 +128,7 @@ class DirectMethod:
         keyframe_baseline: float = KEYFRAME_BASELINE,
         min_inlier_fraction: float = MIN_INLIER_FRACTION,
         keyframe_interval: int = KEYFRAME_INTERVAL,
+        fuse: bool = True,
         **alignment: Any,
     ) -> None:
         for name, value in (("keyframe_angle", keyframe_angle), ("keyframe_baseline", keyframe_baseline)):
@@ -141,6 +144,7 @@ class DirectMethod:
         self.keyframe_baseline = float(keyframe_baseline)
         self.min_inlier_fraction = float(min_inlier_fraction)
         self.keyframe_interval = int(keyframe_interval)
+        self.fuse = bool(fuse)
         # validated now, with the alignment's own errors
         align_rgbd(
             torch.zeros(1, 1, 2, 2),
@@ -245,17 +249,21 @@ class DirectMethod:
             self._last_T_rel = T_rel.detach()
             return T_rel
         # two measurements of frame t+1's pose in the keyframe: the pair's own alignment chained after
-        # T_kf_t, and the keyframe's alignment started there; fused by their information
-        pair_alignment = self._align(
-            pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
-        )
-        T_pair, information_pair = pair_alignment.T_rel, pair_alignment.information
-        if not self._plausible(T_pair, start, pair["depth"]):
-            self.events["implausible_alignments"] += 1
-            T_pair, information_pair = start, torch.zeros_like(information_pair)
+        # T_kf_t, and the keyframe's alignment started there; fused by their information (or, without
+        # fusion, the keyframe's alignment alone, started from the pair's start)
+        if self.fuse:
+            pair_alignment = self._align(
+                pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
+            )
+            T_pair, information_pair = pair_alignment.T_rel, pair_alignment.information
+            if not self._plausible(T_pair, start, pair["depth"]):
+                self.events["implausible_alignments"] += 1
+                T_pair, information_pair = start, torch.zeros_like(information_pair)
+        else:
+            T_pair, information_pair = start, None
         image_kf, depth_kf, _, T_kf_t = self._keyframe
         chained = T_kf_t @ T_pair
-        if self._keyframe_frame == frame:  # the keyframe is frame t: the pair's alignment is the measurement
+        if self.fuse and self._keyframe_frame == frame:  # the keyframe is frame t: nothing to fuse
             T_kf_next, ok = chained, True
         else:
             aligned = self._align(
@@ -264,10 +272,12 @@ class DirectMethod:
             ok = float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction
             ok = ok and self._plausible(aligned.T_rel, chained, depth_kf)
             if ok:
-                T_kf_next = _fuse(chained, information_pair, aligned.T_rel, aligned.information)
+                T_kf_next = aligned.T_rel
+                if information_pair is not None:
+                    T_kf_next = _fuse(chained, information_pair, aligned.T_rel, aligned.information)
             else:
                 self.events["failed_keyframe_alignments"] += 1
-                T_kf_next = chained
+                T_kf_next = T_kf_t @ (T_pair if self.fuse else self._pair(pair, start))
         T_rel = inverse_pose(T_kf_t) @ T_kf_next
         self._keyframe = (*self._keyframe[:3], T_kf_next)
         if not ok or self._distance(T_kf_next) > 1:
@@ -303,6 +313,7 @@ class DirectMethod:
             "keyframe_baseline": self.keyframe_baseline,
             "min_inlier_fraction": self.min_inlier_fraction,
             "keyframe_interval": self.keyframe_interval,
+            "fuse": self.fuse,
             "max_correction": list(MAX_CORRECTION),
             "alignment": dict(self.alignment),
         }

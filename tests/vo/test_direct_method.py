@@ -69,13 +69,14 @@ def _run(method, dataset, **options):
     return relative_poses(dataset, "plane", method, None, prefetch=0, **options)
 
 
-def test_keyframes_reduce_the_drift_of_a_noisy_sequence():
+@pytest.mark.parametrize("fuse", [True, False])
+def test_keyframes_reduce_the_drift_of_a_noisy_sequence(fuse):
     # a slow, steady motion: the keyframe stays in view for the whole sequence
     poses = _poses(12, [0.004, 0.0, 0.002, 0.0, 0.002, 0.0])
     dataset = PlaneSequence(poses)
     errors = {}
     for keyframes in (True, False):
-        method = DirectMethod(IdentityStart(), keyframes=keyframes)
+        method = DirectMethod(IdentityStart(), keyframes=keyframes, fuse=fuse)
         T_rel = _run(method, dataset)
         estimate = accumulate_poses(torch.from_numpy(T_rel)).numpy()
         errors[keyframes] = np.linalg.norm(estimate[-1, :3, 3] - poses[-1, :3, 3].numpy())
@@ -205,3 +206,16 @@ def test_an_alignment_far_from_its_start_is_not_taken(keyframes, monkeypatch):
     assert method.events["implausible_alignments"] == 2  # each pair's own alignment
     # with keyframes, the second pair's alignment with the keyframe (frame 0) fails too
     assert method.events["failed_keyframe_alignments"] == (1 if keyframes else 0)
+
+
+def test_fusion_is_the_information_weighted_mean():
+    from movo.vo.direct import _fuse
+
+    a = pose_from_vector(torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]], dtype=torch.float64))
+    b = pose_from_vector(torch.tensor([[0.02, 0.0, 0.0, 0.0, 0.0, 0.0]], dtype=torch.float64))
+    eye = torch.eye(6, dtype=torch.float64)[None]
+    assert torch.allclose(_fuse(a, eye, b, eye)[0, :3, 3], torch.tensor([0.01, 0, 0], dtype=torch.float64))
+    assert torch.allclose(
+        _fuse(a, 3 * eye, b, eye)[0, :3, 3], torch.tensor([0.005, 0, 0], dtype=torch.float64)
+    )
+    assert torch.equal(_fuse(a, 0 * eye, b, eye), b)  # no information: the other estimate
