@@ -97,7 +97,7 @@ class CacheLayout:
 class CachedDataset(Dataset):
     """A frame-pair dataset whose ``flow`` (and ``depth``) come from a ``movo prepare`` cache.
 
-    **Convention:** ``flow`` and ``valid`` follow :func:`movo.sample.valid_pixels` (as the uncached
+    **Convention:** ``flow`` and ``valid`` follow ``movo.sample.valid_pixels`` (as the uncached
     dataset's): finite cached flow and, when the sample has them, the dataset's own ``valid`` (the
     synthetic generator's occlusion mask) and measured depth; the flow is 0 where it is invalid (NaN in
     the cache or masked by the dataset) and kept where only depth is unknown. Cached depth replaces ``depth``

@@ -42,7 +42,7 @@ _FLOAT_KEYS = ("depth", "depth_next", "flow", "camera_matrix", "T_rel", "pose")
 
 
 def realistic_valid(flow: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-    """What a real pipeline knows about a pixel: :func:`movo.sample.valid_pixels`, target inside the image.
+    """What a real pipeline knows about a pixel: ``movo.sample.valid_pixels``, target inside the image.
 
     **Convention:** the generator's own ``valid`` uses the exact geometry (occlusions seen from the next
     frame's true depth), which an estimator-based pipeline does not have; experiments use this mask

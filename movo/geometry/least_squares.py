@@ -42,7 +42,7 @@ class LeastSquaresSolver:
     """Robust least squares (:func:`movo.geometry.solve_pose`) pair by pair, with one set of defaults.
 
     **Convention:** flow, depth and K in the conventions of docs/conventions.md; pixels are those of
-    ``valid``; with ``sample_stride="auto"`` the solver uses every s-th row and column (:func:`auto_stride`
+    ``valid``; with ``sample_stride="auto"`` the solver uses every s-th row and column (``auto_stride``
     of the pair size). Without ``initial`` the solve starts at the identity. The result is ``T_rel``
     (B, 4, 4) in float64 (the solver works in float64 anyway, and a float64 rotation stays orthonormal to
     1e-16).

@@ -32,7 +32,7 @@ class LeastSquaresMethod(LeastSquaresSolver):
     """Robust least squares on the pairs' flow and depth: :class:`movo.geometry.LeastSquaresSolver`.
 
     **Convention:** pixels are those of ``valid``; with ``sample_stride="auto"`` the solver uses every
-    s-th row and column (:func:`movo.geometry.least_squares.auto_stride` of the pair size). Without
+    s-th row and column (``movo.geometry.least_squares.auto_stride`` of the pair size). Without
     ``initial`` the solve starts at the identity. The settings and their defaults are the solver's, the
     same as the network baseline's (:class:`movo.nn.LeastSquaresPose`).
 

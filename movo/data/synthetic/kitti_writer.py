@@ -1,6 +1,6 @@
 """Synthetic sequences written in the KITTI odometry layout, with depth and flow files.
 
-:func:`write_kitti` turns a :class:`~movo.data.synthetic.SyntheticDataset` into folders that
+:func:`write_kitti` turns a :class:`~movo.data.SyntheticDataset` into folders that
 :class:`movo.data.KittiOdometry` reads, so that the file-based pipeline (``movo prepare``, the readers,
 the cache) can be exercised on data with exact ground truth.
 """
@@ -76,7 +76,7 @@ def write_kitti(
 
     Args:
         root: output folder (created).
-        dataset: the dataset to write: a :class:`~movo.data.synthetic.SyntheticDataset` (or an object with
+        dataset: the dataset to write: a :class:`~movo.data.SyntheticDataset` (or an object with
             the same ``sequences``, ``camera_matrix``, ``num_frames``, ``make_sample``, ``timestamps`` and
             ``trajectory``).
         sequences: names to write; default all of ``dataset.sequences``.
