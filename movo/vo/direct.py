@@ -118,6 +118,7 @@ class DirectMethod:
 
     name = "direct"
     needs_depth = True
+    image_size: tuple[int, int] | None = None  # runs at any size
 
     def __init__(
         self,
