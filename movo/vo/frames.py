@@ -27,6 +27,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from movo.sample import valid_pixels
+
 __all__ = ["GROUND_TRUTH_KEYS", "FrameReader", "FrameSource", "PairStream", "collate_pairs"]
 
 #: sample keys that hold ground truth: never handed to a method.
@@ -150,7 +152,7 @@ class PairStream:
                     sample.pop("depth_next", None)
                 if self.flow_estimator is not None:
                     sample["flow"] = self.flow_estimator(sample["image"], sample["image_next"]).float()
-                    sample["valid"] = torch.isfinite(sample["flow"]).all(dim=0, keepdim=True)
+                    sample.pop("valid", None)  # the mask of the dataset's own flow
                 yield self._finish(sample, frame)
             return
         size = tuple(self.dataset.output_size(self.sequence))
@@ -179,9 +181,7 @@ class PairStream:
                         sample["depth"] = depth
                     if depth_next is not None:
                         sample["depth_next"] = depth_next
-                    flow = estimator(image, image_next).float()
-                    sample["flow"] = flow
-                    sample["valid"] = torch.isfinite(flow).all(dim=0, keepdim=True)
+                    sample["flow"] = estimator(image, image_next).float()
                     yield self._finish(sample, frame)
                     image, depth = image_next, depth_next
             finally:
@@ -190,12 +190,9 @@ class PairStream:
 
     def _finish(self, sample: dict[str, Any], frame: int) -> dict[str, Any]:
         if "flow" in sample:
-            valid = sample.get("valid")
-            valid = torch.isfinite(sample["flow"]).all(dim=0, keepdim=True) if valid is None else valid
-            sample["flow"] = torch.where(valid, sample["flow"], torch.zeros_like(sample["flow"]))
-            if "depth" in sample:
-                valid = valid & (sample["depth"] > 0)
-            sample["valid"] = valid
+            sample["flow"], sample["valid"] = valid_pixels(
+                sample["flow"], sample.get("depth"), sample.get("valid")
+            )
         if self.timestamps is not None:
             sample["timestamp"] = torch.tensor(float(self.timestamps[frame]), dtype=torch.float64)
         return sample
