@@ -18,7 +18,8 @@ Prints the median wall time per configuration, the ratios to both single-process
 (1 min) before and after each round (other users of the machine show up there), and checks that all
 configurations wrote the same bytes. The CPU time shows what the wall time cannot on a busy machine:
 whether the workers do the same work per pair as one process, so that N free cores give N times the
-rate; "cores used" well below the cores asked for means that other processes took them.
+rate; "cores used" well below the cores asked for means that other processes took them, and the first
+line says how many cores busy loops in 1 and N processes get on the machine right then.
 """
 
 from __future__ import annotations
@@ -35,6 +36,22 @@ from pathlib import Path
 
 def _files(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _spin(seconds: float) -> float:
+    """Busy-loop for ``seconds`` of wall time; the CPU seconds this process got meanwhile."""
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+    return time.process_time()
+
+
+def available_cores(processes: int, seconds: float = 3.0) -> float:
+    """The cores that ``processes`` busy processes get together: what the machine's other users leave."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        return sum(pool.map(_spin, [seconds] * processes)) / seconds
 
 
 def _kitti_folder(data: Path, target: Path) -> Path:
@@ -123,6 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     cpus: dict[str, list[float]] = {name: [] for name in names}
     reference: dict[str, bytes] | None = None
     print(f"workload: {workload}; {os.cpu_count()} cores; OpenCV {threads[0]} / torch {threads[1]} threads")
+    free = {k: available_cores(k) for k in (1, args.workers)}
+    print(
+        f"busy loops: 1 process gets {free[1]:.2f} cores, {args.workers} processes get "
+        f"{free[args.workers]:.2f} (load average {os.getloadavg()[0]:.2f})"
+    )
     try:
         for r in range(args.rounds):
             order = names if r % 2 == 0 else names[::-1]
