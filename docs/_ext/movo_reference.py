@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
+import re
 from types import ModuleType
 from typing import Any
 
@@ -159,10 +160,10 @@ def setup(app: Any) -> dict[str, Any]:
         bases[:] = list(dict.fromkeys(b for base in list(bases) for b in expand(base)))
 
     def dataclass_signature(app, what, name, obj, options, signature, return_annotation):
-        # A dataclass field with a default factory shows as ``=<factory>``, which is not Python: Sphinx
+        # A dataclass field with a default factory shows as ``= <factory>``, which is not Python: Sphinx
         # then splits the signature at every comma, ``tuple[float, ...]`` included.
-        if signature and "=<factory>" in signature:
-            return signature.replace("=<factory>", "=..."), return_annotation
+        if signature and "<factory>" in signature:
+            return re.sub(r"=\s*<factory>", "= ...", signature), return_annotation
         return None
 
     app.add_directive("movo-package", PackageReference)
