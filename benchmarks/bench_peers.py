@@ -423,14 +423,40 @@ def resolve_movo_method(spec: str, checkpoint: Path | None = None, prior: Path |
     return _vo().build_method(spec, checkpoint=checkpoint, prior=prior)
 
 
+class _CountFailures:
+    """A movo method whose non-finite poses become the identity and are counted (``movo.vo.relative_poses``
+    refuses them: here a failed pair is one row of the table, not the end of the run)."""
+
+    def __init__(self, method: Any) -> None:
+        self.method = method
+        self.needs_depth = getattr(method, "needs_depth", True)
+        self.name = getattr(method, "name", type(method).__name__)
+        self.failed_frames: list[int] = []
+
+    def __call__(self, batch: dict[str, Any]) -> Any:
+        import torch
+
+        T = self.method(batch).detach().double().cpu()
+        bad = ~torch.isfinite(T).all(dim=-1).all(dim=-1)
+        if bool(bad.any()):
+            T = torch.where(bad[:, None, None], torch.eye(4, dtype=T.dtype), T)
+            self.failed_frames += [int(f) for f in batch["frame"][bad]]
+        return T
+
+    def resume_frame(self, done: int) -> int:
+        own = getattr(self.method, "resume_frame", None)
+        return own(done) if callable(own) else done
+
+
 def movo_odometry(dataset: Any, method: Any) -> tuple[np.ndarray, np.ndarray]:
     """The relative poses of :func:`movo.odometry` (its loop :func:`movo.vo.relative_poses`, DIS flow) and
     the failed pairs: non-finite poses (made the identity) and those the method counted itself."""
     from movo.data import build_flow_estimator
 
-    T_rel = _vo().relative_poses(dataset, dataset.sequences[0], method, build_flow_estimator("dis"))
-    failed = ~np.all(np.isfinite(T_rel), axis=(1, 2))
-    T_rel[failed] = np.eye(4)
+    counting = _CountFailures(method)
+    T_rel = _vo().relative_poses(dataset, dataset.sequences[0], counting, build_flow_estimator("dis"))
+    failed = np.zeros(len(T_rel), dtype=bool)
+    failed[counting.failed_frames] = True
     flagged = getattr(method, "failed_pairs", None)
     if flagged is not None:
         flagged = np.asarray(flagged)
