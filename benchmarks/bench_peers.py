@@ -68,7 +68,10 @@ import numpy as np
 MOVO_METHODS: dict[str, Callable[[], Any]] = {
     "least_squares": lambda: _vo().build_method("least_squares"),
     "direct": lambda: _vo().build_method("direct"),
-    "direct_pairs": lambda: _vo().build_method("direct", keyframes=False),
+    "direct_stereo": lambda: _vo().build_method("direct", stereo=True),
+    "direct_pairs": lambda: _vo().DirectMethod(
+        _vo().LeastSquaresMethod(max_pixels=3000, tolerance=1e-5), keyframes=False
+    ),
     "direct_unfused": lambda: _vo().DirectMethod(
         _vo().LeastSquaresMethod(max_pixels=3000, tolerance=1e-5), fuse=False
     ),

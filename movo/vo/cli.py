@@ -98,8 +98,8 @@ def _parser() -> argparse.ArgumentParser:
     add(
         "--method",
         choices=_Names("movo.vo.pipeline", "METHODS"),
-        help="direct (default: the flow solve refined by direct RGB-D alignment, keyframes unless the "
-        "depth is stereo), the robust solver alone, a trained network, or the network's pose as start "
+        help="direct (default: the flow solve refined by direct RGB-D alignment against keyframes), "
+        "the robust solver alone, a trained network, or the network's pose as start "
         "and prior of the solver",
     )
     add("--checkpoint", type=Path, help="Lightning checkpoint of a VisualOdometryTask")
@@ -161,11 +161,11 @@ def _check_options(args: argparse.Namespace) -> None:
         )
 
 
-def _build_method(args: argparse.Namespace, keyframes: bool = True) -> Any:
+def _build_method(args: argparse.Namespace, stereo: bool = False) -> Any:
     from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
 
     prior = None if args.prior is None else str(args.prior)
-    options = {"keyframes": keyframes} if args.method == "direct" else {}
+    options = {"stereo": stereo} if args.method == "direct" else {}
     try:
         return build_method(args.method, checkpoint=args.checkpoint, prior=prior, **options)
     except (FileNotFoundError, ValueError) as error:
@@ -306,7 +306,7 @@ def build(args: argparse.Namespace) -> Run:
     depth = _depth_mode(args, method.needs_depth)
     dataset = _build_dataset(args, image_size, depth)
     if args.method == "direct" and all(uses_stereo_depth(dataset, s) for s in dataset.sequences):
-        method = _build_method(args, keyframes=False)  # driving: pair by pair (docs/odometry.md)
+        method = _build_method(args, stereo=True)  # driving: the stereo settings (docs/odometry.md)
     flow = data.build_flow_estimator(args.flow)
     _check_sizes(dataset, flow)
     if depth is None and args.dataset == "folder" and method.needs_depth:

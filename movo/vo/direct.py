@@ -38,6 +38,7 @@ __all__ = [
     "MAX_CORRECTION",
     "MIN_INLIER_FRACTION",
     "START_SETTINGS",
+    "STEREO_ITERATIONS",
     "DirectMethod",
 ]
 
@@ -50,6 +51,9 @@ MIN_INLIER_FRACTION = 0.5
 #: the settings of the start (:class:`LeastSquaresMethod`): the alignment refines it, so a coarser
 #: solve does (the same accuracy on the validation sequences at a third of the solve's cost).
 START_SETTINGS = {"max_pixels": 3000, "tolerance": 1e-5}
+#: Gauss-Newton steps per level (coarse to fine) of the alignment for stereo depth (driving: larger
+#: motions between frames); sensor and file depth use :func:`movo.geometry.align_rgbd`'s (5, 3, 2).
+STEREO_ITERATIONS = (10, 6, 3)
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
 #: recomputing at most this many pairs (and equal an uninterrupted run).
 KEYFRAME_INTERVAL = 100

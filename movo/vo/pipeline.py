@@ -26,7 +26,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
-from movo.vo.direct import START_SETTINGS, DirectMethod
+from movo.vo.direct import START_SETTINGS, STEREO_ITERATIONS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration, check_prior_checkpoint
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
@@ -169,10 +169,10 @@ def uses_stereo_depth(dataset: Any, sequence: str) -> bool:
 
 def recommended_method(dataset: Any, sequence: str) -> Any:
     """The method :func:`odometry` and ``movo odometry`` use when none is named: ``direct``
-    (:class:`~movo.vo.direct.DirectMethod`), with keyframes for depth from a sensor or files (hand-held
-    RGB-D) and pair by pair for stereo depth (driving), the variant each kind of synthetic validation
-    sequence favoured (docs/odometry.md, "Which method")."""
-    return build_method("direct", keyframes=not uses_stereo_depth(dataset, sequence))
+    (:class:`~movo.vo.direct.DirectMethod`) with keyframes, and for stereo depth (driving: larger motions)
+    more Gauss-Newton steps per level (``STEREO_ITERATIONS``), the settings each kind of synthetic
+    validation sequence favoured (docs/odometry.md, "The methods")."""
+    return build_method("direct", stereo=uses_stereo_depth(dataset, sequence))
 
 
 def build_method(
@@ -180,7 +180,7 @@ def build_method(
     checkpoint: str | os.PathLike | None = None,
     prior: Any = None,
     *,
-    keyframes: bool = True,
+    stereo: bool = False,
     **solver_kwargs: Any,
 ) -> Any:
     """A pose method by name.
@@ -190,7 +190,7 @@ def build_method(
         checkpoint: the trained network (``checkpoint`` and ``hybrid``).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
             ``(sigma, weight)``.
-        keyframes: ``direct`` tracks against keyframes (``False``: pair by pair).
+        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``).
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
     Raises:
@@ -208,7 +208,7 @@ def build_method(
             raise ValueError(f"method {method!r} uses no network: drop the checkpoint (or pick {hybrid!r})")
         if method == direct:
             start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
-            return DirectMethod(start, keyframes=keyframes)
+            return DirectMethod(start, iterations=STEREO_ITERATIONS) if stereo else DirectMethod(start)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
         raise ValueError(

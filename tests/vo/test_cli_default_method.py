@@ -20,11 +20,13 @@ def test_without_method_runs_direct_by_depth_source(kind, kitti_seq, tum_seq, tm
     assert _run("--dataset", kind, "--root", root, *size, "--out", out) == 0
     protocol = json.loads((out / "protocol.json").read_text())
     assert protocol["method"] == "direct"
-    # stereo depth (KITTI): pair by pair; sensor depth (TUM): keyframes
-    assert protocol["method_settings"]["keyframes"] is (kind == "tum")
+    # keyframes for both; stereo depth (KITTI) with more Gauss-Newton steps
+    settings = protocol["method_settings"]
+    assert settings["keyframes"] is True
+    assert settings["alignment"] == ({"iterations": [10, 6, 3]} if kind == "kitti" else {})
     assert protocol["batch_size"] is None  # the poses do not depend on the batch
     events = json.loads((out / "speed.json").read_text())[root.name]["events"]
-    assert events["keyframes"] >= (1 if kind == "tum" else 0) and events["constant_velocity_starts"] == 0
+    assert events["keyframes"] >= 1 and events["constant_velocity_starts"] == 0
     # the library's recommended method on the same reader gives the same trajectory
     from movo.data import KittiOdometry, TumRgbd
 

@@ -157,12 +157,16 @@ class _Depth:
         return self.mode
 
 
-@pytest.mark.parametrize(("mode", "keyframes"), [("stereo", False), ("files", True), (None, True)])
-def test_recommended_method_by_depth_source(mode, keyframes):
+@pytest.mark.parametrize(("mode", "iterations"), [("stereo", (10, 6, 3)), ("files", None), (None, None)])
+def test_recommended_method_by_depth_source(mode, iterations):
     method = movo.vo.recommended_method(_Depth(mode), "a")
-    assert isinstance(method, DirectMethod) and method.keyframes is keyframes
-    # a reader without depth modes (TUM: a depth sensor) tracks keyframes
-    assert movo.vo.recommended_method(SyntheticDataset("indoor", sequence_length=3), "00").keyframes
+    assert isinstance(method, DirectMethod) and method.keyframes and method.fuse
+    assert method.alignment.get("iterations") == iterations  # None: align_rgbd's default
+    # a reader without depth modes (TUM: a depth sensor): the sensor settings
+    assert (
+        "iterations"
+        not in movo.vo.recommended_method(SyntheticDataset("indoor", sequence_length=3), "00").alignment
+    )
 
 
 def test_odometry_without_a_method_runs_the_recommended_one():
