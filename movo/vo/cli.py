@@ -212,19 +212,24 @@ def _intrinsics(args: argparse.Namespace) -> list[list[float]] | None:
 
 
 def _reader(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
-    """The reader of ``--dataset`` (its exceptions pass through)."""
-    K, common = _intrinsics(args), {"sequences": args.sequences, "image_size": image_size}
+    """The reader of ``--dataset``, by :func:`movo.data.factory.sequence_source` (its exceptions pass
+    through)."""
+    from movo.data.factory import sequence_source  # torch: see _build_method
+
+    K = _intrinsics(args)
+    options: dict[str, Any] = {"root": args.root, "sequences": args.sequences, "image_size": image_size}
     if args.dataset == "kitti":
-        return data.KittiOdometry(args.root, camera=_kitti_camera(args.camera), depth=depth, **common)
-    if args.dataset == "tum":
-        return data.TumRgbd(
-            args.root, camera=args.camera, camera_matrix=K, depth="sensor" if depth else None, **common
-        )
-    if args.dataset == "discoman":
-        if K is None:
-            raise OdometryError("--dataset discoman needs --intrinsics FX FY CX CY (not in its files)")
-        return data.Discoman(args.root, camera_matrix=K, depth="sensor" if depth else None, **common)
-    return data.FrameFolder(args.root, camera_matrix=K, **({"depth": depth} if depth else {}), **common)
+        options["camera"] = _kitti_camera(args.camera)
+    elif args.dataset == "discoman" and K is None:
+        raise OdometryError("--dataset discoman needs --intrinsics FX FY CX CY (not in its files)")
+    else:
+        options["camera_matrix"] = K
+        if args.dataset == "tum":
+            options["camera"] = args.camera
+    # the command line's "sensor" (TUM, DISCOMAN) is the dataset's own depth files of the one vocabulary;
+    # a folder without --depth takes its reader's default
+    source_depth = {"sensor": "files", None: "auto" if args.dataset == "folder" else None}.get(depth, depth)
+    return sequence_source(args.dataset, options, depth=source_depth)
 
 
 def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
