@@ -14,6 +14,21 @@ import torch
 
 from movo.geometry import pose_from_vector, rigid_flow
 
+#: the paper's network / input pairs (Slinko et al. 2019, the tables' rows), without the solver baseline
+PAPER_MODELS = (
+    ("gated", "flow"),
+    ("gated", "flow_disparity"),
+    ("gated", "motion_maps"),
+    ("gated", "motion_maps_4"),
+    ("plain", "flow"),
+    ("plain", "flow_disparity"),
+    ("plain", "motion_maps"),
+    ("plain", "motion_maps_4"),
+    ("lsvo", "flow"),
+    ("3dflow", "flow_depth_flow"),
+    ("rtn", "rgbd"),
+)
+
 #: the intrinsics of the small rigid scenes: 32 x 24 pixels, principal point at the centre
 SCENE_CAMERA = ((40.0, 0.0, 15.5), (0.0, 42.0, 11.5), (0.0, 0.0, 1.0))
 

@@ -10,22 +10,10 @@ import yaml
 
 from movo.experiments import build_task, load_table
 from movo.experiments.spec import parse_override
+from tests.helpers import PAPER_MODELS
 
 TABLES = sorted((Path(__file__).resolve().parents[2] / "examples" / "experiments").glob("*.yaml"))
-PAPER_CONFIGURATIONS = {
-    ("gated", "flow"),
-    ("gated", "flow_disparity"),
-    ("gated", "motion_maps"),
-    ("gated", "motion_maps_4"),
-    ("plain", "flow"),
-    ("plain", "flow_disparity"),
-    ("plain", "motion_maps"),
-    ("plain", "motion_maps_4"),
-    ("lsvo", "flow"),
-    ("3dflow", "flow_depth_flow"),
-    ("rtn", "rgbd"),
-    ("least_squares", None),
-}
+PAPER_CONFIGURATIONS = {*PAPER_MODELS, ("least_squares", None)}
 
 
 def test_convention_one_table_per_benchmark():

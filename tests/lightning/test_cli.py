@@ -11,22 +11,11 @@ import yaml
 
 from movo.cli import main as movo_main
 from movo.lightning.cli import lightning_main
+from tests.helpers import PAPER_MODELS
 
 #: (network, input) pairs of the paper's tables: the regressor (gated / plain) on every flow-based input,
 #: and each baseline on its own input.
-MODEL_INPUTS = [
-    ("gated", "flow"),
-    ("gated", "flow_disparity"),
-    ("gated", "motion_maps"),
-    ("gated", "motion_maps_4"),
-    ("plain", "flow"),
-    ("plain", "flow_disparity"),
-    ("plain", "motion_maps"),
-    ("plain", "motion_maps_4"),
-    ("lsvo", "flow"),
-    ("3dflow", "flow_depth_flow"),
-    ("rtn", "rgbd"),
-]
+MODEL_INPUTS = list(PAPER_MODELS)
 
 
 @pytest.mark.parametrize(("network", "input"), MODEL_INPUTS, ids=[f"{n}-{i}" for n, i in MODEL_INPUTS])
