@@ -72,7 +72,7 @@ _BUILTINS = (
 )
 # Types of movo's own modules that appear in public signatures but are not public names themselves
 # (matched by class name, wherever they live, so that moving a module does not break the build).
-_INTERNAL_TYPES = r"movo\..*\.(FolderCalibration|Scene|RenderedFrame|Parameters)"
+_INTERNAL_TYPES = r"movo\..*\.(FolderCalibration|Scene|RenderedFrame|Parameters|FrameSource|FrameReader)"
 nitpick_ignore_regex = [
     (r"py:class", _INTERNAL_TYPES),
     (r"py:.*", _OTHER_PROJECTS),

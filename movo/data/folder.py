@@ -79,7 +79,7 @@ class FrameFolder(StereoFramePairDataset):
     """Frame pairs of a user's own footage (docs/conventions.md's layout) as sample pairs.
 
     **Convention:** frames are the image files sorted by name, digit runs compared as numbers
-    (:func:`natural_key`: ``8.png``, ``9.png``, ``10.png``); two images of one name stem (``4.png`` and
+    (``natural_key``: ``8.png``, ``9.png``, ``10.png``); two images of one name stem (``4.png`` and
     ``4.jpg``) are refused. K is ``calib.txt``'s, or ``camera_matrix`` (rescaled with the images to
     ``image_size``). Distorted footage (non-zero k's) is undistorted with OpenCV onto the same
     K (maps computed once per sequence; images bilinearly, depth files by nearest neighbour so that no

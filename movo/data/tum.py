@@ -161,13 +161,13 @@ class TumRgbd(FramePairDataset):
 
     **Convention:** frames are the rgb frames that have an associated depth frame (``associate``,
     ``max_difference``; rgb frames without one are left out with a warning and listed by
-    :meth:`fingerprint`); :attr:`frame_timestamps` lists them, and every sample carries its rgb time as
+    :meth:`fingerprint`); ``frame_timestamps`` lists them, and every sample carries its rgb time as
     ``timestamp``. The ground truth never decides which frames there are: it is interpolated at the rgb
     timestamps (linear position + slerp), and a frame inside a mocap dropout longer than ``max_gt_gap``
-    or outside its span keeps its place with a NaN pose in :meth:`trajectory` (a warning says how
-    many); :attr:`pairs` (the training pairs) holds only pairs with ground truth at both ends. A
+    or outside its span keeps its place with a NaN pose in ``trajectory()`` (a warning says how
+    many); ``pairs`` (the training pairs) holds only pairs with ground truth at both ends. A
     recording without ``groundtruth.txt``, or with no frame inside its span, has no ground truth: its
-    samples lack ``T_rel`` / ``pose`` and :meth:`trajectory` raises
+    samples lack ``T_rel`` / ``pose`` and ``trajectory()`` raises
     :class:`~movo.data.MissingGroundTruthError`. ``groundtruth.txt`` is the pose of the
     colour camera (x right, y down, z forward, as movo's camera). Depth is value / ``depth_scale``
     (5000) metres, 0 = unknown; it is registered to the colour image and is not undistorted. With

@@ -7,9 +7,9 @@ images, depth and intrinsics only.
 
 **Failed pairs.** A pair with fewer than :data:`MIN_VALID_PIXELS` pixels of valid flow (and depth, for a
 method that reads depth), or whose estimate is not a finite rigid motion of the right shape, is never
-passed off as a measurement: :func:`relative_poses` raises :class:`PairError` naming the sequence and
+passed off as a measurement: :func:`relative_poses` raises :class:`~movo.vo.PairError` naming the sequence and
 the pair, and the poses before it stay with the caller (``movo odometry`` keeps them in its partial state).
-The check is :func:`check_pair` / :func:`check_estimate`, outside the methods, so that a method's own
+The check is ``check_pair`` / ``check_estimate``, outside the methods, so that a method's own
 failure handling runs first and its output is still checked.
 """
 
@@ -74,7 +74,7 @@ def check_pair(pair: Mapping[str, Any], needs_depth: bool) -> None:
 
     Raises:
         ValueError: no flow or no depth source at all (a setup error).
-        PairError: too few valid pixels (e.g. a depth map of zeros), naming the sequence and pair.
+        ~movo.vo.PairError: too few valid pixels (e.g. a depth map of zeros), naming the sequence and pair.
 
     Example:
         >>> pair = {"flow": torch.zeros(2, 8, 8), "depth": torch.zeros(1, 8, 8), "sequence": "s", "frame": 3}
@@ -114,7 +114,7 @@ def check_estimate(estimate: Any, pairs: list[Mapping[str, Any]], method: Any) -
     :data:`RIGID_TOLERANCE`).
 
     Raises:
-        PairError: naming the method, the sequence and the first pair that fails.
+        ~movo.vo.PairError: naming the method, the sequence and the first pair that fails.
 
     Example:
         >>> pairs = [{"sequence": "s", "frame": 0}]
@@ -258,11 +258,11 @@ def relative_poses(
 ) -> np.ndarray:
     """Relative poses ``T_rel`` of every consecutive pair (t, t+1) of a sequence, (N-1, 4, 4) float64.
 
-    Every pair is checked before the method sees it (:func:`check_pair`) and every estimate after
-    (:func:`check_estimate`).
+    Every pair is checked before the method sees it (``check_pair``) and every estimate after
+    (``check_estimate``).
 
     Args:
-        dataset: a :class:`~movo.vo.frames.FrameSource`.
+        dataset: a ``movo.vo.frames.FrameSource``.
         sequence: its sequence.
         method: ``method(batch) -> (B, 4, 4) T_rel``.
         flow_estimator: the flow of the pairs (``None``: the dataset's own).
@@ -279,7 +279,7 @@ def relative_poses(
         ``(N-1, 4, 4)`` float64.
 
     Raises:
-        PairError: a pair without enough valid pixels, or an estimate that is not a rigid motion (the
+        ~movo.vo.PairError: a pair without enough valid pixels, or an estimate that is not a rigid motion (the
             poses before it were handed to ``on_batch``).
     """
     _check_source(dataset)
@@ -381,7 +381,7 @@ def odometry(
     ``input_size`` (``movo odometry`` does) to give it flow computed at that size.
 
     Args:
-        dataset: a :class:`~movo.vo.frames.FrameSource`: a :class:`~movo.data.FramePairDataset`, or any
+        dataset: a ``movo.vo.frames.FrameSource``: a :class:`~movo.data.FramePairDataset`, or any
             dataset with ``sequences``, ``num_frames``, ``timestamps``, ``make_sample`` and
             ``flow_estimator`` (e.g. :class:`~movo.data.SyntheticDataset`).
         method: ``"direct"``, ``"least_squares"``, ``"checkpoint"``, ``"hybrid"``, a callable
@@ -402,7 +402,7 @@ def odometry(
     Raises:
         TypeError: ``dataset`` is not a frame source (e.g. a path: build a reader first), ``method``
             neither a name nor a callable.
-        PairError: a pair that cannot be estimated, or an estimate that is not a rigid motion.
+        ~movo.vo.PairError: a pair that cannot be estimated, or an estimate that is not a rigid motion.
 
     Example:
         >>> from movo.data import SyntheticDataset

@@ -178,10 +178,10 @@ def test_folder_dataset_with_depth_files(tmp_path):
 
     _, _, _, depths = _write_synthetic(tmp_path / "walk", frames=4)
     out = tmp_path / "cache"
-    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "sensor", "--out", str(out)]
+    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "files", "--out", str(out)]
     assert main([*args, "--quiet"])["computed"] == 3
     cached = open_cache(out)
-    assert cached.metadata["dataset"] == "folder" and cached.metadata["depth"] == {"source": "sensor"}
+    assert cached.metadata["dataset"] == "folder" and cached.metadata["depth"] == {"source": "files"}
     for index in range(3):
         sample = cached[index]
         np.testing.assert_array_equal(sample["depth"][0].numpy(), depths[index])  # the folder's depth/ files
@@ -195,7 +195,7 @@ def test_a_damaged_file_stops_the_workers_with_its_name(tmp_path, capsys):
     _write_synthetic(tmp_path / "walk", frames=5)
     (tmp_path / "walk" / "depth" / "000003.npy").write_bytes(b"not an array")
     out = tmp_path / "cache"
-    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "sensor", "--out", str(out)]
+    args = ["--dataset", "folder", "--root", str(tmp_path / "walk"), "--depth", "files", "--out", str(out)]
     with pytest.raises(SystemExit):
         main([*args, "--quiet", "--workers", "2"])
     assert "000003.npy" in capsys.readouterr().err
