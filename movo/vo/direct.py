@@ -2,19 +2,20 @@
 
 Chaining frame-to-frame estimates accumulates every pair's error; a flow-based solve also inherits the
 flow's biases. :class:`DirectMethod` starts each pair at the flow solve (:class:`LeastSquaresMethod`,
-robust to large motion), then aligns the *keyframe* with frame t+1 directly on intensities and depth
-(:func:`movo.geometry.align_rgbd`), so that while the keyframe is in view the pose of every frame is
-measured against the same reference (DVO's keyframe tracking) instead of the previous frame. A new
+robust to large motion), aligns frame t with frame t+1 directly on intensities and depth
+(:func:`movo.geometry.align_rgbd`), and aligns the *keyframe* with frame t+1 from there; the two
+estimates of frame t+1's pose in the keyframe are fused by their information. While the keyframe is in
+view the pose of every frame is so measured against the same reference (DVO's keyframe tracking). A new
 keyframe is taken when the motion since the keyframe exceeds a rotation or a baseline relative to the
-scene depth, or when the keyframe alignment fails (too few inlier pixels): then the pair's own
-alignment (frame t against t+1) is used. A pair whose start cannot be computed (too few pixels with flow
-and depth) starts at the previous pair's motion (constant velocity). Both events are counted in
-:attr:`DirectMethod.events`.
+scene depth, or when the keyframe alignment fails (too few inlier pixels, or a result far from its
+start): then the pair's own alignment is used. A pair whose start cannot be computed (too few pixels
+with flow and depth) starts at the previous pair's motion (constant velocity). These events are counted
+in :attr:`DirectMethod.events`.
 
-The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``) and the
-alignment's defaults were chosen on synthetic hand-held-like validation sequences (``SyntheticDataset``
-indoor, 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise), never on the real frames
-that docs/odometry.md reports.
+The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``),
+the fusion, ``STEREO_ITERATIONS`` and the alignment's defaults were chosen on synthetic validation
+sequences (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth
+noise; outdoor at 96x320, 1.5 m per frame), never on the real frames that docs/odometry.md reports.
 """
 
 from __future__ import annotations
