@@ -28,7 +28,14 @@ def _read(path) -> dict[str, dict[int | None, dict[str, object]]]:
 
     entities: dict[str, dict[int | None, dict[str, object]]] = {}
     for chunk in RrdReader(str(path)).store().stream():
-        table = chunk.to_record_batch().to_pydict()
+        batch = chunk.to_record_batch()
+        # only the frame index and the components: the log-time column is nanoseconds, which pyarrow
+        # turns into Python objects only with pandas installed
+        table = {
+            name: batch.column(name).to_pylist()
+            for name in batch.schema.names
+            if name == "frame" or ":" in name
+        }
         frames = table.get("frame", [None] * chunk.num_rows)
         for row, frame in enumerate(frames):
             components = entities.setdefault(chunk.entity_path, {}).setdefault(frame, {})
