@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -26,6 +27,9 @@ __all__ = ["RGBDAlignment", "align_rgbd", "rgbd_residuals"]
 
 #: luminance weights of an RGB image (ITU-R BT.601), used to turn colour into grey.
 _LUMA = (0.299, 0.587, 0.114)
+
+#: entries kept in a ``frame_cache`` (a keyframe's and a pair's pyramids and stacks).
+_CACHE_SIZE = 8
 
 #: largest relative depth change per pixel of the geometric term's pixels (larger: a depth edge).
 _EDGE_SLOPE = 0.05
@@ -95,22 +99,69 @@ def _gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return du, dv
 
 
-def _pyramid(
-    grey: torch.Tensor,
-    grey_next: torch.Tensor,
-    depth: torch.Tensor,
-    depth_next: torch.Tensor | None,
-    camera_matrix: torch.Tensor,
-    levels: int,
-) -> list[tuple[torch.Tensor, ...]]:
-    out = [(grey, grey_next, depth, depth_next, camera_matrix)]
-    for _ in range(levels - 1):
-        grey, grey_next = F.avg_pool2d(grey, 2, ceil_mode=True), F.avg_pool2d(grey_next, 2, ceil_mode=True)
-        depth = _halve_depth(depth)
-        depth_next = None if depth_next is None else _halve_depth(depth_next)
-        camera_matrix = _halve_camera(camera_matrix)
-        out.append((grey, grey_next, depth, depth_next, camera_matrix))
-    return out[::-1]  # coarse to fine
+def _grey_levels(image: torch.Tensor, dtype: torch.dtype, levels: int) -> list[list[torch.Tensor]]:
+    """Per sample of a batch, the grey image at each level (fine to coarse): 2x2 means."""
+    out = []
+    for b in range(image.shape[0]):
+        grey = [_grey(image[b : b + 1].to(dtype))]
+        for _ in range(levels - 1):
+            grey.append(F.avg_pool2d(grey[-1], 2, ceil_mode=True))
+        out.append(grey)
+    return out
+
+
+def _depth_levels(depth: torch.Tensor, dtype: torch.dtype, levels: int) -> list[list[torch.Tensor]]:
+    """Per sample of a batch, the depth at each level (fine to coarse): :func:`_halve_depth`."""
+    out = []
+    for b in range(depth.shape[0]):
+        d = [depth[b : b + 1].to(dtype)]
+        for _ in range(levels - 1):
+            d.append(_halve_depth(d[-1]))
+        out.append(d)
+    return out
+
+
+def _stack_levels(
+    image_next: torch.Tensor, depth_next: torch.Tensor | None, dtype: torch.dtype, levels: int
+) -> list[torch.Tensor]:
+    """Frame t+1's :func:`_target_stack` at each level (fine to coarse), for one sample."""
+    greys = _grey_levels(image_next, dtype, levels)[0]
+    depths = None if depth_next is None else _depth_levels(depth_next, dtype, levels)[0]
+    return [_target_stack(greys[level], None if depths is None else depths[level]) for level in range(levels)]
+
+
+def _target_stack(grey_next: torch.Tensor, depth_next: torch.Tensor | None) -> torch.Tensor:
+    """The (1, C, H, W) stack of frame t+1 sampled once per Gauss-Newton step: intensity and its gradients,
+    and with ``depth_next`` its depth, the depth's gradients and where it is smooth."""
+    du, dv = _gradients(grey_next)
+    channels = [grey_next, du, dv]
+    if depth_next is not None:
+        ok_next = torch.isfinite(depth_next) & (depth_next > 0)
+        d_next = torch.where(ok_next, depth_next, torch.zeros_like(depth_next))
+        ddu, ddv = _gradients(d_next)
+        # a depth edge (a jump between surfaces) has no useful gradient: keep pixels whose depth changes by
+        # less than _EDGE_SLOPE of itself per pixel, and their neighbours
+        smooth = ok_next & (torch.maximum(ddu.abs(), ddv.abs()) < _EDGE_SLOPE * d_next)
+        smooth = -F.max_pool2d(-smooth.to(d_next.dtype), 3, stride=1, padding=1)
+        channels += [d_next, ddu, ddv, smooth]
+    return torch.cat(channels, dim=1)
+
+
+def _cached(cache: dict | None, key: tuple, sources: tuple, make) -> Any:
+    """``make()``, or its value kept in ``cache`` for the same source tensors (same objects, unmodified):
+    the pyramid of a keyframe serves every pair aligned with it, frame t+1's serves both alignments of
+    a pair. The entry holds the sources, so their ids cannot be reused while it lives."""
+    if cache is None:
+        return make()
+    versions = tuple(None if t is None else t._version for t in sources)
+    hit = cache.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], sources, strict=True)) and hit[1] == versions:
+        return hit[2]
+    value = make()
+    cache[key] = (sources, versions, value)
+    while len(cache) > _CACHE_SIZE:
+        cache.pop(next(iter(cache)))
+    return value
 
 
 def _student_t_weights(
@@ -190,6 +241,7 @@ def _align_level(
     max_pixels: int,
     min_depth: float,
     depth_power: float = 0.0,
+    stack: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     height, width = grey.shape[-2:]
     work = grey.dtype  # per-pixel arithmetic; the pose and its 6x6 systems stay in G's float64
@@ -200,20 +252,9 @@ def _align_level(
     fx, fy, cx, cy = K[0, 0, 0], K[0, 1, 1], K[0, 0, 2], K[0, 1, 2]
     points = torch.stack([(u.to(work) - cx) / fx * d, (v.to(work) - cy) / fy * d, d], dim=-1)  # N x 3
     reference = grey.reshape(-1)[index]  # N
-    # one (1, C, H, W) stack sampled once per iteration: intensity, its gradients, depth, its gradients
-    du, dv = _gradients(grey_next)
-    channels = [grey_next, du, dv]
     use_depth = depth_next is not None and geometric_weight > 0
-    if use_depth:
-        ok_next = torch.isfinite(depth_next) & (depth_next > 0)
-        d_next = torch.where(ok_next, depth_next, torch.zeros_like(depth_next))
-        ddu, ddv = _gradients(d_next)
-        # a depth edge (a jump between surfaces) has no useful gradient: keep pixels whose depth changes by
-        # less than _EDGE_SLOPE of itself per pixel, and their neighbours
-        smooth = ok_next & (torch.maximum(ddu.abs(), ddv.abs()) < _EDGE_SLOPE * d_next)
-        smooth = -F.max_pool2d(-smooth.to(d_next.dtype), 3, stride=1, padding=1)
-        channels += [d_next, ddu, ddv, smooth]
-    stack = torch.cat(channels, dim=1)
+    if stack is None:
+        stack = _target_stack(grey_next, depth_next if use_depth else None)
     info: dict[str, torch.Tensor] = {}
     eye = torch.eye(6, dtype=G.dtype, device=G.device)
     zero, one = torch.zeros_like(d), torch.ones_like(d)
@@ -305,6 +346,7 @@ def align_rgbd(
     max_pixels: int = 8000,
     min_depth: float = 1e-3,
     depth_power: float = 2.0,
+    frame_cache: dict | None = None,
 ) -> RGBDAlignment:
     r"""Relative pose of two RGB-D frames by direct, robust alignment on an image pyramid.
 
@@ -348,6 +390,10 @@ def align_rgbd(
         tolerance: stop a level when every update component is below it (rad, m).
         max_pixels: pixels per level at most.
         min_depth: smallest depth in front of camera t+1 for a point to count.
+        depth_power: the depth residual is divided by depth to this power (2: a sensor's noise).
+        frame_cache: a dict in which the pyramids of the inputs are kept between calls (a batch of one):
+            calls with the same, unmodified ``image`` / ``depth`` or ``image_next`` / ``depth_next``
+            tensor objects reuse them (e.g. a keyframe aligned with many frames).
 
     Returns:
         :class:`RGBDAlignment` (``T_rel`` in the dtype of ``image`` promoted to at least float64 inside).
@@ -388,19 +434,34 @@ def align_rgbd(
     elif initial_T_rel.shape != (batch, 4, 4):
         raise ValueError(f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}")
     poses, rmse, inliers, pixels, information = [], [], [], [], []
+    # with a cache, the inputs themselves are the keys: only a batch of one keeps their identity
+    cache = frame_cache if batch == 1 else None
+    uses_depth = depth_next is not None and geometric_weight > 0
+    greys_all = _cached(cache, ("grey", levels), (image,), lambda: _grey_levels(image, pixel_dtype, levels))
+    depths_all = _cached(
+        cache, ("depth", levels), (depth,), lambda: _depth_levels(depth, pixel_dtype, levels)
+    )
     for b in range(batch):
         one = slice(b, b + 1)
-        pyramid = _pyramid(
-            _grey(image[one].to(pixel_dtype)),
-            _grey(image_next[one].to(pixel_dtype)),
-            depth[one].to(pixel_dtype),
-            None if depth_next is None else depth_next[one].to(pixel_dtype),
-            camera_matrix[one].to(work),
-            levels,
+        stacks = _cached(
+            cache,
+            ("stack", levels, uses_depth),
+            (image_next, depth_next if uses_depth else None),
+            lambda one=one: _stack_levels(
+                image_next[one], depth_next[one] if uses_depth else None, pixel_dtype, levels
+            ),
         )
+        greys, depths = greys_all[b], depths_all[b]
+        cameras = [camera_matrix[one].to(work)]
+        for _ in range(levels - 1):
+            cameras.append(_halve_camera(cameras[-1]))
+        pyramid = [
+            (greys[level], None, depths[level], None, cameras[level], stacks[level])
+            for level in range(levels)
+        ][::-1]  # coarse to fine
         G = inverse_pose(initial_T_rel[one].to(work))
         info: dict[str, torch.Tensor] = {}
-        for level, (grey, grey_next, d, d_next, K) in enumerate(pyramid):
+        for level, (grey, _, d, _, K, stack) in enumerate(pyramid):
             mask = None
             if valid is not None:
                 mask = valid[b, 0].bool()
@@ -409,9 +470,9 @@ def align_rgbd(
                     mask = -F.max_pool2d(-mask[None, None].float(), factor, ceil_mode=True)[0, 0] > 0.5
             G, info = _align_level(
                 grey,
-                grey_next,
+                None,
                 d,
-                d_next,
+                depth_next if uses_depth else None,
                 K,
                 G,
                 mask,
@@ -422,6 +483,7 @@ def align_rgbd(
                 max_pixels=max_pixels,
                 min_depth=min_depth,
                 depth_power=depth_power,
+                stack=stack,
             )
         poses.append(inverse_pose(G))
         zero = torch.zeros((), dtype=work, device=image.device)

@@ -121,6 +121,8 @@ def _se3_exp(xi: torch.Tensor) -> torch.Tensor:
     """(B, 6) twists (upsilon, omega) -> (B, 4, 4) [exp(omega) | V(omega) upsilon], the matrix of Kornia's
     ``Se3.exp`` in closed form (a dozen tensor ops instead of Kornia's checked, object-based path: it runs
     once per Gauss-Newton step)."""
+    if xi.shape[0] == 1 and xi.device.type == "cpu" and not (torch.is_grad_enabled() and xi.requires_grad):
+        return _se3_exp_one(xi)
     upsilon, omega = xi[:, :3], xi[:, 3:]
     theta2 = (omega * omega).sum(dim=-1)[:, None, None]  # B x 1 x 1
     small = theta2 < 1e-10
@@ -138,6 +140,31 @@ def _se3_exp(xi: torch.Tensor) -> torch.Tensor:
     out[:, :3, 3] = ((eye + b * skew + c * skew2) @ upsilon[..., None])[..., 0]
     out[:, 3, 3] = 1.0
     return out
+
+
+def _se3_exp_one(xi: torch.Tensor) -> torch.Tensor:
+    """:func:`_se3_exp` of one twist without a graph, in Python floats: the same formulas, without the
+    overhead of some thirty tensor operations on 3 x 3 matrices (a solver's step on one pair)."""
+    ux, uy, uz, wx, wy, wz = xi[0].detach().tolist()
+    theta2 = wx * wx + wy * wy + wz * wz
+    if theta2 < 1e-10:
+        a, b, c = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0
+    else:
+        theta = math.sqrt(theta2)
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
+        c = (theta - math.sin(theta)) / (theta2 * theta)
+    # skew = [w]_x; skew @ skew = w w^T - |w|^2 I
+    k = ((0.0, -wz, wy), (wz, 0.0, -wx), (-wy, wx, 0.0))
+    w = (wx, wy, wz)
+    k2 = tuple(tuple(w[i] * w[j] - (theta2 if i == j else 0.0) for j in range(3)) for i in range(3))
+    u = (ux, uy, uz)
+    rows = []
+    for i in range(3):
+        rotation = [(1.0 if i == j else 0.0) + a * k[i][j] + b * k2[i][j] for j in range(3)]
+        v = [(1.0 if i == j else 0.0) + b * k[i][j] + c * k2[i][j] for j in range(3)]
+        rows.append([*rotation, v[0] * u[0] + v[1] * u[1] + v[2] * u[2]])
+    rows.append([0.0, 0.0, 0.0, 1.0])
+    return torch.tensor([rows], dtype=xi.dtype)
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:

@@ -169,6 +169,8 @@ class DirectMethod:
         # the keyframe: image, depth, median depth, and T_kf_t (the pose of the latest frame in it)
         self._keyframe: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
         self._keyframe_frame: int | None = None
+        # the pyramids of the keyframe (every pair) and of frame t+1 (both alignments of a pair)
+        self._frame_cache: dict = {}
         self._last_frame: int | None = None
         self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
 
@@ -188,6 +190,7 @@ class DirectMethod:
             camera_matrix,
             depth_next=depth_next,
             initial_T_rel=initial,
+            frame_cache=self._frame_cache,
             **self.alignment,
         )
 
@@ -205,13 +208,13 @@ class DirectMethod:
             return self._last_T_rel.clone()
         return T
 
-    def _plausible(self, T_rel: torch.Tensor, start: torch.Tensor, depth: torch.Tensor) -> bool:
+    def _plausible(self, T_rel: torch.Tensor, start: torch.Tensor, median_depth: float) -> bool:
         """Whether an alignment stayed near its start: the refinement corrects a start's error, it does
         not find another motion (a diverged alignment can keep many pixels as inliers)."""
         if not bool(torch.isfinite(T_rel).all()):
             return False
         change = (inverse_pose(start) @ T_rel)[0]
-        scale = max(float(start[0, :3, 3].norm()), MAX_CORRECTION[1] * _median_depth(depth))
+        scale = max(float(start[0, :3, 3].norm()), MAX_CORRECTION[1] * median_depth)
         return _angle_deg(change) <= MAX_CORRECTION[0] and float(change[:3, 3].norm()) <= scale
 
     def _distance(self, T_kf_t: torch.Tensor) -> float:
@@ -232,7 +235,7 @@ class DirectMethod:
             pair["camera_matrix"],
             start,
         ).T_rel
-        if not self._plausible(T_rel, start, pair["depth"]):
+        if not self._plausible(T_rel, start, _median_depth(pair["depth"])):
             self.events["implausible_alignments"] += 1
             return start
         return T_rel
@@ -257,17 +260,18 @@ class DirectMethod:
         # two measurements of frame t+1's pose in the keyframe: the pair's own alignment chained after
         # T_kf_t, and the keyframe's alignment started there; fused by their information (or, without
         # fusion, the keyframe's alignment alone, started from the pair's start)
+        image_kf, depth_kf, median_kf, T_kf_t = self._keyframe
         if self.fuse:
             pair_alignment = self._align(
                 pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
             )
             T_pair, information_pair = pair_alignment.T_rel, pair_alignment.information
-            if not self._plausible(T_pair, start, pair["depth"]):
+            # the keyframe's median depth stands for frame t's: the camera is within 10 % of it from there
+            if not self._plausible(T_pair, start, median_kf):
                 self.events["implausible_alignments"] += 1
                 T_pair, information_pair = start, torch.zeros_like(information_pair)
         else:
             T_pair, information_pair = start, None
-        image_kf, depth_kf, _, T_kf_t = self._keyframe
         chained = T_kf_t @ T_pair
         if self.fuse and self._keyframe_frame == frame:  # the keyframe is frame t: nothing to fuse
             T_kf_next, ok = chained, True
@@ -276,7 +280,7 @@ class DirectMethod:
                 image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"], chained
             )
             ok = float(aligned.inlier_fraction[0]) >= self.min_inlier_fraction
-            ok = ok and self._plausible(aligned.T_rel, chained, depth_kf)
+            ok = ok and self._plausible(aligned.T_rel, chained, median_kf)
             if ok:
                 T_kf_next = aligned.T_rel
                 if information_pair is not None:

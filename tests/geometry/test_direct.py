@@ -196,3 +196,18 @@ def test_information_is_symmetric_positive_definite_and_grows_with_pixels():
         assert torch.allclose(H, H.T, rtol=1e-10, atol=1e-10)
         assert float(torch.linalg.eigvalsh(H).min()) > 0
     assert float(torch.trace(many)) > 3 * float(torch.trace(few))  # summed over about 6x the pixels
+
+
+def test_frame_cache_gives_the_same_result_and_is_reused():
+    image, image_next, depth, depth_next, _ = pair(MOTION)
+    plain = align_rgbd(image, image_next, depth, K, depth_next=depth_next)
+    cache: dict = {}
+    first = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
+    entries = {key: value[2] for key, value in cache.items()}
+    second = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
+    assert torch.equal(plain.T_rel, first.T_rel) and torch.equal(first.T_rel, second.T_rel)
+    assert len(entries) == 3 and all(cache[key][2] is value for key, value in entries.items())  # reused
+    depth_next.mul_(1.01)  # an input changed in place is not taken from the cache
+    changed = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
+    assert not torch.equal(changed.T_rel, first.T_rel)
+    assert torch.equal(changed.T_rel, align_rgbd(image, image_next, depth, K, depth_next=depth_next).T_rel)

@@ -187,3 +187,20 @@ def test_convention_prior_alone_gives_the_prior():
         prior_information=torch.eye(6, dtype=torch.float64),
     )
     assert_close(estimate, T_rel, rtol=0, atol=1e-9)
+
+
+def test_se3_exp_of_one_twist_without_a_graph_equals_kornia():
+    # the solvers' one-pair steps take a float path: the same matrix as the batched tensor path
+    from kornia.geometry.liegroup import Se3
+
+    from movo.geometry.pose_solver import _se3_exp, _se3_exp_one
+
+    torch.manual_seed(0)
+    for scale in (0.0, 1e-7, 1e-3, 0.1, 1.0, 3.0):
+        xi = torch.randn(8, 6, dtype=torch.float64) * scale
+        batched = _se3_exp(xi)  # the tensor path (B > 1)
+        for b in range(8):
+            one = _se3_exp(xi[b : b + 1])
+            assert torch.allclose(one, _se3_exp_one(xi[b : b + 1]), rtol=0, atol=0)
+            assert torch.allclose(one, batched[b : b + 1], rtol=0, atol=5e-15)
+            assert torch.allclose(one, Se3.exp(xi[b : b + 1]).matrix(), rtol=0, atol=5e-15)
