@@ -153,6 +153,7 @@ def _cached(cache: dict | None, key: tuple, sources: tuple, make) -> Any:
     a pair. The entry holds the sources, so their ids cannot be reused while it lives."""
     if cache is None:
         return make()
+    key = (*key, *(id(t) for t in sources))  # one entry per source (the keyframe's beside frame t's)
     versions = tuple(None if t is None else t._version for t in sources)
     hit = cache.get(key)
     if hit is not None and all(a is b for a, b in zip(hit[0], sources, strict=True)) and hit[1] == versions:
@@ -227,13 +228,13 @@ def _select(depth: torch.Tensor, valid: torch.Tensor | None, max_pixels: int) ->
 
 def _align_level(
     grey: torch.Tensor,
-    grey_next: torch.Tensor,
     depth: torch.Tensor,
-    depth_next: torch.Tensor | None,
+    stack: torch.Tensor,
     camera_matrix: torch.Tensor,
     G: torch.Tensor,
     valid: torch.Tensor | None,
     *,
+    use_depth: bool,
     iterations: int,
     geometric_weight: float,
     nu: float,
@@ -241,8 +242,9 @@ def _align_level(
     max_pixels: int,
     min_depth: float,
     depth_power: float = 0.0,
-    stack: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Gauss-Newton steps at one level: frame t's ``grey`` and ``depth`` against frame t+1's
+    :func:`_target_stack` (``use_depth``: it holds the depth channels and the geometric term is used)."""
     height, width = grey.shape[-2:]
     work = grey.dtype  # per-pixel arithmetic; the pose and its 6x6 systems stay in G's float64
     index = _select(depth, valid, max_pixels)
@@ -252,9 +254,6 @@ def _align_level(
     fx, fy, cx, cy = K[0, 0, 0], K[0, 1, 1], K[0, 0, 2], K[0, 1, 2]
     points = torch.stack([(u.to(work) - cx) / fx * d, (v.to(work) - cy) / fy * d, d], dim=-1)  # N x 3
     reference = grey.reshape(-1)[index]  # N
-    use_depth = depth_next is not None and geometric_weight > 0
-    if stack is None:
-        stack = _target_stack(grey_next, depth_next if use_depth else None)
     info: dict[str, torch.Tensor] = {}
     eye = torch.eye(6, dtype=G.dtype, device=G.device)
     zero, one = torch.zeros_like(d), torch.ones_like(d)
@@ -455,13 +454,11 @@ def align_rgbd(
         cameras = [camera_matrix[one].to(work)]
         for _ in range(levels - 1):
             cameras.append(_halve_camera(cameras[-1]))
-        pyramid = [
-            (greys[level], None, depths[level], None, cameras[level], stacks[level])
-            for level in range(levels)
-        ][::-1]  # coarse to fine
+        pyramid = [(greys[level], depths[level], stacks[level], cameras[level]) for level in range(levels)]
+        pyramid = pyramid[::-1]  # coarse to fine
         G = inverse_pose(initial_T_rel[one].to(work))
         info: dict[str, torch.Tensor] = {}
-        for level, (grey, _, d, _, K, stack) in enumerate(pyramid):
+        for level, (grey, d, stack, K) in enumerate(pyramid):
             mask = None
             if valid is not None:
                 mask = valid[b, 0].bool()
@@ -470,12 +467,12 @@ def align_rgbd(
                     mask = -F.max_pool2d(-mask[None, None].float(), factor, ceil_mode=True)[0, 0] > 0.5
             G, info = _align_level(
                 grey,
-                None,
                 d,
-                depth_next if uses_depth else None,
+                stack,
                 K,
                 G,
                 mask,
+                use_depth=uses_depth,
                 iterations=per_level[level],
                 geometric_weight=geometric_weight,
                 nu=nu,
@@ -483,7 +480,6 @@ def align_rgbd(
                 max_pixels=max_pixels,
                 min_depth=min_depth,
                 depth_power=depth_power,
-                stack=stack,
             )
         poses.append(inverse_pose(G))
         zero = torch.zeros((), dtype=work, device=image.device)

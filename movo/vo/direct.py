@@ -166,9 +166,8 @@ class DirectMethod:
             "implausible_alignments": 0,
             "constant_velocity_starts": 0,
         }
-        # the keyframe: image, depth, median depth, and T_kf_t (the pose of the latest frame in it)
-        self._keyframe: tuple[torch.Tensor, torch.Tensor, float, torch.Tensor] | None = None
-        self._keyframe_frame: int | None = None
+        # the keyframe: image, depth, median depth, its frame, and T_kf_t (the pose of the latest frame in it)
+        self._keyframe: tuple[torch.Tensor, torch.Tensor, float, int | None, torch.Tensor] | None = None
         # the pyramids of the keyframe (every pair) and of frame t+1 (both alignments of a pair)
         self._frame_cache: dict = {}
         self._last_frame: int | None = None
@@ -194,8 +193,8 @@ class DirectMethod:
             **self.alignment,
         )
 
-    def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor, T_w: torch.Tensor) -> None:
-        self._keyframe = (image, depth, _median_depth(depth), T_w)
+    def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor, frame: int | None) -> None:
+        self._keyframe = (image, depth, _median_depth(depth), frame, torch.eye(4, dtype=torch.float64)[None])
         self.events["keyframes"] += 1
 
     def _start(self, pair: Mapping[str, Any]) -> torch.Tensor:
@@ -225,20 +224,23 @@ class DirectMethod:
             float(T[:3, 3].norm()) / self._keyframe[2] / self.keyframe_baseline,
         )
 
-    def _pair(self, pair: Mapping[str, Any], start: torch.Tensor) -> torch.Tensor:
-        """Frame t against t+1, from the start; the start itself where the alignment is implausible."""
-        T_rel = self._align(
+    def _pair(
+        self, pair: Mapping[str, Any], start: torch.Tensor, median_depth: float
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Frame t against t+1 from the start, and the alignment's information; the start itself (and no
+        information) where the alignment is implausible."""
+        alignment = self._align(
             pair["image"],
             pair["depth"],
             pair["image_next"],
             pair.get("depth_next"),
             pair["camera_matrix"],
             start,
-        ).T_rel
-        if not self._plausible(T_rel, start, _median_depth(pair["depth"])):
+        )
+        if not self._plausible(alignment.T_rel, start, median_depth):
             self.events["implausible_alignments"] += 1
-            return start
-        return T_rel
+            return start, torch.zeros_like(alignment.information)
+        return alignment.T_rel, alignment.information
 
     def _one(self, pair: Mapping[str, Any]) -> torch.Tensor:
         frame = int(pair["frame"][0]) if "frame" in pair else None
@@ -248,32 +250,22 @@ class DirectMethod:
             self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
             self._keyframe = None
         if self.keyframes and self._keyframe is None:
-            self._new_keyframe(pair["image"], pair["depth"], torch.eye(4, dtype=torch.float64)[None])
-            self._keyframe_frame = frame
+            self._new_keyframe(pair["image"], pair["depth"], frame)
         self._last_frame = frame
         depth_next = pair.get("depth_next")
         start = self._start(pair)
         if not self.keyframes:
-            T_rel = self._pair(pair, start)
+            T_rel, _ = self._pair(pair, start, _median_depth(pair["depth"]))
             self._last_T_rel = T_rel.detach()
             return T_rel
         # two measurements of frame t+1's pose in the keyframe: the pair's own alignment chained after
         # T_kf_t, and the keyframe's alignment started there; fused by their information (or, without
         # fusion, the keyframe's alignment alone, started from the pair's start)
-        image_kf, depth_kf, median_kf, T_kf_t = self._keyframe
-        if self.fuse:
-            pair_alignment = self._align(
-                pair["image"], pair["depth"], pair["image_next"], depth_next, pair["camera_matrix"], start
-            )
-            T_pair, information_pair = pair_alignment.T_rel, pair_alignment.information
-            # the keyframe's median depth stands for frame t's: the camera is within 10 % of it from there
-            if not self._plausible(T_pair, start, median_kf):
-                self.events["implausible_alignments"] += 1
-                T_pair, information_pair = start, torch.zeros_like(information_pair)
-        else:
-            T_pair, information_pair = start, None
+        image_kf, depth_kf, median_kf, frame_kf, T_kf_t = self._keyframe
+        # the keyframe's median depth stands for frame t's: the camera is within 10 % of it from there
+        T_pair, information_pair = self._pair(pair, start, median_kf) if self.fuse else (start, None)
         chained = T_kf_t @ T_pair
-        if self.fuse and self._keyframe_frame == frame:  # the keyframe is frame t: nothing to fuse
+        if self.fuse and frame_kf == frame:  # the keyframe is frame t: nothing to fuse
             T_kf_next, ok = chained, True
         else:
             aligned = self._align(
@@ -287,13 +279,14 @@ class DirectMethod:
                     T_kf_next = _fuse(chained, information_pair, aligned.T_rel, aligned.information)
             else:
                 self.events["failed_keyframe_alignments"] += 1
-                T_kf_next = T_kf_t @ (T_pair if self.fuse else self._pair(pair, start))
+                if not self.fuse:
+                    T_pair, _ = self._pair(pair, start, _median_depth(pair["depth"]))
+                T_kf_next = T_kf_t @ T_pair
         T_rel = inverse_pose(T_kf_t) @ T_kf_next
-        self._keyframe = (*self._keyframe[:3], T_kf_next)
+        self._keyframe = (*self._keyframe[:4], T_kf_next)
         if not ok or self._distance(T_kf_next) > 1:
             if depth_next is not None:
-                self._new_keyframe(pair["image_next"], depth_next, torch.eye(4, dtype=torch.float64)[None])
-                self._keyframe_frame = None if frame is None else frame + 1
+                self._new_keyframe(pair["image_next"], depth_next, None if frame is None else frame + 1)
             else:
                 self._keyframe = None
         self._last_T_rel = T_rel.detach()
@@ -305,9 +298,7 @@ class DirectMethod:
             raise KeyError(f"the direct method needs the pair keys {missing}")
         poses = []
         for b in range(batch["image"].shape[0]):
-            pair = {
-                k: (v[b : b + 1] if isinstance(v, torch.Tensor) else v[b : b + 1]) for k, v in batch.items()
-            }
+            pair = {k: v[b : b + 1] for k, v in batch.items()}  # tensors and lists alike
             poses.append(self._one(pair))
         return torch.cat(poses)
 
