@@ -69,12 +69,9 @@ MOVO_METHODS: dict[str, Callable[[], Any]] = {
     "least_squares": lambda: _vo().build_method("least_squares"),
     "direct": lambda: _vo().build_method("direct"),
     "direct_stereo": lambda: _vo().build_method("direct", stereo=True),
-    "direct_pairs": lambda: _vo().DirectMethod(
-        _vo().LeastSquaresMethod(max_pixels=3000, tolerance=1e-5), keyframes=False
-    ),
-    "direct_unfused": lambda: _vo().DirectMethod(
-        _vo().LeastSquaresMethod(max_pixels=3000, tolerance=1e-5), fuse=False
-    ),
+    # DirectMethod's default start is the solver with its START_SETTINGS, as build_method's
+    "direct_pairs": lambda: _vo().DirectMethod(keyframes=False),
+    "direct_unfused": lambda: _vo().DirectMethod(fuse=False),
 }
 
 #: OpenCV / Open3D settings on KITTI (metres): a Kinect's 4 m depth range would drop every point.
