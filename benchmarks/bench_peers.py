@@ -156,7 +156,7 @@ class Frames:
         return cv2.cvtColor(self.rgb(frame), cv2.COLOR_RGB2GRAY)
 
     def depth(self, frame: int) -> np.ndarray:
-        depth = self.dataset.load_depth(self.sequence, frame, self.size)
+        depth = self.dataset.load_depth(self.sequence, frame)
         if depth is None:
             raise ValueError(f"sequence {self.sequence}: no depth source; the peers need depth")
         return np.ascontiguousarray(depth[0].numpy(), dtype=np.float32)

@@ -16,6 +16,7 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(["CachedDataset", "open_cache"], "movo.data.cache"),
     **dict.fromkeys(["Discoman"], "movo.data.discoman"),
     **dict.fromkeys(["FrameFolder"], "movo.data.folder"),
+    **dict.fromkeys(["DATASETS", "DEPTHS", "SOURCE_DEPTHS", "sequence_source"], "movo.data.factory"),
     **dict.fromkeys(
         ["DepthSource", "StereoSGBMDepth", "TorchDepth", "build_depth_source"], "movo.data.depth_sources"
     ),

@@ -79,15 +79,16 @@ def split_depth_argument(depth: Any, modes: tuple[str, ...]) -> tuple[str | None
 
     Args:
         depth: a mode name, ``None`` (no depth) or a depth source called on each image.
-        modes: the names the reader knows (``("sensor",)``, ``("auto", "files", "stereo")``).
+        modes: the names the reader knows (``("auto", "files")``, ``("auto", "files", "stereo")``), all of
+            :data:`movo.data.DEPTHS`.
 
     Raises:
         ValueError: a string that is not one of ``modes``.
 
     Example:
-        >>> split_depth_argument("sensor", ("sensor",))
-        ('sensor', None)
-        >>> split_depth_argument(None, ("sensor",))
+        >>> split_depth_argument("files", ("auto", "files"))
+        ('files', None)
+        >>> split_depth_argument(None, ("auto", "files"))
         (None, None)
     """
     if depth is not None and not isinstance(depth, str):
@@ -159,9 +160,20 @@ class FramePairDataset(Dataset):
             self._sizes[sequence] = tuple(self.load_image(sequence, 0).shape[:2])
         return self._sizes[sequence]
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
-        """``(1, H, W)`` float32 depth at ``size``, 0 = unknown, or ``None`` when the source has none."""
+    def load_depth(self, sequence: str, frame: int) -> torch.Tensor | None:
+        """``(1, H, W)`` float32 depth of the reader's own (files, stereo) at the output size, 0 = unknown,
+        or ``None`` when the reader has none."""
         return None
+
+    def frame_depth(
+        self, sequence: str, frame: int, image: torch.Tensor | None = None
+    ) -> torch.Tensor | None:
+        """``(1, H, W)`` float32 depth of a frame at the output size, as its samples hold it: the depth
+        source's (``depth=`` a callable) on the frame's image (``image``, when already read), else the
+        reader's own (:meth:`load_depth`); ``None`` without depth."""
+        if self.depth_estimator is None:
+            return self.load_depth(sequence, frame)
+        return self.depth_estimator(self.image(sequence, frame) if image is None else image).float()
 
     def load_flow(self, sequence: str, frame: int, frame_next: int) -> tuple[np.ndarray, np.ndarray] | None:
         """Native-resolution forward flow ``(2, H, W)`` and valid ``(H, W)`` of a pair, or ``None``."""
@@ -173,10 +185,9 @@ class FramePairDataset(Dataset):
         frame: int,
         path: os.PathLike,
         depth: np.ndarray,
-        size: tuple[int, int],
         remap: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> torch.Tensor:
-        """A native depth map read from ``path`` as a sample's ``(1, H, W)`` depth at ``size``.
+        """A native depth map read from ``path`` as a sample's ``(1, H, W)`` depth at the output size.
 
         Checked against the size of the sequence's frames; non-finite and negative values become 0
         (unknown); ``remap`` (e.g. an undistortion, nearest neighbour) runs on the native map; the resize
@@ -191,7 +202,7 @@ class FramePairDataset(Dataset):
         depth = np.nan_to_num(depth.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         if remap is not None:
             depth = remap(np.ascontiguousarray(depth))
-        return resize_depth(torch.from_numpy(depth).clamp_min(0.0)[None], size)
+        return resize_depth(torch.from_numpy(depth).clamp_min(0.0)[None], self.output_size(sequence))
 
     # -- public API ---------------------------------------------------------------------------------
     def _finish(self) -> None:
@@ -313,14 +324,10 @@ class FramePairDataset(Dataset):
         times = self._times.get(sequence)
         if times is not None:
             sample["timestamp"] = torch.tensor(float(times[frame]), dtype=torch.float64)
-        if self.depth_estimator is not None:
-            sample["depth"] = self.depth_estimator(sample["image"]).float()
-            sample["depth_next"] = self.depth_estimator(sample["image_next"]).float()
-        else:
-            depth = self.load_depth(sequence, frame, size)
-            if depth is not None:
-                sample["depth"] = depth
-                sample["depth_next"] = self.load_depth(sequence, frame_next, size)
+        depth = self.frame_depth(sequence, frame, sample["image"])
+        if depth is not None:
+            sample["depth"] = depth
+            sample["depth_next"] = self.frame_depth(sequence, frame_next, sample["image_next"])
         flow, valid = self._flow(sample, sequence, frame, frame_next, size)
         if flow is not None:
             sample["flow"] = flow
@@ -372,14 +379,14 @@ class StereoFramePairDataset(FramePairDataset):
         self._check_sequence(sequence)
         return self._depth_mode[sequence]
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
+    def load_depth(self, sequence: str, frame: int) -> torch.Tensor | None:
         mode = self.depth_mode(sequence)
         if mode == "stereo":
-            return self.matched_depth(sequence, frame, size)
-        return None if mode is None else self.load_depth_file(sequence, frame, size)
+            return self.matched_depth(sequence, frame)
+        return None if mode is None else self.load_depth_file(sequence, frame)
 
-    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
-        """``(1, H, W)`` depth of a frame at ``size`` from the reader's depth files."""
+    def load_depth_file(self, sequence: str, frame: int) -> torch.Tensor:
+        """``(1, H, W)`` depth of a frame at the output size from the reader's depth files."""
         raise NotImplementedError
 
     def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
@@ -393,8 +400,9 @@ class StereoFramePairDataset(FramePairDataset):
             self._stereo = StereoSGBMDepth.for_width(size[1])
         return self._stereo
 
-    def matched_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
-        """``(1, H, W)`` stereo depth of a frame at ``size``, 0 where unknown."""
+    def matched_depth(self, sequence: str, frame: int) -> torch.Tensor:
+        """``(1, H, W)`` stereo depth of a frame at the output size, 0 where unknown."""
+        size = self.output_size(sequence)
         key = (sequence, frame, size)
         if key not in self._depth_memo:
             self._depth_memo[key] = self._match(sequence, frame, size)

@@ -197,8 +197,8 @@ class TorchDepth:
 
 
 def build_depth_source(name: str, **kwargs: Any) -> StereoSGBMDepth | None:
-    """Build a depth source by name: ``"stereo"`` (:class:`StereoSGBMDepth`) or ``"sensor"`` (``None``:
-    the reader's own depth files).
+    """Build a depth source by name: ``"stereo"`` (:class:`StereoSGBMDepth`) or ``"files"`` (``None``:
+    the reader's own depth files), names of :data:`movo.data.DEPTHS`.
 
     Example:
         >>> build_depth_source("stereo", num_disparities=32).num_disparities
@@ -206,8 +206,8 @@ def build_depth_source(name: str, **kwargs: Any) -> StereoSGBMDepth | None:
     """
     if name in ("stereo", "sgbm", "stereo_sgbm"):
         return StereoSGBMDepth(**kwargs)
-    if name in ("sensor", "files"):
+    if name == "files":
         if kwargs:
-            raise ValueError(f"depth source 'sensor' takes no parameters, got {sorted(kwargs)}")
+            raise ValueError(f"depth source 'files' takes no parameters, got {sorted(kwargs)}")
         return None
-    raise ValueError(f"unknown depth source {name!r}; choose 'stereo' or 'sensor'")
+    raise ValueError(f"unknown depth source {name!r}; choose 'stereo' or 'files'")

@@ -116,7 +116,8 @@ class Discoman(FramePairDataset):
         camera_matrix: ``(3, 3)`` K of the native renders.
         sequences: names (folder paths relative to ``root``) to keep; default all.
         frame_step: JSON entries per image (5: 150 Hz poses, 30 Hz images).
-        depth: ``"sensor"`` (the depth renders), ``None``, or a depth source called on each image.
+        depth: ``"files"`` (the depth renders; ``"auto"`` means the same), ``None``, or a depth source
+            called on each image.
         flow: a flow estimator, its name (``"dis"``, ...), or ``None`` (the layout has no flow files).
         image_size, stride, step: as for every reader (the paper: 90x160, ``stride=2, step=2``).
         depth_scale: raw depth units per metre.
@@ -128,7 +129,7 @@ class Discoman(FramePairDataset):
         camera_matrix: Any,
         sequences: Sequence[str | int] | None = None,
         frame_step: int = 5,
-        depth: str | None = "sensor",
+        depth: str | None = "files",
         flow: Any = None,
         image_size: tuple[int, int] | None = None,
         stride: int = 1,
@@ -137,7 +138,7 @@ class Discoman(FramePairDataset):
     ) -> None:
         if flow == "files":
             raise ValueError("flow='files': the DISCOMAN layout has no flow files; pass a flow estimator")
-        depth, source = split_depth_argument(depth, ("sensor",))
+        depth, source = split_depth_argument(depth, ("auto", "files"))
         super().__init__(image_size, stride, step, flow, source)
         if not isinstance(frame_step, int) or frame_step < 1:
             raise ValueError(f"frame_step must be a positive int, got {frame_step!r}")
@@ -147,7 +148,7 @@ class Discoman(FramePairDataset):
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"DISCOMAN root not found: {self.root}")
-        self.depth = depth
+        self.depth = None if depth is None else "files"
         self.depth_scale = float(depth_scale)
         self.frame_step = frame_step
         self._K = K
@@ -226,8 +227,8 @@ class Discoman(FramePairDataset):
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         return read_image(self._folders[sequence] / f"{self._ids[sequence][frame]}_raycast.jpg")
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
+    def load_depth(self, sequence: str, frame: int) -> torch.Tensor | None:
         if self.depth is None:
             return None
         path = self._folders[sequence] / f"{self._ids[sequence][frame]}_depth.png"
-        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale), size)
+        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale))

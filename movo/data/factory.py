@@ -16,22 +16,23 @@ from movo.data.kitti import KittiOdometry
 from movo.data.synthetic.dataset import SyntheticDataset
 from movo.data.tum import TumRgbd
 
-__all__ = ["DATASETS", "DEPTHS", "sequence_source"]
+__all__ = ["DATASETS", "DEPTHS", "SOURCE_DEPTHS", "sequence_source"]
 
 #: the source names :func:`sequence_source` knows.
 DATASETS = ("kitti", "tum", "discoman", "folder", "synthetic")
-#: the depth of a source: ``"files"`` (the depth the dataset ships: KITTI ``depth_N/``, TUM's and
-#: DISCOMAN's sensor images, a frame folder's ``depth/``, the synthetic renderer's exact depth),
+#: the depth of a source, one vocabulary for every reader, ``movo prepare``, ``movo odometry`` and the
+#: data modules: ``"files"`` (the depth the dataset ships: KITTI ``depth_N/``, TUM's Kinect images,
+#: DISCOMAN's depth renders, a frame folder's ``depth/``, the synthetic renderer's exact depth),
 #: ``"stereo"`` (SGBM on a rectified stereo pair: KITTI, stereo frame folders), ``None`` (no depth) or
-#: ``"auto"`` (the reader's default).
+#: ``"auto"`` (the reader's default: files where there are some, else stereo).
 DEPTHS = ("auto", "files", "stereo", None)
-#: source name -> depth of :data:`DEPTHS` -> the reader's own ``depth`` argument (absent: refused).
-_READER_DEPTH: dict[str, dict[Any, Any]] = {
-    "kitti": {"auto": "auto", "files": "files", "stereo": "stereo", None: None},
-    "folder": {"auto": "auto", "files": "files", "stereo": "stereo", None: None},
-    "tum": {"auto": "sensor", "files": "sensor", None: None},
-    "discoman": {"auto": "sensor", "files": "sensor", None: None},
-    "synthetic": {"auto": "files", "files": "files", None: "files"},  # it always renders exact depth
+#: source name -> the depths of :data:`DEPTHS` it has.
+SOURCE_DEPTHS: dict[str, tuple[str | None, ...]] = {
+    "kitti": DEPTHS,
+    "folder": DEPTHS,
+    "tum": ("auto", "files", None),
+    "discoman": ("auto", "files", None),
+    "synthetic": ("auto", "files", None),  # None too: it renders its exact depth all the same
 }
 _READERS = {"kitti": KittiOdometry, "tum": TumRgbd, "discoman": Discoman, "folder": FrameFolder}
 
@@ -43,7 +44,7 @@ def sequence_source(name: str, options: dict[str, Any], depth: str | None = "aut
         name: one of :data:`DATASETS`.
         options: keyword arguments of the reader (``root``, ``image_size``, ``stride``, ...); ``synthetic``
             takes its scene as ``options["scene"]`` (default ``"outdoor"``).
-        depth: one of :data:`DEPTHS`.
+        depth: one of :data:`DEPTHS` that the source has (:data:`SOURCE_DEPTHS`).
 
     Raises:
         ValueError: an unknown name or depth, or a depth the source does not have (``"stereo"`` for a
@@ -59,13 +60,11 @@ def sequence_source(name: str, options: dict[str, Any], depth: str | None = "aut
         raise ValueError(f"unknown dataset {name!r}; choose one of {DATASETS}")
     if depth not in DEPTHS:
         raise ValueError(f"depth must be one of {DEPTHS}, got {depth!r}")
-    readers_depth = _READER_DEPTH[name]
-    if depth not in readers_depth:
-        has = "renders exact depth" if name == "synthetic" else "has no stereo pair"
-        raise ValueError(f"depth {depth!r}: the {name} dataset {has}; use 'files'")
+    if depth not in SOURCE_DEPTHS[name]:
+        raise ValueError(f"depth {depth!r}: the {name} dataset has no stereo pair; use 'files'")
     options = dict(options)
     if options.get("image_size") is not None:
         options["image_size"] = tuple(options["image_size"])
     if name == "synthetic":
         return SyntheticDataset(options.pop("scene", "outdoor"), **options)
-    return _READERS[name](depth=readers_depth[depth], **options)
+    return _READERS[name](depth=depth, **options)

@@ -329,7 +329,7 @@ class FrameFolder(StereoFramePairDataset):
     def load_image(self, sequence: str, frame: int) -> np.ndarray:
         return self._read_frame(sequence, self._images[sequence][frame], frame)
 
-    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
+    def load_depth_file(self, sequence: str, frame: int) -> torch.Tensor:
         path = self._depth_files[sequence][frame]
         if path.suffix == ".npy":
             depth = read_npy(path)
@@ -338,7 +338,7 @@ class FrameFolder(StereoFramePairDataset):
         else:
             depth = read_depth_png(path, self._calib[sequence].depth_scale)
         undistort = functools.partial(self._undistort, sequence, nearest=True)  # nearest: invents no depth
-        return self._depth_from_file(sequence, frame, path, depth, size, remap=undistort)
+        return self._depth_from_file(sequence, frame, path, depth, remap=undistort)
 
     def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
         right = self._read_frame(sequence, self._right[sequence][frame], frame)

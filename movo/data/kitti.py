@@ -325,9 +325,9 @@ class KittiOdometry(StereoFramePairDataset):
         partner = _STEREO_PARTNER[self.camera]
         return float(abs(offsets[self.camera][0, 3] - offsets[partner][0, 3]))
 
-    def load_depth_file(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor:
+    def load_depth_file(self, sequence: str, frame: int) -> torch.Tensor:
         path = self._folders[sequence] / f"depth_{self.camera}" / f"{frame:06d}.npy"
-        return self._depth_from_file(sequence, frame, path, read_npy(path), size)
+        return self._depth_from_file(sequence, frame, path, read_npy(path))
 
     def stereo_frames(self, sequence: str, frame: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
         partner = _STEREO_PARTNER[self.camera]

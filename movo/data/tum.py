@@ -181,8 +181,8 @@ class TumRgbd(FramePairDataset):
         camera_matrix: ``(3, 3)`` K overriding ``camera``'s (then no distortion unless ``distortion``).
         distortion: (k1, k2, p1, p2, k3) overriding the camera's.
         undistort: undistort the colour images (needs OpenCV).
-        depth: ``"sensor"`` (the Kinect files), ``None``, or a depth source called on each image
-            (e.g. :class:`~movo.data.TorchDepth`).
+        depth: ``"files"`` (the Kinect depth images; ``"auto"`` means the same), ``None``, or a depth
+            source called on each image (e.g. :class:`~movo.data.TorchDepth`).
         flow: a flow estimator, its name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), or ``None``.
         image_size, stride, step: as for every reader.
         max_difference: rgb-depth association window (s), TUM's default 0.02.
@@ -198,7 +198,7 @@ class TumRgbd(FramePairDataset):
         camera_matrix: Any = None,
         distortion: Sequence[float] | None = None,
         undistort: bool = False,
-        depth: str | None = "sensor",
+        depth: str | None = "files",
         flow: Any = None,
         image_size: tuple[int, int] | None = None,
         stride: int = 1,
@@ -207,14 +207,14 @@ class TumRgbd(FramePairDataset):
         max_gt_gap: float = 0.1,
         depth_scale: float = 5000.0,
     ) -> None:
-        depth, source = split_depth_argument(depth, ("sensor",))
+        depth, source = split_depth_argument(depth, ("auto", "files"))
         super().__init__(image_size, stride, step, flow, source)
         if undistort and cv2 is None:
             raise missing_opencv("undistort=True")
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"TUM root not found: {self.root}")
-        self.depth = depth
+        self.depth = None if depth is None else "files"
         self.undistort = bool(undistort)
         self.max_difference = float(max_difference)
         self.depth_scale = float(depth_scale)
@@ -350,8 +350,8 @@ class TumRgbd(FramePairDataset):
             image = cv2.undistort(image, self._K[sequence], self._distortion[sequence])
         return image
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None:
+    def load_depth(self, sequence: str, frame: int) -> torch.Tensor | None:
         if self.depth is None:
             return None
         path = self._depth_files[sequence][frame]
-        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale), size)
+        return self._depth_from_file(sequence, frame, path, read_depth_png(path, self.depth_scale))

@@ -1,8 +1,9 @@
 """Data modules over datasets on disk: KITTI odometry, TUM RGB-D, DISCOMAN and a user's frame folders.
 
-:class:`RealDataModule` owns what they share (a root, sequence lists per split, the flow source, a ``movo
-prepare`` cache, frame ranges) and builds every split with its ``dataset_class``; each subclass only names
-its reader, its defaults and the reader options it exposes (``data.camera``, ``data.depth``, ...).
+:class:`RealDataModule` owns what they share (a root, sequence lists per split, the depth and flow sources,
+a ``movo prepare`` cache, frame ranges) and builds every split with :func:`movo.data.sequence_source`, as
+``movo prepare`` and ``movo odometry`` do; each subclass only names its source, its defaults and the reader
+options it exposes (``data.camera``, ...).
 """
 
 from __future__ import annotations
@@ -17,15 +18,13 @@ from torch.utils.data import Dataset
 from movo.data import (
     KITTI_TRAIN_SEQUENCES,
     KITTI_VAL_SEQUENCES,
+    SOURCE_DEPTHS,
     TUM_CAMERAS,
     CachedDataset,
-    Discoman,
-    FrameFolder,
-    KittiOdometry,
     StereoSGBMDepth,
-    TumRgbd,
     build_flow_estimator,
     sequence_name,
+    sequence_source,
 )
 from movo.lightning.datamodule_base import SPLITS, InMemoryDataset, VODataModule
 
@@ -33,14 +32,15 @@ __all__ = ["DiscomanDataModule", "FolderDataModule", "KittiDataModule", "RealDat
 
 
 class RealDataModule(VODataModule):
-    """The shared part of the modules over datasets on disk; a subclass sets ``dataset_class``.
+    """The shared part of the modules over datasets on disk; a subclass sets ``source``.
 
-    **Convention:** split ``s`` is ``dataset_class(root, sequences=<s>_sequences, **options)``, where the
-    options are ``dataset_kwargs``, the subclass's reader options, ``image_size``, ``stride``, the split's
-    ``step`` and the flow source; then read through the ``cache`` and cut to ``frames[s]`` when given. A
-    split without sequences has no dataset. Sequence names given as integers (YAML reads an unquoted
-    ``00`` as 0) are KITTI's two-digit names (:func:`movo.data.sequence_name`). Reader arguments that are
-    options of a subclass (``camera``, ``depth``, ...) may not be repeated in ``dataset_kwargs``.
+    **Convention:** split ``s`` is ``movo.data.sequence_source(source, {"root": root, "sequences":
+    <s>_sequences, **options}, depth)``, where the options are ``dataset_kwargs``, the subclass's reader
+    options, ``image_size``, ``stride``, the split's ``step`` and the flow source; then read through the
+    ``cache`` and cut to ``frames[s]`` when given. A split without sequences has no dataset. Sequence names
+    given as integers (YAML reads an unquoted ``00`` as 0) are KITTI's two-digit names
+    (:func:`movo.data.sequence_name`). Reader arguments that are options of a module (``depth``,
+    ``camera``, ...) may not be repeated in ``dataset_kwargs``.
 
     Args:
         root: the dataset folder.
@@ -49,6 +49,8 @@ class RealDataModule(VODataModule):
         flow: "files" (where the layout has flow files), the name of a ``movo.data.build_flow_estimator``
             estimator ("dis", ...), or ``None`` (no flow, or the dataset's own).
         flow_kwargs: keyword arguments of the estimator.
+        depth: a depth of :data:`movo.data.DEPTHS` that the source has (:data:`movo.data.SOURCE_DEPTHS`):
+            ``"files"``, ``"stereo"``, ``"auto"`` (the reader's default) or ``None`` (no depth).
         dataset_kwargs: further keyword arguments of the reader.
         cache: a ``movo prepare`` cache folder to read flow (and depth) from, instead of ``flow``.
         frames: ``{split: [first, last]}``: keep the pairs (t, t + stride) of that split with
@@ -57,8 +59,9 @@ class RealDataModule(VODataModule):
         **kwargs: :class:`VODataModule`'s arguments (image_size, stride, batch_size, ...).
     """
 
-    #: the reader of this layout (a :class:`movo.data.FramePairDataset`).
-    dataset_class: ClassVar[type[Dataset]]
+    #: the :func:`movo.data.sequence_source` name of this layout (a layout that is none overrides
+    #: :meth:`open_reader`).
+    source: ClassVar[str] = ""
     #: the dataset's name in error messages.
     dataset_name: ClassVar[str] = ""
     #: whether the layout has flow files (``flow: files``).
@@ -73,6 +76,7 @@ class RealDataModule(VODataModule):
         predict_sequences: Sequence[str | int] | None = None,
         flow: str | None = None,
         flow_kwargs: dict[str, Any] | None = None,
+        depth: str | None = "auto",
         dataset_kwargs: dict[str, Any] | None = None,
         cache: str | None = None,
         frames: dict[str, Sequence[int]] | None = None,
@@ -107,12 +111,20 @@ class RealDataModule(VODataModule):
         self.flow_kwargs = dict(flow_kwargs or {})
         if flow not in (None, "files"):
             build_flow_estimator(flow, **self.flow_kwargs)  # fail now, naming the estimator, not mid-epoch
+        depths = SOURCE_DEPTHS.get(self.source, ("auto", "files", "stereo", None))
+        if depth not in depths:
+            names = ", ".join("null" if d is None else repr(d) for d in depths)
+            raise ValueError(
+                f"data.depth must be one of {names} for the {self.dataset_name} layout, got {depth!r}"
+            )
+        self.depth = depth
         self.dataset_kwargs = dict(dataset_kwargs or {})
         self.reader_options: dict[str, Any] = {}
+        self._set_reader_options()
 
     def _set_reader_options(self, **options: Any) -> None:
         """Reader keyword arguments that are options of this module (``data.camera``, ...)."""
-        repeated = sorted(set(options) & set(self.dataset_kwargs))
+        repeated = sorted(({"depth", *options}) & set(self.dataset_kwargs))
         if repeated:
             options_text = ", ".join(f"data.{name}" for name in repeated)
             raise ValueError(
@@ -124,7 +136,9 @@ class RealDataModule(VODataModule):
     def build_dataset(self, split: str) -> Dataset | None:
         if not self.sequences[split]:
             return None
-        dataset = self.dataset_class(self.root, sequences=self.sequences[split], **self._kwargs(split))
+        dataset = self.open_reader(
+            {"root": self.root, "sequences": self.sequences[split], **self._kwargs(split)}
+        )
         if split in self.frames:
             _check_range(split, self.frames[split], dataset)
         if self.cache is not None:
@@ -136,6 +150,10 @@ class RealDataModule(VODataModule):
         if not keep:
             raise ValueError(f"data.frames: no pair of the {split} split lies in frames {first}-{last}")
         return _Subset(dataset, keep)
+
+    def open_reader(self, options: dict[str, Any]) -> Dataset:
+        """The reader of a split: :func:`movo.data.sequence_source` of ``source`` with ``depth``."""
+        return sequence_source(self.source, options, depth=self.depth)
 
     def _kwargs(self, split: str) -> dict[str, Any]:
         kwargs = {**self.dataset_kwargs, **self.reader_options}
@@ -170,7 +188,7 @@ class KittiDataModule(RealDataModule):
             cache, frames) and :class:`VODataModule`'s (image_size, stride, batch_size, ...).
     """
 
-    dataset_class = KittiOdometry
+    source = "kitti"
     dataset_name = "KITTI odometry"
     has_flow_files = True
 
@@ -187,12 +205,12 @@ class KittiDataModule(RealDataModule):
         stereo_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
-        super().__init__(root, train_sequences, val_sequences, test_sequences, flow=flow, **kwargs)
+        super().__init__(
+            root, train_sequences, val_sequences, test_sequences, flow=flow, depth=depth, **kwargs
+        )
         if camera not in (0, 1, 2, 3) or isinstance(camera, bool):
             raise ValueError(f"data.camera must be 0, 1 (grayscale) or 2, 3 (colour), got {camera!r}")
-        if depth not in ("auto", "stereo", "files", None):
-            raise ValueError(f"data.depth must be 'auto', 'stereo', 'files' or null, got {depth!r}")
-        options: dict[str, Any] = {"camera": camera, "depth": depth}
+        options: dict[str, Any] = {"camera": camera}
         if stereo_kwargs is not None:
             options["stereo"] = StereoSGBMDepth(**stereo_kwargs)
         self._set_reader_options(**options)
@@ -208,7 +226,7 @@ class TumDataModule(RealDataModule):
         camera_matrix: a 3x3 K overriding ``camera``'s (then no distortion unless ``distortion``).
         distortion: (k1, k2, p1, p2, k3) overriding the camera's.
         undistort: undistort the colour images (OpenCV).
-        depth: ``"sensor"`` (the Kinect depth files) or ``None``.
+        depth: ``"files"`` (the Kinect depth images) or ``None``.
         max_difference: rgb-depth association window (s).
         max_gt_gap: largest ground-truth gap (s) to interpolate across.
         depth_scale: raw depth units per metre.
@@ -216,7 +234,7 @@ class TumDataModule(RealDataModule):
             cache, frames) and :class:`VODataModule`'s (image_size, stride, batch_size, ...).
     """
 
-    dataset_class = TumRgbd
+    source = "tum"
     dataset_name = "TUM RGB-D"
 
     def __init__(
@@ -228,23 +246,20 @@ class TumDataModule(RealDataModule):
         camera_matrix: list[list[float]] | None = None,
         distortion: list[float] | None = None,
         undistort: bool = False,
-        depth: str | None = "sensor",
+        depth: str | None = "files",
         max_difference: float = 0.02,
         max_gt_gap: float = 0.1,
         depth_scale: float = 5000.0,
         **kwargs: Any,
     ) -> None:
-        super().__init__(root=root, flow=flow, **kwargs)
+        super().__init__(root=root, flow=flow, depth=depth, **kwargs)
         if camera is not None and camera not in TUM_CAMERAS:
             raise ValueError(f"data.camera must be one of {sorted(TUM_CAMERAS)} or null, got {camera!r}")
-        if depth not in ("sensor", None):
-            raise ValueError(f"data.depth must be 'sensor' or null, got {depth!r}")
         self._set_reader_options(
             camera=camera,
             camera_matrix=camera_matrix,
             distortion=distortion,
             undistort=undistort,
-            depth=depth,
             max_difference=max_difference,
             max_gt_gap=max_gt_gap,
             depth_scale=depth_scale,
@@ -259,13 +274,13 @@ class DiscomanDataModule(RealDataModule):
         camera_matrix: the 3x3 K of the renderer (DISCOMAN files do not store it).
         flow: the name of a flow estimator, or ``None`` for the dataset's own flow.
         frame_step: JSON pose entries per image (5: 150 Hz poses, 30 Hz images).
-        depth: ``"sensor"`` (the depth renders) or ``None``.
+        depth: ``"files"`` (the depth renders) or ``None``.
         depth_scale: raw depth units per metre.
         **kwargs: :class:`RealDataModule`'s arguments (the sequence lists, flow_kwargs, dataset_kwargs,
             cache, frames) and :class:`VODataModule`'s (image_size, stride, batch_size, ...).
     """
 
-    dataset_class = Discoman
+    source = "discoman"
     dataset_name = "DISCOMAN"
 
     def __init__(
@@ -275,11 +290,11 @@ class DiscomanDataModule(RealDataModule):
         *,
         flow: str | None = None,
         frame_step: int = 5,
-        depth: str | None = "sensor",
+        depth: str | None = "files",
         depth_scale: float = 1000.0,
         **kwargs: Any,
     ) -> None:
-        super().__init__(root=root, flow=flow, **kwargs)
+        super().__init__(root=root, flow=flow, depth=depth, **kwargs)
         if camera_matrix is None:
             raise ValueError("data.camera_matrix: give the 3x3 K of the DISCOMAN renderer")
         matrix = torch.as_tensor(camera_matrix, dtype=torch.float64)
@@ -288,30 +303,26 @@ class DiscomanDataModule(RealDataModule):
         self.camera_matrix = matrix
         if not isinstance(frame_step, int) or isinstance(frame_step, bool) or frame_step < 1:
             raise ValueError(f"data.frame_step must be a positive integer, got {frame_step!r}")
-        if depth not in ("sensor", None):
-            raise ValueError(f"data.depth must be 'sensor' or null, got {depth!r}")
-        self._set_reader_options(
-            camera_matrix=matrix, frame_step=frame_step, depth=depth, depth_scale=depth_scale
-        )
+        self._set_reader_options(camera_matrix=matrix, frame_step=frame_step, depth_scale=depth_scale)
 
 
 class FolderDataModule(RealDataModule):
     """A user's own footage in frame folders (docs/conventions.md) via :class:`movo.data.FrameFolder`.
 
     ``root`` is one frame folder (its sequence is named after it) or a folder of them. Depth comes from
-    ``depth/`` files or stereo (``FrameFolder``'s ``depth="auto"``; set ``dataset_kwargs: {depth: ...}``
-    to choose), flow from an estimator. Sequences without ``poses.txt`` have no ground truth: use them
+    ``depth/`` files or stereo (``depth: auto``, ``FrameFolder``'s default; or ``files``, ``stereo``), flow
+    from an estimator. Sequences without ``poses.txt`` have no ground truth: use them
     for ``movo predict`` (or a self-supervised loss), not a supervised one.
 
     Args:
         root: a frame folder or a folder of frame folders.
         flow: the name of a ``movo.data.build_flow_estimator`` estimator (frame folders hold no flow), or
             ``None``.
-        **kwargs: :class:`RealDataModule`'s arguments (the sequence lists, flow_kwargs, dataset_kwargs
-            (depth, stereo, ...), cache, frames) and :class:`VODataModule`'s (image_size, stride, ...).
+        **kwargs: :class:`RealDataModule`'s arguments (the sequence lists, depth, flow_kwargs,
+            dataset_kwargs (stereo, ...), cache, frames) and :class:`VODataModule`'s (image_size, ...).
     """
 
-    dataset_class = FrameFolder
+    source = "folder"
     dataset_name = "frame folder"
 
     def __init__(self, root: str | Path | None = None, *, flow: str | None = "dis", **kwargs: Any) -> None:

@@ -1,4 +1,5 @@
-"""The synthetic data module: scenes rendered on the fly by :class:`movo.data.SyntheticDataset`."""
+"""The synthetic data module: scenes rendered on the fly by :class:`movo.data.SyntheticDataset`, built with
+:func:`movo.data.sequence_source` as the modules over datasets on disk are."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
-from movo.data import SyntheticDataset
+from movo.data import sequence_source
 from movo.lightning.datamodule_base import SPLITS, VODataModule
 
 __all__ = ["SyntheticDataModule"]
@@ -75,12 +76,13 @@ class SyntheticDataModule(VODataModule):
         kwargs = dict(self.dataset_kwargs)
         if self.image_size is not None:
             kwargs.setdefault("image_size", self.image_size)
-        return SyntheticDataset(
-            scene=self.scene,
-            num_sequences=count,
-            sequence_length=self.sequence_length,
-            seed=self.seed + 1000 * index,
-            stride=self.stride,
-            step=self.step(split),
+        options = {
+            "scene": self.scene,
+            "num_sequences": count,
+            "sequence_length": self.sequence_length,
+            "seed": self.seed + 1000 * index,
+            "stride": self.stride,
+            "step": self.step(split),
             **kwargs,
-        )
+        }
+        return sequence_source("synthetic", options, depth="files")

@@ -48,7 +48,8 @@ from movo.vo.outputs import OdometryError
 __all__ = ["main"]
 
 DATASETS = ("kitti", "tum", "discoman", "folder")
-DEPTHS = ("sensor", "stereo", "files")
+#: ``--depth``: names of :data:`movo.data.DEPTHS` (the dataset's depth files, or SGBM on its stereo pair).
+DEPTHS = ("files", "stereo")
 #: called with (sequence, poses so far) after each saved partial state.
 OnSave = Callable[[str, np.ndarray], None]
 
@@ -108,7 +109,8 @@ def _parser() -> argparse.ArgumentParser:
     add(
         "--depth",
         choices=DEPTHS,
-        help="depth source (default: kitti stereo, tum/discoman sensor, folder files)",
+        help="depth: the dataset's depth files or SGBM stereo (default: kitti stereo, tum/discoman "
+        "files, a folder its depth/ files, else stereo)",
     )
     add(
         "--image-size",
@@ -186,22 +188,15 @@ def _image_size(args: argparse.Namespace, method: Any) -> tuple[int, int] | None
 
 
 def _depth_mode(args: argparse.Namespace, needs_depth: bool) -> str | None:
-    default = {"kitti": "stereo", "tum": "sensor", "discoman": "sensor", "folder": None}[args.dataset]
-    depth = args.depth or default
-    allowed = {
-        "kitti": ("stereo", "files"),
-        "tum": ("sensor",),
-        "discoman": ("sensor",),
-        "folder": ("files", "stereo", None),
-    }[args.dataset]
-    if depth not in allowed:
-        raise OdometryError(
-            f"--depth {depth}: the {args.dataset} reader has no such depth source; choose "
-            + " or ".join(str(a) for a in allowed if a)
-        )
+    """The depth of :data:`movo.data.DEPTHS` to read: ``--depth``, else the dataset's default; ``None``
+    for a method that reads no depth."""
+    from movo.data.factory import SOURCE_DEPTHS  # torch: see _build_method
+
+    if args.depth is not None and args.depth not in SOURCE_DEPTHS[args.dataset]:
+        raise OdometryError(f"--depth {args.depth}: the {args.dataset} dataset has no stereo pair; use files")
     if not needs_depth and args.depth is None:
         return None  # a flow-only network: do not compute depth nobody reads
-    return depth
+    return args.depth or {"kitti": "stereo", "folder": "auto"}.get(args.dataset, "files")
 
 
 def _intrinsics(args: argparse.Namespace) -> list[list[float]] | None:
@@ -226,10 +221,7 @@ def _reader(args: argparse.Namespace, image_size: tuple[int, int] | None, depth:
         options["camera_matrix"] = K
         if args.dataset == "tum":
             options["camera"] = args.camera
-    # the command line's "sensor" (TUM, DISCOMAN) is the dataset's own depth files of the one vocabulary;
-    # a folder without --depth takes its reader's default
-    source_depth = {"sensor": "files", None: "auto" if args.dataset == "folder" else None}.get(depth, depth)
-    return sequence_source(args.dataset, options, depth=source_depth)
+    return sequence_source(args.dataset, options, depth=depth)
 
 
 def _build_dataset(args: argparse.Namespace, image_size: tuple[int, int] | None, depth: str | None) -> Any:
@@ -314,7 +306,7 @@ def build(args: argparse.Namespace) -> Run:
         method = _build_method(args, stereo=True)  # driving: the stereo settings (docs/odometry.md)
     flow = data.build_flow_estimator(args.flow)
     _check_sizes(dataset, flow)
-    if depth is None and args.dataset == "folder" and method.needs_depth:
+    if depth == "auto":
         depth = "auto: " + ", ".join(f"{s} {dataset.depth_mode(s)}" for s in dataset.sequences)
     run = Run(args, method, flow, dataset, depth, image_size)
     run.protocol = _protocol(run)

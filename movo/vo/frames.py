@@ -2,7 +2,8 @@
 
 A :class:`~movo.data.FramePairDataset` builds a sample per pair and so reads, decodes and resizes every
 frame twice (once as frame t, once as t+1). :class:`PairStream` reads each frame once through the
-dataset's per-frame access (``image``, ``load_depth`` / ``depth_estimator``, ``camera_matrix``), runs the
+dataset's per-frame access (``image``, ``frame_depth``, ``camera_matrix``, all at the size the dataset
+owns), runs the
 flow estimator on consecutive frames and hands the pairs over through a bounded queue filled by a
 background thread, so that reading and flow overlap with the pose estimation of the previous pairs
 (OpenCV, PNG decoding and torch release the GIL). It never reads ground truth: the pairs carry no
@@ -62,13 +63,11 @@ class FrameReader(FrameSource, Protocol):
     """A :class:`FrameSource` with per-frame access and optional ground truth: every movo reader
     (:class:`~movo.data.FramePairDataset`). :class:`PairStream` reads each of its frames once."""
 
-    depth_estimator: Any
-
     def image(self, sequence: str, frame: int) -> torch.Tensor: ...
 
-    def load_depth(self, sequence: str, frame: int, size: tuple[int, int]) -> torch.Tensor | None: ...
-
-    def output_size(self, sequence: str) -> tuple[int, int]: ...
+    def frame_depth(
+        self, sequence: str, frame: int, image: torch.Tensor | None = None
+    ) -> torch.Tensor | None: ...
 
     def camera_matrix(self, sequence: str) -> torch.Tensor: ...
 
@@ -130,15 +129,9 @@ class PairStream:
         return max(self.num_frames - 1 - self.start, 0)
 
     # -- reading ------------------------------------------------------------------------------------
-    def _frame(self, frame: int, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _frame(self, frame: int) -> tuple[torch.Tensor, torch.Tensor | None]:
         image = self.dataset.image(self.sequence, frame)
-        depth = None
-        if self.depth:
-            estimator = self.dataset.depth_estimator
-            if estimator is not None:
-                depth = estimator(image).float()
-            else:
-                depth = self.dataset.load_depth(self.sequence, frame, size)
+        depth = self.dataset.frame_depth(self.sequence, frame, image) if self.depth else None
         return image, depth
 
     def _pairs(self) -> Iterator[dict[str, Any]]:
@@ -155,19 +148,18 @@ class PairStream:
                     sample.pop("valid", None)  # the mask of the dataset's own flow
                 yield self._finish(sample, frame)
             return
-        size = tuple(self.dataset.output_size(self.sequence))
         camera_matrix = self.dataset.camera_matrix(self.sequence)
         estimator = self.flow_estimator or self.dataset.flow_estimator
         with ThreadPoolExecutor(max(self.workers, 1), thread_name_prefix="movo-frame-reader") as pool:
             frames = range(self.start, self.num_frames)
             # frames are decoded ahead by the pool while this thread computes the flow of the last pair
-            ahead = deque(pool.submit(self._frame, f, size) for f in frames[: self.workers * 2 + 1])
+            ahead = deque(pool.submit(self._frame, f) for f in frames[: self.workers * 2 + 1])
             submitted = len(ahead)
             try:
                 image, depth = ahead.popleft().result()
                 for frame in range(self.start, self.num_frames - 1):
                     if submitted < len(frames):
-                        ahead.append(pool.submit(self._frame, frames[submitted], size))
+                        ahead.append(pool.submit(self._frame, frames[submitted]))
                         submitted += 1
                     image_next, depth_next = ahead.popleft().result()
                     sample: dict[str, Any] = {

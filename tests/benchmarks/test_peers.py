@@ -49,8 +49,8 @@ class _Pair:
     def image(self, sequence, frame):
         return self.dataset.image(sequence, self.frames[frame])
 
-    def load_depth(self, sequence, frame, size):
-        return self.dataset.load_depth(sequence, self.frames[frame], size)
+    def load_depth(self, sequence, frame):
+        return self.dataset.load_depth(sequence, self.frames[frame])
 
 
 def _reader(bench, kind, root, sequence=None, size=None):

@@ -88,7 +88,7 @@ def test_build_flow_estimator_and_config():
     est = build_flow_estimator("tvl1", num_iter=5)
     assert isinstance(est, SkimageTVL1Flow) and est.num_iter == 5
     assert est.config()["name"] == "tvl1" and est.config()["num_iter"] == 5
-    assert build_depth_source("sensor") is None
+    assert build_depth_source("files") is None
     assert isinstance(build_depth_source("stereo", num_disparities=32), StereoSGBMDepth)
     with pytest.raises(ValueError, match="depth source"):
         build_depth_source("lidar")

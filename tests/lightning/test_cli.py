@@ -269,10 +269,9 @@ def test_tum_options_reach_the_reader(data_root, make_config):
 
     with pytest.warns(UserWarning, match="left out"):
         reference = TumRgbd(data_root / "real" / "tum_rgbd" / name, camera="ros", max_difference=0.012)
-    size = dataset.native_size(name)
     assert dataset.num_frames(name) == reference.num_frames(name) == 1  # depth lags rgb by 9-15 ms
-    depth = dataset.load_depth(name, 0, size)
-    torch.testing.assert_close(depth, 2.0 * reference.load_depth(name, 0, size))  # 2500 units per metre
+    depth = dataset.load_depth(name, 0)
+    torch.testing.assert_close(depth, 2.0 * reference.load_depth(name, 0))  # 2500 units per metre
     assert float(depth.max()) > 0
 
 

@@ -1,4 +1,4 @@
-"""RealDataModule: one ``dataset_class`` builds every split, with the module's reader options and frames."""
+"""RealDataModule: one reader (``open_reader``) builds every split, with the module's options and frames."""
 
 from __future__ import annotations
 
@@ -28,15 +28,17 @@ class _Reader(torch.utils.data.Dataset):
 
 
 class _LayoutDataModule(RealDataModule):
-    dataset_class = _Reader
     dataset_name = "test"
 
     def __init__(self, root=None, *, colour: bool = True, **kwargs) -> None:
         super().__init__(root=root, **kwargs)
         self._set_reader_options(colour=colour)
 
+    def open_reader(self, options):
+        return _Reader(**options, depth=self.depth)
 
-def test_every_split_is_the_dataset_class_with_the_module_options(tmp_path):
+
+def test_every_split_is_the_reader_with_the_module_options(tmp_path):
     dm = _LayoutDataModule(
         root=tmp_path,
         train_sequences=[0, "b"],
@@ -53,7 +55,7 @@ def test_every_split_is_the_dataset_class_with_the_module_options(tmp_path):
     assert isinstance(train, _Reader) and train.root == tmp_path
     assert train.sequences == ["00", "b"]  # integers are KITTI's two-digit names
     assert (train.stride, train.step) == (2, 1)
-    assert train.kwargs == {"extra": 1, "colour": False, "image_size": (8, 16)}
+    assert train.kwargs == {"extra": 1, "colour": False, "image_size": (8, 16), "depth": "auto"}
     # evaluation splits step by the stride; the frames range keeps pairs with 2 <= t and t + 2 <= 6
     test = dm.dataset("test")
     assert test.step == 2 and [(t, t_next) for _, t, t_next in test.pairs] == [(2, 4), (4, 6)]
@@ -66,6 +68,8 @@ def test_every_split_is_the_dataset_class_with_the_module_options(tmp_path):
 def test_convention_bad_real_data_module_arguments_are_named(tmp_path):
     with pytest.raises(ValueError, match=r"data\.dataset_kwargs sets \['colour'\].*use data\.colour instead"):
         _LayoutDataModule(root=tmp_path, dataset_kwargs={"colour": True})
+    with pytest.raises(ValueError, match=r"data\.dataset_kwargs sets \['depth'\].*use data\.depth instead"):
+        _LayoutDataModule(root=tmp_path, dataset_kwargs={"depth": "files"})
     with pytest.raises(ValueError, match=r"data\.flow: the test layout holds no flow files"):
         _LayoutDataModule(root=tmp_path, flow="files")
     with pytest.raises(FileNotFoundError, match=r"data\.root: the test folder .*nowhere"):
@@ -91,3 +95,13 @@ def test_exception_a_frames_range_beyond_a_sequence_is_refused(tmp_path):
 def test_convention_bad_image_size_is_named(size):
     with pytest.raises(ValueError, match=r"data\.image_size must be \(H, W\) with ints >= 1"):
         SyntheticDataModule(image_size=size)
+
+
+@pytest.mark.parametrize("module, depth", [("TumDataModule", "stereo"), ("DiscomanDataModule", "sensor")])
+def test_convention_one_depth_vocabulary(tmp_path, module, depth):
+    import movo.lightning as lightning
+
+    extra = {"camera_matrix": [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1]]} if module == "DiscomanDataModule" else {}
+    with pytest.raises(ValueError, match=r"data\.depth must be one of 'auto', 'files', null for the"):
+        getattr(lightning, module)(root=tmp_path, depth=depth, **extra)
+    assert getattr(lightning, module)(root=tmp_path, depth="files", **extra).depth == "files"

@@ -44,7 +44,7 @@ def test_least_squares_outputs_match_the_library_and_movo_eval(kind, kitti_seq, 
     estimate = read_trajectory(out / f"{sequence}.txt")
     protocol = json.loads((out / "protocol.json").read_text())
     assert protocol["method"] == "least_squares" and protocol["depth"] == (
-        "stereo" if kind == "kitti" else "sensor"
+        "stereo" if kind == "kitti" else "files"
     )
     assert protocol["image_size"] == [int(size[1]), int(size[2])] and protocol["flow"]["name"] == "dis"
     assert (out / f"{sequence}.png").stat().st_size > 0
@@ -235,13 +235,22 @@ def test_rerun_with_another_protocol_is_refused(kitti_seq, tmp_path, capsys):
         (["--method", "hybrid"], "needs a checkpoint"),
         (["--method", "checkpoint", "--checkpoint", "missing.ckpt"], "checkpoint not found: missing.ckpt"),
         (["--method", "least_squares", "--checkpoint", "x.ckpt"], "uses no network"),
-        (["--method", "least_squares", "--depth", "sensor"], "--depth sensor"),
         (["--method", "least_squares", "--batch-size", "0"], "--batch-size"),
     ],
 )
 def test_exception_clear_errors(kitti_seq, tmp_path, capsys, extra, message):
     assert _run("--dataset", "kitti", "--root", kitti_seq, *extra, "--out", tmp_path / "out") == 2
     assert message in capsys.readouterr().err
+
+
+def test_exception_tum_has_no_stereo_depth(tum_seq, tmp_path, capsys):
+    with pytest.raises(SystemExit):  # one vocabulary (movo.data.DEPTHS): TUM's Kinect images are "files"
+        _run("--dataset", "tum", "--root", tum_seq, "--depth", "sensor", "--out", tmp_path / "o")
+    assert "--depth: invalid choice: 'sensor'" in capsys.readouterr().err
+    out = tmp_path / "out"
+    assert _run("--dataset", "tum", "--root", tum_seq, "--depth", "stereo", "--out", out) == 2
+    assert "--depth stereo: the tum dataset has no stereo pair; use files" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_tum_camera_given_for_a_folder_not_named_after_it(data_root, tmp_path, capsys):
@@ -386,22 +395,6 @@ def test_frame_folders_with_and_without_ground_truth(tmp_path, capsys):
     # the ground truth of metrics.json is the folder's poses.txt at the frames
     np.testing.assert_allclose(read_trajectory(out / "ground_truth" / "walk.txt").poses, truth, atol=1e-12)
     assert metrics["sequences"]["walk"]["ate_m"]["rmse"] < 0.02
-    assert (
-        _run(
-            "--dataset",
-            "folder",
-            "--root",
-            root,
-            "--method",
-            "least_squares",
-            "--depth",
-            "sensor",
-            "--out",
-            tmp_path / "o2",
-        )
-        == 2
-    )
-    assert "--depth sensor" in capsys.readouterr().err
 
 
 def test_exception_frame_folder_without_depth(tmp_path, capsys):

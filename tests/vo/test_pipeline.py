@@ -43,7 +43,7 @@ class _Frames(FramePairDataset):
     def native_camera_matrix(self, sequence):
         return self.source.camera_matrix.double().numpy()
 
-    def load_depth(self, sequence, frame, size):
+    def load_depth(self, sequence, frame):
         return self.source.render(sequence, frame).depth.float()
 
     def relative_pose(self, sequence, frame, frame_next):
