@@ -26,6 +26,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
+from movo.sample import valid_pixels
 from movo.vo.direct import START_SETTINGS, STEREO_ITERATIONS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration, check_prior_checkpoint
@@ -90,16 +91,10 @@ def check_pair(pair: Mapping[str, Any], needs_depth: bool) -> None:
     if needs_depth and "depth" not in pair:
         raise ValueError(
             f"sequence {sequence}: no depth for a method that reads depth: give the dataset a depth source "
-            "(sensor depth, stereo, or depth files)"
+            "(depth files, stereo, or a depth estimator)"
         )
-    flow = pair["flow"]
-    valid = pair.get("valid")
-    valid = torch.isfinite(flow).all(dim=0, keepdim=True) if valid is None else valid.bool()
-    what = "flow"
-    if needs_depth:
-        depth = pair["depth"]
-        valid = valid & torch.isfinite(depth) & (depth > 0)
-        what = "flow and depth"
+    _, valid = valid_pixels(pair["flow"], pair["depth"] if needs_depth else None, pair.get("valid"))
+    what = "flow and depth" if needs_depth else "flow"
     count = int(valid.sum())
     if count < MIN_VALID_PIXELS:
         raise PairError(
