@@ -381,7 +381,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--camera-matrix", type=float, nargs=9, help="discoman: K, 9 numbers row-major")
     parser.add_argument("--frame-step", type=int, help="discoman: JSON entries per image (default 5)")
     parser.add_argument("--undistort", action="store_true", help="tum: undistort the colour images")
-    parser.add_argument("--scene", choices=("indoor", "outdoor"), help="synthetic scene (default outdoor)")
+    parser.add_argument(
+        "--scene", choices=("indoor", "handheld", "outdoor"), help="synthetic scene (default outdoor)"
+    )
     parser.add_argument("--num-sequences", type=int, help="synthetic")
     parser.add_argument("--sequence-length", type=int, help="synthetic")
     parser.add_argument("--seed", type=int, help="synthetic")

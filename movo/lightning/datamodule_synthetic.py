@@ -8,6 +8,7 @@ from typing import Any
 from torch.utils.data import Dataset
 
 from movo.data import sequence_source
+from movo.data.synthetic.sequences import SCENE_TYPES
 from movo.lightning.datamodule_base import SPLITS, VODataModule
 
 __all__ = ["SyntheticDataModule"]
@@ -20,7 +21,8 @@ class SyntheticDataModule(VODataModule):
     validation and test scenes are never training scenes; ``predict`` renders the test scenes.
 
     Args:
-        scene: "indoor" (DISCOMAN-like home-robot motion) or "outdoor" (KITTI-like driving).
+        scene: "indoor" (DISCOMAN-like home-robot motion), "handheld" (a hand-held Kinect-like RGB-D
+            camera) or "outdoor" (KITTI-like driving).
         train_sequences: number of training sequences.
         val_sequences: number of validation sequences.
         test_sequences: number of test (and predict) sequences.
@@ -45,8 +47,8 @@ class SyntheticDataModule(VODataModule):
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if scene not in ("indoor", "outdoor"):
-            raise ValueError(f"data.scene must be 'indoor' or 'outdoor', got {scene!r}")
+        if scene not in SCENE_TYPES:
+            raise ValueError(f"data.scene must be one of {sorted(SCENE_TYPES)}, got {scene!r}")
         for name, value in (
             ("train_sequences", train_sequences),
             ("val_sequences", val_sequences),

@@ -33,7 +33,7 @@ VALIDATION_SEED = 90_000
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m movo.vo.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True, type=Path, help="trained VisualOdometryTask")
-    parser.add_argument("--scene", choices=("indoor", "outdoor"), default="indoor")
+    parser.add_argument("--scene", choices=("indoor", "handheld", "outdoor"), default="indoor")
     parser.add_argument(
         "--image-size",
         nargs=2,

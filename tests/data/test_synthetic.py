@@ -18,7 +18,7 @@ from movo.geometry import pose_to_vector, warp_by_flow
 SIZE = (48, 160)
 
 
-@pytest.fixture(scope="module", params=["indoor", "outdoor"])
+@pytest.fixture(scope="module", params=["indoor", "handheld", "outdoor"])
 def dataset(request) -> SyntheticDataset:
     return SyntheticDataset(request.param, num_sequences=2, sequence_length=40, image_size=SIZE, seed=3)
 
@@ -260,6 +260,40 @@ def test_convention_indoor_trajectory_is_a_home_robot():
         assert np.ptp(yaw) > math.radians(30)  # it turns
 
 
+def test_convention_handheld_trajectory_is_a_person_looking_around():
+    ds = SyntheticDataset("handheld", num_sequences=3, sequence_length=300, image_size=(8, 8), seed=0)
+    assert ds.fps == 30.0
+    for sequence in ds.sequences:
+        scene_poses = ds._sequence(sequence).T_scene_c
+        position = scene_poses[:, :3, 3]
+        speed = np.linalg.norm(np.diff(position, axis=0), axis=1) * 30.0
+        assert speed.max() <= 1.0 + 1e-6 and speed.max() > 0.2
+        assert (-position[:, 1] > 0.8).all() and (-position[:, 1] < 2.0).all()  # at hand height (y down)
+        x0, x1, z0, z1 = ds.scene(sequence).free_area
+        assert (position[:, 0] >= x0 - 1e-9).all() and (position[:, 0] <= x1 + 1e-9).all()
+        assert (position[:, 2] >= z0 - 1e-9).all() and (position[:, 2] <= z1 + 1e-9).all()
+        R_rel = np.linalg.inv(scene_poses[:-1, :3, :3]) @ scene_poses[1:, :3, :3]
+        cos = np.clip((np.trace(R_rel, axis1=1, axis2=2) - 1) / 2, -1, 1)
+        angular_speed = np.degrees(np.arccos(cos)) * 30.0
+        # the limit holds on the Euler angles' rates; the rotation's own rate stays within a few % of it
+        assert angular_speed.max() < 110.0 and angular_speed.mean() > 10.0
+        # all three axes turn: yaw (about y), pitch (optical axis up and down), roll (the x axis tilts)
+        optical_axis, x_axis = scene_poses[:, :3, 2], scene_poses[:, :3, 0]
+        yaw = np.unwrap(np.arctan2(optical_axis[:, 0], optical_axis[:, 2]))
+        pitch = np.degrees(np.arcsin(-optical_axis[:, 1]))
+        roll = np.degrees(np.arcsin(x_axis[:, 1]))
+        assert np.ptp(yaw) > math.radians(30) and np.ptp(pitch) > 10 and np.ptp(roll) > 5
+        assert -25 < pitch.mean() < 10  # a slightly downward, level view on average
+
+
+def test_convention_handheld_intrinsics_are_a_kinect():
+    ds = SyntheticDataset("handheld", image_size=(240, 320), sequence_length=3)
+    K = ds[0]["camera_matrix"]
+    assert ds[0]["image"].shape[-2:] == (240, 320)
+    # a Kinect's 525 px focal length at 640 px wide, at 320 px; the centre of the image
+    torch.testing.assert_close(K, torch.tensor([[262.5, 0.0, 159.5], [0.0, 262.5, 119.5], [0.0, 0.0, 1.0]]))
+
+
 def test_convention_outdoor_trajectory_is_a_car():
     ds = SyntheticDataset("outdoor", num_sequences=2, sequence_length=200, image_size=(8, 8), seed=0)
     for sequence in ds.sequences:
@@ -274,7 +308,7 @@ def test_convention_outdoor_trajectory_is_a_car():
     assert max(np.ptp(h) for h in headings) > math.radians(10)  # the road curves
 
 
-@pytest.mark.parametrize("scene", ["indoor", "outdoor"])
+@pytest.mark.parametrize("scene", ["indoor", "handheld", "outdoor"])
 def test_camera_never_inside_an_obstacle(scene):
     # with 0.2 m of clearance around every static or moving box, over whole sequences
     ds = SyntheticDataset(

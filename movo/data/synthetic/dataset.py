@@ -41,11 +41,16 @@ KITTI_PAPER_INTRINSICS = (0.5792, 1.9119, 0.4893, 0.4926)
 
 
 class SyntheticDataset(Dataset):
-    """Frame pairs of procedural indoor or outdoor scenes, rendered on the fly, in the sample schema.
+    """Frame pairs of procedural indoor, hand-held or outdoor scenes, rendered on the fly, in the sample
+    schema.
 
     Scenes: ``"indoor"`` (a stand-in for DISCOMAN) is a room 4.5-9 m wide with textured walls, floor and
     ceiling and furniture boxes; the camera is a home robot 0.8 m above the floor, planar motion with yaw
-    turns, pitch/roll jitter, up to 1 m/s, 30 Hz. ``"outdoor"`` (KITTI-like) is a road with building
+    turns, pitch/roll jitter, up to 1 m/s, 30 Hz. ``"handheld"`` is the same kind of room seen by a
+    hand-held RGB-D camera (:func:`~movo.data.synthetic.trajectories.handheld_trajectory`: all three
+    rotation axes, up to 100 deg/s and 1 m/s, at hand height) with Kinect-like intrinsics (fx = fy =
+    525 / 640 W, the Kinect's nominal focal length of 525 px at 640x480; 240x320 by default), 30 Hz.
+    ``"outdoor"`` (KITTI-like) is a road with building
     facades, poles and parked cars; the camera is a car at 1.65 m, forward motion up to 15 m/s on curves,
     10 Hz, with KITTI's normalized intrinsics (fx / W = 0.5792, fy / H = 1.9119) at any image size.
 
@@ -76,18 +81,18 @@ class SyntheticDataset(Dataset):
       ``poses/NN.txt``); the world is gravity aligned, y down, up to frame 0's small pitch/roll.
 
     Args:
-        scene: ``"indoor"`` or ``"outdoor"``.
+        scene: ``"indoor"``, ``"handheld"`` or ``"outdoor"``.
         num_sequences: number of sequences, named ``"00"``, ``"01"``, ...
         sequence_length: frames per sequence (>= 2).
-        image_size: (H, W); default (90, 160) indoor, (96, 320) outdoor.
+        image_size: (H, W); default (90, 160) indoor, (240, 320) hand-held, (96, 320) outdoor.
         seed: everything (textures, layouts, trajectories, noise) follows from it.
         stride: gap inside a pair: pairs (t, t + stride).
         step: gap between the first frames of successive pairs (``stride=2, step=2`` is the paper's
             "every second frame").
         camera_matrix: (3, 3) K for ``image_size``; default: see above (indoor: fx = fy = 0.55 W,
             centred principal point).
-        fps: frame rate; default 30 indoor, 10 outdoor.
-        max_speed: m/s; default 1 indoor, 15 outdoor.
+        fps: frame rate; default 30 indoor and hand-held, 10 outdoor.
+        max_speed: m/s; default 1 indoor and hand-held, 15 outdoor.
         flow_estimator: optional flow estimator run on the rendered images.
         depth_noise: coefficient of the distance-squared depth noise (1/m); 0 = exact depth.
         depth_holes: fraction of depth pixels removed, in [0, 1).
@@ -128,7 +133,7 @@ class SyntheticDataset(Dataset):
     ) -> None:
         super().__init__()
         if scene not in SCENE_TYPES:
-            raise ValueError(f"scene must be 'indoor' or 'outdoor', got {scene!r}")
+            raise ValueError(f"scene must be one of {sorted(SCENE_TYPES)}, got {scene!r}")
         _check_int("num_sequences", num_sequences, 1)
         _check_int("sequence_length", sequence_length, 2)
         _check_int("stride", stride, 1)
@@ -191,7 +196,7 @@ class SyntheticDataset(Dataset):
                 return from_paper_intrinsics(
                     torch.tensor(KITTI_PAPER_INTRINSICS, dtype=torch.float64), (height, width)
                 ).float()
-            f = 0.55 * width
+            f = (525.0 / 640.0 if self.scene_type == "handheld" else 0.55) * width
             return torch.tensor([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
         K = torch.as_tensor(camera_matrix)
         if K.shape != (3, 3) or not K.is_floating_point() or not bool(torch.isfinite(K).all()):

@@ -16,17 +16,24 @@ import torch
 
 from movo.data.synthetic.scene import Scene, indoor_scene, make_centerline, outdoor_scene
 from movo.data.synthetic.textures import TextureBank
-from movo.data.synthetic.trajectories import indoor_trajectory, outdoor_path_length, outdoor_trajectory
+from movo.data.synthetic.trajectories import (
+    handheld_trajectory,
+    indoor_trajectory,
+    outdoor_path_length,
+    outdoor_trajectory,
+)
 from movo.geometry import pose_to_vector
 
 __all__ = ["SCENE_PROFILES", "SCENE_TYPES", "SyntheticSequence", "build_sequence"]
 
 #: scene type -> its number in the seeds of its sequences (fixed: changing one changes every sequence)
-SCENE_TYPES = {"indoor": 0, "outdoor": 1}
-#: scene type -> default image size (H, W), frame rate (Hz) and maximum speed (m/s)
+SCENE_TYPES = {"indoor": 0, "outdoor": 1, "handheld": 2}
+#: scene type -> default image size (H, W), frame rate (Hz) and maximum speed (m/s); ``handheld`` is a
+#: Kinect-like RGB-D camera (640x480 at 30 Hz, here at half that size) carried by hand.
 SCENE_PROFILES = {
     "indoor": ((90, 160), 30.0, 1.0),
     "outdoor": ((96, 320), 10.0, 15.0),
+    "handheld": ((240, 320), 30.0, 1.0),
 }
 
 
@@ -62,7 +69,8 @@ def build_sequence(
     """The layout and camera path of one sequence, drawn from ``rng``.
 
     Args:
-        scene_type: ``"indoor"`` (a room, a home robot) or ``"outdoor"`` (a street, a car).
+        scene_type: ``"indoor"`` (a room, a home robot), ``"handheld"`` (a room, a hand-held camera) or
+            ``"outdoor"`` (a street, a car).
         rng: the sequence's generator; the layout and the path follow from it.
         textures: the texture bank the layout draws its textures from.
         num_frames: frames N.
@@ -74,10 +82,11 @@ def build_sequence(
     Returns:
         The :class:`SyntheticSequence`.
     """
-    if scene_type == "indoor":
+    if scene_type in ("indoor", "handheld"):
         scene = indoor_scene(rng, textures, moving_objects)
         assert scene.free_area is not None
-        T_scene_c = indoor_trajectory(rng, scene.free_area, num_frames, fps, max_speed=max_speed)
+        path = indoor_trajectory if scene_type == "indoor" else handheld_trajectory
+        T_scene_c = path(rng, scene.free_area, num_frames, fps, max_speed=max_speed)
     else:
         # the street runs on 140 m past the path's upper bound (beyond the 80 m horizon of the last frame)
         length = outdoor_path_length(num_frames, fps, max_speed) + 80.0 + 60.0

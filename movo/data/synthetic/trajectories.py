@@ -1,4 +1,5 @@
-"""Camera trajectories of the synthetic generator: a home robot in a room, a car along a road.
+"""Camera trajectories of the synthetic generator: a home robot in a room, a hand-held camera in a room,
+a car along a road.
 
 Each function returns every camera pose of a sequence, ``(N, 4, 4)`` float64 ``T_w_c`` in the scene's
 world frame (y down, ground at ``y = 0``), computed once per sequence from a random generator. The camera
@@ -13,7 +14,7 @@ import numpy as np
 
 from movo.data.synthetic.scene import Centerline
 
-__all__ = ["camera_pose", "indoor_trajectory", "outdoor_trajectory"]
+__all__ = ["camera_pose", "handheld_trajectory", "indoor_trajectory", "outdoor_trajectory"]
 
 
 def camera_pose(position: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
@@ -93,6 +94,84 @@ def indoor_trajectory(
     pitch = _jitter(rng, times, np.deg2rad(1.0))
     roll = _jitter(rng, times, np.deg2rad(1.0))
     return camera_pose(np.stack([xs, y, zs], -1), yaws, pitch, roll)
+
+
+def _damped_walk(
+    rng: np.random.Generator,
+    num_frames: int,
+    dt: float,
+    sigma: float,
+    period: float,
+    spring: bool = True,
+) -> np.ndarray:
+    """A smooth random walk: a critically damped second-order system (natural period ``period`` s) driven
+    by white noise, scaled so that its velocity has standard deviation about ``sigma`` (units/s). With
+    ``spring`` the value returns towards 0 (a stationary process of standard deviation ``sigma * period /
+    2 pi``); without, only the velocity is damped and the value wanders freely."""
+    omega = 2 * np.pi / period
+    velocity_damping = 2 * omega if spring else omega
+    # the stationary velocity variance of dv = -c v dt + q dW is q^2 / (2 c): q sets it to sigma^2
+    q = sigma * np.sqrt(2 * velocity_damping)
+    value = np.empty(num_frames)
+    x = rng.normal(0.0, sigma / omega) if spring else 0.0
+    v = rng.normal(0.0, sigma)
+    substeps = 4
+    h = dt / substeps
+    for i in range(num_frames):
+        value[i] = x
+        for _ in range(substeps):
+            a = -velocity_damping * v - (omega**2 * x if spring else 0.0)
+            v += a * h + q * np.sqrt(h) * rng.normal()
+            x += v * h
+    return value
+
+
+def handheld_trajectory(
+    rng: np.random.Generator,
+    free_area: tuple[float, float, float, float],
+    num_frames: int,
+    fps: float = 30.0,
+    max_speed: float = 1.0,
+    max_angular_speed: float = np.deg2rad(100.0),
+) -> np.ndarray:
+    """A hand-held camera in a room: smooth random walks of position and of all three rotation angles.
+
+    A person holding an RGB-D camera looks around and walks about (the TUM RGB-D benchmark's hand-held
+    recordings reach about 100 deg/s and 1 m/s): the yaw wanders freely, pitch and roll swing about a
+    slightly downward, level view (standard deviations about 15 and 10 deg), each angle a damped random
+    walk whose rate stays below ``max_angular_speed`` (rad/s) in all; the position wanders around a point
+    of ``free_area`` at hand height (1.1-1.6 m) with speeds below ``max_speed`` m/s. Rates are limited by
+    scaling the whole motion of an exceeding frame down, so the path stays smooth.
+    """
+    x0, x1, z0, z1 = free_area
+    dt = 1.0 / fps
+    # typical rates: a third of the maxima, so that the limits cut the rare peaks only
+    rate = max_angular_speed / 3.0
+    yaw = rng.uniform(-np.pi, np.pi) + _damped_walk(rng, num_frames, dt, rate, 2.0, spring=False)
+    pitch = np.deg2rad(-8.0) + _damped_walk(rng, num_frames, dt, 0.6 * rate, 1.5)
+    roll = _damped_walk(rng, num_frames, dt, 0.4 * rate, 1.5)
+    # around a point of the inner part of the room (the walk reaches out from there)
+    cx, cz, hx, hz = (x0 + x1) / 2, (z0 + z1) / 2, (x1 - x0) * 0.3, (z1 - z0) * 0.3
+    centre = np.array([rng.uniform(cx - hx, cx + hx), -rng.uniform(1.1, 1.6), rng.uniform(cz - hz, cz + hz)])
+    offsets = np.stack(
+        [_damped_walk(rng, num_frames, dt, max_speed / 3.0 * w, 4.0) for w in (1.0, 0.3, 1.0)], -1
+    )
+    position = centre + offsets
+    position[:, 0] = np.clip(position[:, 0], x0, x1)
+    position[:, 2] = np.clip(position[:, 2], z0, z1)
+    # rate limits: where a step turns or moves faster than allowed, the step is shrunk (cumulatively)
+    angles = np.stack([yaw, pitch, roll], -1)
+    steps_a, steps_p = np.diff(angles, axis=0), np.diff(position, axis=0)
+    turn = np.linalg.norm(steps_a, axis=1) / dt  # a bound of the angular speed (Euler rates)
+    move = np.linalg.norm(steps_p, axis=1) / dt
+    scale = np.minimum(
+        1.0, np.minimum(max_angular_speed / np.maximum(turn, 1e-12), max_speed / np.maximum(move, 1e-12))
+    )
+    angles = angles[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps_a * scale[:, None], axis=0)])
+    position = position[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps_p * scale[:, None], axis=0)])
+    position[:, 0] = np.clip(position[:, 0], x0, x1)
+    position[:, 2] = np.clip(position[:, 2], z0, z1)
+    return camera_pose(position, angles[:, 0], angles[:, 1], angles[:, 2])
 
 
 def outdoor_trajectory(
