@@ -72,6 +72,8 @@ MOVO_METHODS: dict[str, Callable[[], Any]] = {
     # DirectMethod's default start is the solver with its START_SETTINGS, as build_method's
     "direct_pairs": lambda: _vo().DirectMethod(keyframes=False),
     "direct_unfused": lambda: _vo().DirectMethod(fuse=False),
+    # the keyframe tracker as it was before the revisits: no revisit, the full schedule for every pair
+    "direct_no_revisit": lambda: _vo().DirectMethod(revisit=False, pair_iterations=None),
 }
 
 #: OpenCV / Open3D settings on KITTI (metres): a Kinect's 4 m depth range would drop every point.

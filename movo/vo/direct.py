@@ -9,13 +9,17 @@ view the pose of every frame is so measured against the same reference (DVO's ke
 keyframe is taken when the motion since the keyframe exceeds a rotation or a baseline relative to the
 scene depth, or when the keyframe alignment fails (too few inlier pixels, or a result far from its
 start): then the pair's own alignment is used. A pair whose start cannot be computed (too few pixels
-with flow and depth) starts at the previous pair's motion (constant velocity). These events are counted
-in :attr:`DirectMethod.events`.
+with flow and depth) starts at the previous pair's motion (constant velocity). A new keyframe is also
+aligned against the nearest earlier keyframe that still overlaps it (``REVISIT_DISTANCE``), and the two
+estimates of its pose are fused: the earlier keyframe's pose carries less of the drift (a window of
+keyframes in which the earlier poses stay fixed; no joint optimisation). These events are counted in
+:attr:`DirectMethod.events`.
 
-The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``),
-the fusion, ``STEREO_ITERATIONS`` and the alignment's defaults were chosen on synthetic validation
-sequences (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth
-noise; outdoor at 96x320, 1.5 m per frame), never on the real frames that docs/odometry.md reports.
+The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``,
+``REVISIT_DISTANCE``), the fusion, ``STEREO_ITERATIONS`` and the alignment's defaults were chosen on
+synthetic validation sequences (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s,
+Kinect-like depth noise; hand-held at 240x320, the same seeds, 150 frames; outdoor at 96x320, 1.5 m per
+frame), never on the real frames that docs/odometry.md reports.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ __all__ = [
     "KEYFRAME_INTERVAL",
     "MAX_CORRECTION",
     "MIN_INLIER_FRACTION",
+    "PAIR_ITERATIONS",
+    "REVISIT_DISTANCE",
+    "REVISIT_ITERATIONS",
     "START_SETTINGS",
     "STEREO_ITERATIONS",
     "DirectMethod",
@@ -58,6 +65,16 @@ STEREO_ITERATIONS = (10, 6, 3)
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
 #: recomputing at most this many pairs (and equal an uninterrupted run).
 KEYFRAME_INTERVAL = 100
+#: a new keyframe is also aligned against the nearest earlier keyframe (since the last forced one) that is
+#: at most this far from it, in units of the keyframe thresholds (``DirectMethod(revisit=True)``).
+REVISIT_DISTANCE = 3.0
+#: Gauss-Newton steps per level of a pair's own alignment where the keyframe's alignment follows and
+#: refines it (``DirectMethod(pair_iterations=)``): as accurate as the full schedule on the validation
+#: sequences, and what pays for the revisits.
+PAIR_ITERATIONS = (2, 2, 1)
+#: Gauss-Newton steps per level of that alignment: it starts close (from the tracked pose), so the
+#: coarsest level is skipped (as accurate as the full schedule on the validation sequences, a third of it).
+REVISIT_ITERATIONS = (0, 2, 1)
 #: an alignment that moves the pose further from its start than this (degrees; metres per metre of
 #: median depth, or the start's own translation if larger) has diverged: the start is kept instead.
 MAX_CORRECTION = (5.0, 0.05)
@@ -80,6 +97,15 @@ def _fuse(
     if int(status) != 0 or not bool(torch.isfinite(step).all()):
         return T_b
     return inverse_pose(_se3_exp(step[None]) @ G_b)
+
+
+def _rigid(T: torch.Tensor) -> torch.Tensor:
+    """``T`` (1, 4, 4) with its rotation projected onto SO(3) (the nearest rotation, by SVD): products of
+    poses chained over many keyframes and their inverses (by transpose) would otherwise drift from it."""
+    U, _, Vh = torch.linalg.svd(T[:, :3, :3])
+    out = T.clone()
+    out[:, :3, :3] = U @ Vh
+    return out
 
 
 def _median_depth(depth: torch.Tensor) -> float:
@@ -109,6 +135,11 @@ class DirectMethod:
         keyframe_interval: frames between two forced keyframes.
         fuse: with keyframes, also align each pair on its own and fuse the two estimates of frame t+1's
             pose in the keyframe by their information (``False``: the keyframe's alignment alone).
+        revisit: with keyframes, align each new keyframe also against the nearest earlier keyframe
+            within ``REVISIT_DISTANCE`` (since the last forced keyframe) and fuse that estimate of its
+            pose by the information of both (a window of keyframes whose earlier poses stay fixed).
+        pair_iterations: with fusion, Gauss-Newton steps per level of the pair's own alignment where the
+            keyframe's alignment follows it (``None``: the alignment's ``iterations``).
         **alignment: settings of :func:`movo.geometry.align_rgbd` (``levels``, ``iterations``,
             ``geometric_weight``, ``max_pixels``, ...).
 
@@ -135,6 +166,8 @@ class DirectMethod:
         min_inlier_fraction: float = MIN_INLIER_FRACTION,
         keyframe_interval: int = KEYFRAME_INTERVAL,
         fuse: bool = True,
+        revisit: bool = True,
+        pair_iterations: Any = PAIR_ITERATIONS,
         **alignment: Any,
     ) -> None:
         for name, value in (("keyframe_angle", keyframe_angle), ("keyframe_baseline", keyframe_baseline)):
@@ -151,6 +184,10 @@ class DirectMethod:
         self.min_inlier_fraction = float(min_inlier_fraction)
         self.keyframe_interval = int(keyframe_interval)
         self.fuse = bool(fuse)
+        self.revisit = bool(revisit)
+        if isinstance(pair_iterations, (list, tuple)):
+            pair_iterations = tuple(pair_iterations)
+        self.pair_iterations = pair_iterations
         # validated now, with the alignment's own errors
         align_rgbd(
             torch.zeros(1, 1, 2, 2),
@@ -159,18 +196,35 @@ class DirectMethod:
             torch.eye(3)[None],
             **{**alignment, "iterations": 0},
         )
+        if pair_iterations is not None:
+            try:
+                align_rgbd(
+                    torch.zeros(1, 1, 2, 2),
+                    torch.zeros(1, 1, 2, 2),
+                    torch.zeros(1, 1, 2, 2),
+                    torch.eye(3)[None],
+                    **{**alignment, "iterations": pair_iterations},
+                )
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"pair_iterations: {error}") from None
         self.alignment = dict(alignment)
         self.events = {
             "keyframes": 0,
             "failed_keyframe_alignments": 0,
             "implausible_alignments": 0,
             "constant_velocity_starts": 0,
+            "revisits": 0,
         }
         # the keyframe: image, depth, median depth, its frame, and T_kf_t (the pose of the latest frame in it)
         self._keyframe: tuple[torch.Tensor, torch.Tensor, float, int | None, torch.Tensor] | None = None
         # the pyramids of the keyframe (every pair) and of frame t+1 (both alignments of a pair)
         self._frame_cache: dict = {}
         self._last_frame: int | None = None
+        # the keyframes left since the last forced one: (image, depth, median depth, T_w_kf), and the
+        # pose of the current keyframe in the frame of that forced one
+        self._past: list[tuple[torch.Tensor, torch.Tensor, float, torch.Tensor]] = []
+        self._T_w_kf = torch.eye(4, dtype=torch.float64)[None]
+        self._information: torch.Tensor | None = None  # of the latest estimate of frame t+1's pose
         self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
 
     # -- resuming ----------------------------------------------------------------------------------
@@ -181,7 +235,7 @@ class DirectMethod:
         return (done // self.keyframe_interval) * self.keyframe_interval
 
     # -- estimation --------------------------------------------------------------------------------
-    def _align(self, image, depth, image_next, depth_next, camera_matrix, initial):
+    def _align(self, image, depth, image_next, depth_next, camera_matrix, initial, **override):
         return align_rgbd(
             image,
             image_next,
@@ -190,7 +244,7 @@ class DirectMethod:
             depth_next=depth_next,
             initial_T_rel=initial,
             frame_cache=self._frame_cache,
-            **self.alignment,
+            **{**self.alignment, **override},
         )
 
     def _new_keyframe(self, image: torch.Tensor, depth: torch.Tensor, frame: int | None) -> None:
@@ -216,16 +270,46 @@ class DirectMethod:
         scale = max(float(start[0, :3, 3].norm()), MAX_CORRECTION[1] * median_depth)
         return _angle_deg(change) <= MAX_CORRECTION[0] and float(change[:3, 3].norm()) <= scale
 
-    def _distance(self, T_kf_t: torch.Tensor) -> float:
-        """How far a pose is from the keyframe, in units of the thresholds (> 1: a new keyframe)."""
+    def _distance(self, T_kf_t: torch.Tensor, median_depth: float | None = None) -> float:
+        """How far a pose is from a keyframe (default: the current one), in units of the thresholds (> 1:
+        a new keyframe)."""
         T = T_kf_t[0]
+        median = self._keyframe[2] if median_depth is None else median_depth
         return max(
             _angle_deg(T) / self.keyframe_angle,
-            float(T[:3, 3].norm()) / self._keyframe[2] / self.keyframe_baseline,
+            float(T[:3, 3].norm()) / median / self.keyframe_baseline,
         )
 
+    def _revisited(self, pair: Mapping[str, Any], T_w_next: torch.Tensor) -> torch.Tensor:
+        """Frame t+1's pose measured against the nearest earlier keyframe that still overlaps it (a place
+        seen before: its pose carries less drift), or ``T_w_next`` where there is none or the alignment
+        fails."""
+        if not self._past:
+            return T_w_next
+        distances = [self._distance(inverse_pose(T_w) @ T_w_next, median) for _, _, median, T_w in self._past]
+        nearest = min(range(len(distances)), key=distances.__getitem__)
+        if distances[nearest] > REVISIT_DISTANCE:
+            return T_w_next
+        image, depth, median, T_w = self._past[nearest]
+        start = inverse_pose(T_w) @ T_w_next
+        aligned = self._align(
+            image,
+            depth,
+            pair["image_next"],
+            pair["depth_next"],
+            pair["camera_matrix"],
+            start,
+            iterations=REVISIT_ITERATIONS,
+        )
+        if float(aligned.inlier_fraction[0]) < self.min_inlier_fraction or not self._plausible(
+            aligned.T_rel, start, median
+        ):
+            return T_w_next
+        self.events["revisits"] += 1
+        return _rigid(_fuse(T_w_next, self._information, T_w @ aligned.T_rel, aligned.information))
+
     def _pair(
-        self, pair: Mapping[str, Any], start: torch.Tensor, median_depth: float
+        self, pair: Mapping[str, Any], start: torch.Tensor, median_depth: float, **override: Any
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Frame t against t+1 from the start, and the alignment's information; the start itself (and no
         information) where the alignment is implausible."""
@@ -236,6 +320,7 @@ class DirectMethod:
             pair.get("depth_next"),
             pair["camera_matrix"],
             start,
+            **override,
         )
         if not self._plausible(alignment.T_rel, start, median_depth):
             self.events["implausible_alignments"] += 1
@@ -249,6 +334,8 @@ class DirectMethod:
         if not follows or forced:  # a resumed run starts here with no memory: neither has this one
             self._last_T_rel = torch.eye(4, dtype=torch.float64)[None]
             self._keyframe = None
+            self._past = []
+            self._T_w_kf = torch.eye(4, dtype=torch.float64)[None]
         if self.keyframes and self._keyframe is None:
             self._new_keyframe(pair["image"], pair["depth"], frame)
         self._last_frame = frame
@@ -263,10 +350,15 @@ class DirectMethod:
         # fusion, the keyframe's alignment alone, started from the pair's start)
         image_kf, depth_kf, median_kf, frame_kf, T_kf_t = self._keyframe
         # the keyframe's median depth stands for frame t's: the camera is within 10 % of it from there
-        T_pair, information_pair = self._pair(pair, start, median_kf) if self.fuse else (start, None)
+        refined = frame_kf != frame and self.pair_iterations is not None  # the keyframe's alignment follows
+        override = {"iterations": self.pair_iterations} if refined else {}
+        T_pair, information_pair = (
+            self._pair(pair, start, median_kf, **override) if self.fuse else (start, None)
+        )
         chained = T_kf_t @ T_pair
         if self.fuse and frame_kf == frame:  # the keyframe is frame t: nothing to fuse
             T_kf_next, ok = chained, True
+            self._information = information_pair
         else:
             aligned = self._align(
                 image_kf, depth_kf, pair["image_next"], depth_next, pair["camera_matrix"], chained
@@ -275,16 +367,30 @@ class DirectMethod:
             ok = ok and self._plausible(aligned.T_rel, chained, median_kf)
             if ok:
                 T_kf_next = aligned.T_rel
+                self._information = aligned.information
                 if information_pair is not None:
                     T_kf_next = _fuse(chained, information_pair, aligned.T_rel, aligned.information)
+                    self._information = information_pair + aligned.information
             else:
                 self.events["failed_keyframe_alignments"] += 1
                 if not self.fuse:
                     T_pair, _ = self._pair(pair, start, _median_depth(pair["depth"]))
                 T_kf_next = T_kf_t @ T_pair
+        if not ok:
+            self._information = information_pair if information_pair is not None else None
+        # each pair's alignment starts from the previous pose in the keyframe: without re-orthonormalising,
+        # its rounding error would grow with every pair of a long-lived keyframe (about 2.4 times per pair)
+        T_kf_next = _rigid(T_kf_next)
+        new_keyframe = not ok or self._distance(T_kf_next) > 1
+        if new_keyframe and self.revisit and depth_next is not None and self._information is not None:
+            T_w_next = self._revisited(pair, _rigid(self._T_w_kf @ T_kf_next))
+            T_kf_next = _rigid(inverse_pose(self._T_w_kf) @ T_w_next)
         T_rel = inverse_pose(T_kf_t) @ T_kf_next
         self._keyframe = (*self._keyframe[:4], T_kf_next)
-        if not ok or self._distance(T_kf_next) > 1:
+        if new_keyframe:
+            if self.revisit:
+                self._past.append((image_kf, depth_kf, median_kf, self._T_w_kf))
+            self._T_w_kf = _rigid(self._T_w_kf @ T_kf_next)
             if depth_next is not None:
                 self._new_keyframe(pair["image_next"], depth_next, None if frame is None else frame + 1)
             else:
@@ -315,6 +421,8 @@ class DirectMethod:
             "min_inlier_fraction": self.min_inlier_fraction,
             "keyframe_interval": self.keyframe_interval,
             "fuse": self.fuse,
+            "revisit": self.revisit,
+            "pair_iterations": (list(pair) if isinstance(pair := self.pair_iterations, tuple) else pair),
             "max_correction": list(MAX_CORRECTION),
             "alignment": dict(self.alignment),
         }

@@ -165,7 +165,8 @@ def uses_stereo_depth(dataset: Any, sequence: str) -> bool:
 def recommended_method(dataset: Any, sequence: str) -> Any:
     """The method :func:`odometry` and ``movo odometry`` use when none is named: ``direct``
     (:class:`~movo.vo.direct.DirectMethod`) with keyframes, and for stereo depth (driving: larger motions)
-    more Gauss-Newton steps per level (``STEREO_ITERATIONS``), the settings each kind of synthetic
+    more Gauss-Newton steps per level (``STEREO_ITERATIONS``) and no revisits of earlier keyframes, the
+    settings each kind of synthetic
     validation sequence favoured (docs/odometry.md, "The methods")."""
     return build_method("direct", stereo=uses_stereo_depth(dataset, sequence))
 
@@ -185,7 +186,7 @@ def build_method(
         checkpoint: the trained network (``checkpoint`` and ``hybrid``).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
             ``(sigma, weight)``.
-        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``).
+        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``, no revisits).
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
     Raises:
@@ -203,7 +204,9 @@ def build_method(
             raise ValueError(f"method {method!r} uses no network: drop the checkpoint (or pick {hybrid!r})")
         if method == direct:
             start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
-            return DirectMethod(start, iterations=STEREO_ITERATIONS) if stereo else DirectMethod(start)
+            if stereo:
+                return DirectMethod(start, iterations=STEREO_ITERATIONS, revisit=False, pair_iterations=None)
+            return DirectMethod(start)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:
         raise ValueError(

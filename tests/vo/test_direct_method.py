@@ -85,6 +85,67 @@ def test_keyframes_reduce_the_drift_of_a_noisy_sequence(fuse):
     assert errors[True] < 0.7 * errors[False]
 
 
+def _out_and_back(steps: int, motion: list[float], cycles: int) -> torch.Tensor:
+    """A camera path that goes ``steps`` frames one way and the same way back to its start, ``cycles``
+    times."""
+    out = pose_from_vector(torch.tensor([motion], dtype=torch.float64)).expand(steps, 4, 4)
+    return accumulate_poses(torch.cat([out, inverse_pose(out)] * cycles))
+
+
+@pytest.mark.parametrize(
+    "motion",
+    [[0.03, 0.0, 0.0, 0.0, 0.004, 0.0], [0.0, 0.0, 0.0, 0.0, 0.04, 0.0]],
+    ids=["sideways", "turning"],
+)
+def test_revisiting_an_earlier_keyframe_lowers_the_drift(motion):
+    # back and forth twice in front of the plane (24 cm or 18 deg each way): a new keyframe every 7 frames
+    # or so, and each one on the way back overlaps a keyframe of the way out, which carries less drift
+    poses = _out_and_back(8, motion, cycles=2)
+    errors = {True: 0.0, False: 0.0}
+    for seed in range(4):
+        dataset = PlaneSequence(poses, noise=0.05, seed=seed)
+        for revisit in (True, False):
+            method = DirectMethod(IdentityStart(), revisit=revisit)
+            estimate = accumulate_poses(torch.from_numpy(_run(method, dataset)))
+            errors[revisit] += float((estimate[:, :3, 3] - poses[:, :3, 3]).norm(dim=1).mean())
+            assert (method.events["revisits"] > 0) == revisit
+    assert errors[True] < 0.97 * errors[False]  # measured: 0.94-0.95 times
+
+
+def test_a_long_lived_keyframe_stays_rigid():
+    # 60 noisy pairs of a slow motion in one keyframe: each alignment starts from the previous pose in it,
+    # and its rounding error must not build up into a pose that is no rotation (PairError)
+    poses = _poses(60, [0.0005, 0.0, 0.0, 0.0, 0.0002, 0.0])
+    method = DirectMethod(IdentityStart(), revisit=False)
+    T_rel = torch.from_numpy(_run(method, PlaneSequence(poses, noise=0.05)))
+    assert method.events["keyframes"] == 1
+    R = T_rel[:, :3, :3]
+    identity = torch.eye(3, dtype=R.dtype).expand_as(R)
+    torch.testing.assert_close(R.transpose(1, 2) @ R, identity, atol=1e-9, rtol=0)
+
+
+def test_the_pair_schedule_is_for_pairs_the_keyframe_refines(monkeypatch):
+    poses = _poses(6, [0.0, 0.0, 0.0, 0.0, 0.03, 0.0])
+    dataset = PlaneSequence(poses, noise=0.0)
+    calls = []
+    align = movo.vo.direct.align_rgbd
+
+    def recording(*args, **kwargs):
+        calls.append(kwargs.get("iterations"))
+        return align(*args, **kwargs)
+
+    method = DirectMethod(IdentityStart(), keyframe_angle=4.0, revisit=False, pair_iterations=(1, 1, 1))
+    monkeypatch.setattr(movo.vo.direct, "align_rgbd", recording)
+    _run(method, dataset)
+    # per pair, its own alignment then the keyframe's (the default schedule, None); a pair whose frame t
+    # is the keyframe (frames 0 and 3: 5.2 deg after 0) is aligned on its own only, with the full schedule
+    reduced, full = (1, 1, 1), None
+    assert calls == [full, reduced, full, reduced, full, full, reduced, full, reduced, full]
+    assert method.config()["pair_iterations"] == [1, 1, 1]
+    with pytest.raises(ValueError, match="pair_iterations"):
+        DirectMethod(pair_iterations=(1, 2))
+
+
 def test_a_new_keyframe_when_the_motion_since_it_is_large():
     poses = _poses(6, [0.0, 0.0, 0.0, 0.0, 0.03, 0.0])  # 1.7 deg per frame, 10 deg in all
     method = DirectMethod(IdentityStart(), keyframe_angle=4.0)
