@@ -16,10 +16,11 @@ keyframes in which the earlier poses stay fixed; no joint optimisation). These e
 :attr:`DirectMethod.events`.
 
 The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``,
-``REVISIT_DISTANCE``), the fusion, ``STEREO_ITERATIONS`` and the alignment's defaults were chosen on
-synthetic validation sequences (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s,
-Kinect-like depth noise; hand-held at 240x320, the same seeds, 150 frames; outdoor at 96x320, 1.5 m per
-frame), never on the real frames that docs/odometry.md reports.
+``REVISIT_DISTANCE``), the fusion, the schedules (``STEREO_ITERATIONS``, ``PAIR_ITERATIONS``,
+``REVISIT_ITERATIONS``) and the alignment's defaults were chosen on synthetic validation sequences
+(``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise;
+``"handheld"`` at 240x320, the same seeds, 150 frames; outdoor at 96x320, 1.5 m per frame), never on
+the real frames that docs/odometry.md reports.
 """
 
 from __future__ import annotations
