@@ -424,6 +424,55 @@ def test_brightness_changes_scale_the_image():
     torch.testing.assert_close(bright[3]["image"], bright[2]["image_next"])  # a frame always looks the same
 
 
+def test_white_balance_changes_the_channels_relative_gains():
+    plain = SyntheticDataset("indoor", sequence_length=5, image_size=SIZE, seed=4)
+    tinted = SyntheticDataset("indoor", sequence_length=5, image_size=SIZE, seed=4, white_balance=0.1)
+    gains = []
+    for index in (1, 2):
+        a, b = plain[index]["image"], tinted[index]["image"]
+        inside = (b > 0.01) & (b < 0.99) & (a > 0.01)
+        ratio = [(b[c][inside[c]] / a[c][inside[c]]) for c in range(3)]
+        for r in ratio:  # one gain per channel and frame
+            assert float(r.max() - r.min()) < 1e-4
+        gains.append(torch.stack([r.mean() for r in ratio]))
+        # the channels' geometric mean is kept: no brightness change
+        torch.testing.assert_close(gains[-1].log().sum(), torch.tensor(0.0), atol=1e-5, rtol=0)
+    assert float((gains[0] - gains[1]).abs().max()) > 1e-3  # drawn per frame
+    assert float((gains[0] - 1).abs().max()) > 1e-3
+    torch.testing.assert_close(tinted[2]["image"], tinted[1]["image_next"])  # a frame always looks the same
+
+
+def test_motion_blur_smears_along_the_motion_and_keeps_the_labels():
+    plain = SyntheticDataset("indoor", sequence_length=40, image_size=(90, 160), seed=2)
+    blurred = SyntheticDataset("indoor", sequence_length=40, image_size=(90, 160), seed=2, motion_blur=1.0)
+    # a pair whose motion field is mostly horizontal (the robot turns) and large
+    for index in range(len(plain)):
+        flow = plain[index]["flow"]
+        u, v = flow[0].abs().median(), flow[1].abs().median()
+        if u > 3.0 and u > 4 * v:
+            break
+    else:
+        pytest.fail("no turning pair")
+    a, b = plain[index], blurred[index]
+    for key in ("flow", "valid", "depth", "depth_next", "T_rel"):
+        torch.testing.assert_close(a[key], b[key])
+    sharp, smeared = a["image"], b["image"]
+
+    def energy(image, axis):
+        return float(image.diff(dim=axis).abs().mean())
+
+    # a 3 px smear: the horizontal detail is smoothed much more than the vertical one (which a horizontal
+    # mean of a random texture smooths too; measured 0.46 and 0.73 of the sharp image's)
+    horizontal = energy(smeared, 2) / energy(sharp, 2)
+    vertical = energy(smeared, 1) / energy(sharp, 1)
+    assert horizontal < 0.6 and horizontal < vertical - 0.15
+    assert abs(float(smeared.mean() - sharp.mean())) < 0.01  # a blur keeps the brightness
+    torch.testing.assert_close(blurred[index + 1]["image"], b["image_next"])  # blurred per frame
+    # and the last frame of the sequence, with the motion that led to it
+    last = blurred[len(blurred) - 1]["image_next"]
+    assert bool(torch.isfinite(last).all()) and not torch.equal(last, plain[len(plain) - 1]["image_next"])
+
+
 def test_moving_objects_have_their_own_exact_flow():
     ds = SyntheticDataset(
         "outdoor", num_sequences=1, sequence_length=60, image_size=SIZE, seed=2, moving_objects=6
@@ -570,6 +619,8 @@ def test_write_kitti_refuses_to_overwrite(tmp_path):
         ({"depth_holes": 1.5}, "depth_holes"),
         ({"depth_noise": -0.1}, "depth_noise"),
         ({"brightness": -1}, "brightness"),
+        ({"white_balance": -0.1}, "white_balance"),
+        ({"motion_blur": 1.5}, "motion_blur"),
         ({"moving_objects": -1}, "moving_objects"),
         ({"camera_matrix": torch.eye(4)}, "camera_matrix"),
         ({"camera_matrix": torch.tensor([[1.0, 0, 0], [0, 1, 0], [1, 0, 1]])}, "camera_matrix"),

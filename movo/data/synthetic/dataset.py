@@ -28,9 +28,16 @@ from torch.utils.data import Dataset
 from movo.data.synthetic.exact_flow import pair_flow
 from movo.data.synthetic.render import RenderedFrame, TextureBank, ray_grid, render_views
 from movo.data.synthetic.scene import Scene
-from movo.data.synthetic.sensor import BRIGHTNESS, DEPTH_NOISE, frame_generator, sensor_depth, sensor_image
+from movo.data.synthetic.sensor import (
+    BRIGHTNESS,
+    DEPTH_NOISE,
+    frame_generator,
+    motion_blur,
+    sensor_depth,
+    sensor_image,
+)
 from movo.data.synthetic.sequences import SCENE_PROFILES, SCENE_TYPES, SyntheticSequence, build_sequence
-from movo.geometry import from_paper_intrinsics, pose_to_vector
+from movo.geometry import from_paper_intrinsics, pose_to_vector, rigid_flow
 from movo.geometry._checks import check_image_size
 
 __all__ = ["KITTI_PAPER_INTRINSICS", "SyntheticDataset"]
@@ -74,7 +81,13 @@ class SyntheticDataset(Dataset):
       0 in 4x4 blocks. Both frames of a pair get the noise of their own frame index (a frame always reads
       the same), drawn from the seed.
     - ``brightness``: each frame's image is ``clamp(gain * image + bias)`` with ``log gain`` and ``bias``
-      drawn per frame with standard deviations ``brightness`` and ``brightness / 4``.
+      drawn per frame with standard deviations ``brightness`` and ``brightness / 4``; ``white_balance``:
+      each channel's gain relative to the others, ``log g_c`` drawn per frame with that standard deviation
+      about their mean (:func:`~movo.data.synthetic.sensor.sensor_image`).
+    - ``motion_blur``: the exposure time over the frame interval; each image is blurred along the motion
+      field of its own frame (the camera's motion from that frame to the next, the last frame's from the
+      one before; :func:`~movo.data.synthetic.sensor.motion_blur`), before the brightness change. The
+      labels (``flow``, ``valid``, ``depth``) stay those of the sharp frames.
     - ``flow_estimator``: any callable ``(image (3, H, W), image_next) -> flow (2, H, W)``; ``flow`` is
       then its estimate (non-finite estimates are made 0 and invalid), the exact flow is ``flow_exact``.
     - Poses: ``trajectory(sequence)`` returns ``T_w_c`` with the first frame at the identity (like KITTI's
@@ -99,6 +112,8 @@ class SyntheticDataset(Dataset):
         moving_objects: independently moving boxes per sequence (cars on the other lane outdoors,
             furniture sliding along a wall indoors).
         brightness: strength of per-frame brightness changes; 0 = none.
+        white_balance: strength of per-frame white-balance changes; 0 = none.
+        motion_blur: exposure time over the frame interval, in [0, 1]; 0 = sharp images.
         occlusion_tolerance: relative depth tolerance of the visibility test.
         cache_frames: rendered frames kept per process (consecutive pairs share a frame).
 
@@ -128,6 +143,8 @@ class SyntheticDataset(Dataset):
         depth_holes: float = 0.0,
         moving_objects: int = 0,
         brightness: float = 0.0,
+        white_balance: float = 0.0,
+        motion_blur: float = 0.0,
         occlusion_tolerance: float = 0.01,
         cache_frames: int = 4,
     ) -> None:
@@ -152,6 +169,8 @@ class SyntheticDataset(Dataset):
             ("depth_noise", depth_noise, 0.0, math.inf),
             ("depth_holes", depth_holes, 0.0, 1.0 - 1e-9),
             ("brightness", brightness, 0.0, math.inf),
+            ("white_balance", white_balance, 0.0, math.inf),
+            ("motion_blur", motion_blur, 0.0, 1.0),
             ("occlusion_tolerance", occlusion_tolerance, 1e-9, 1.0),
         ):
             if not isinstance(value, int | float) or not low <= value <= high:
@@ -176,6 +195,8 @@ class SyntheticDataset(Dataset):
         self.depth_holes = float(depth_holes)
         self.moving_objects = moving_objects
         self.brightness = float(brightness)
+        self.white_balance = float(white_balance)
+        self.motion_blur = float(motion_blur)
         self.occlusion_tolerance = float(occlusion_tolerance)
         self.cache_frames = cache_frames
         self._camera_matrix = self._make_camera_matrix(camera_matrix)
@@ -408,7 +429,23 @@ class SyntheticDataset(Dataset):
         return sensor_depth(rendered.depth, generator, self.depth_noise, self.depth_holes)
 
     def _sensor_image(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
-        return sensor_image(rendered.image, self._generator(sequence, frame, BRIGHTNESS), self.brightness)
+        image = rendered.image
+        if self.motion_blur > 0:
+            image = motion_blur(image, self._motion_field(sequence, frame, rendered), self.motion_blur)
+        generator = self._generator(sequence, frame, BRIGHTNESS)
+        return sensor_image(image, generator, self.brightness, self.white_balance)
+
+    def _motion_field(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
+        """(2, H, W) where each pixel of ``frame`` moves in one frame interval: by the camera's motion to
+        the next frame (the last frame: the motion that led to it, continued); pixels without depth (the
+        sky) are taken as far away (1 km), so that they still move with the camera's rotation."""
+        poses = self._sequence(sequence).T_scene_c
+        a = min(frame, len(poses) - 2)
+        T_rel = torch.from_numpy(np.linalg.inv(poses[a]) @ poses[a + 1])[None]
+        depth = rendered.depth.double()
+        depth = torch.where(depth > 0, depth, torch.full_like(depth, 1000.0))
+        flow, _ = rigid_flow(depth[None], T_rel, self._camera_matrix.double()[None])
+        return flow[0].to(rendered.image.dtype)
 
 
 @contextmanager

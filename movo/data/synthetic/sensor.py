@@ -1,4 +1,5 @@
-"""The sensor model of the synthetic generator: depth noise and holes, brightness changes, their seeds.
+"""The sensor model of the synthetic generator: depth noise and holes, brightness and white-balance
+changes, motion blur, their seeds.
 
 A rendered frame is exact; :func:`sensor_depth` and :func:`sensor_image` turn it into what a sensor
 would deliver. Their randomness comes from :func:`frame_generator`, a generator per (dataset seed, scene,
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["DEPTH_NOISE", "BRIGHTNESS", "frame_generator", "sensor_depth", "sensor_image"]
+__all__ = ["DEPTH_NOISE", "BRIGHTNESS", "frame_generator", "motion_blur", "sensor_depth", "sensor_image"]
 
 DEPTH_NOISE = 1  # purpose of the generator of a frame's depth noise and holes
 BRIGHTNESS = 2  # purpose of the generator of a frame's brightness change
@@ -66,18 +67,77 @@ def sensor_depth(
     return noisy
 
 
-def sensor_image(image: torch.Tensor, generator: torch.Generator, brightness: float = 0.0) -> torch.Tensor:
-    """An image under a brightness change: ``clamp(gain * image + bias, 0, 1)``.
+def sensor_image(
+    image: torch.Tensor, generator: torch.Generator, brightness: float = 0.0, white_balance: float = 0.0
+) -> torch.Tensor:
+    """An image under a brightness and a white-balance change: ``clamp(gain * g_c * image + bias, 0, 1)``.
 
     Args:
         image: (3, H, W) RGB in [0, 1].
         generator: the frame's :func:`frame_generator` (purpose :data:`BRIGHTNESS`).
         brightness: standard deviation of ``log gain``; ``bias`` has a quarter of it.
+        white_balance: standard deviation of each channel's ``log g_c`` about their mean (the gains of
+            the three channels relative to each other, as an automatic white balance shifts them; their
+            geometric mean is 1, so the brightness is ``gain``'s alone).
 
     Returns:
-        (3, H, W) RGB in [0, 1]; a copy of ``image`` when ``brightness`` is 0.
+        (3, H, W) RGB in [0, 1]; a copy of ``image`` when both are 0. The brightness change draws from
+        ``generator`` first, so adding a white-balance change leaves it as it was.
+
+    Example:
+        >>> image = torch.full((3, 2, 2), 0.5)
+        >>> out = sensor_image(image, frame_generator([0], 0, BRIGHTNESS), white_balance=0.1)
+        >>> round(float(out[:, 0, 0].log().mean().exp()), 6)  # the channels' geometric mean is kept
+        0.5
     """
-    if brightness == 0:
+    if brightness == 0 and white_balance == 0:
         return image.clone()
-    log_gain, bias = (torch.randn(2, generator=generator) * torch.tensor([1.0, 0.25]) * brightness).tolist()
-    return (image * math.exp(log_gain) + bias).clamp(0.0, 1.0)
+    gain, bias = 1.0, 0.0
+    if brightness > 0:
+        draw = torch.randn(2, generator=generator) * torch.tensor([1.0, 0.25]) * brightness
+        log_gain, bias = draw.tolist()
+        gain = math.exp(log_gain)
+    channels = torch.ones(3, 1, 1, dtype=image.dtype)
+    if white_balance > 0:
+        log_channels = torch.randn(3, generator=generator).to(image.dtype) * white_balance
+        channels = (log_channels - log_channels.mean()).exp().view(3, 1, 1)
+    return (image * (gain * channels) + bias).clamp(0.0, 1.0)
+
+
+def motion_blur(image: torch.Tensor, flow: torch.Tensor, exposure: float, samples: int = 8) -> torch.Tensor:
+    """An image blurred by the camera's motion during its exposure.
+
+    The shutter is open for ``exposure`` frame intervals, centred on the frame's time; a pixel ``p`` then
+    collects the scene points that pass it, which are, to first order, those at ``p - s * flow(p)`` of the
+    sharp image for ``s`` in ``[-exposure / 2, exposure / 2]`` (``flow``: where each pixel moves in one
+    frame interval). The mean of ``samples`` bilinear samples at evenly spaced ``s`` (border pixels
+    repeated).
+
+    Args:
+        image: (3, H, W) sharp image.
+        flow: (2, H, W) pixels per frame interval, (u, v).
+        exposure: exposure time over the frame interval, in [0, 1]; 0 returns a copy of ``image``.
+        samples: samples along the motion (at least 2).
+
+    Example:
+        >>> image = torch.zeros(3, 1, 9); image[:, 0, 4] = 1.0  # one bright pixel
+        >>> flow = torch.zeros(2, 1, 9); flow[0] = 4.0  # 4 px per frame interval to the right
+        >>> out = motion_blur(image, flow, exposure=0.5, samples=5)  # smeared over 2 px, brightness kept
+        >>> [round(float(x), 3) for x in out[0, 0, 3:6]], round(float(out[0].sum()), 3)
+        ([0.3, 0.4, 0.3], 1.0)
+    """
+    if exposure == 0:
+        return image.clone()
+    height, width = image.shape[-2:]
+    offsets = torch.linspace(-exposure / 2, exposure / 2, samples, dtype=image.dtype)
+    v, u = torch.meshgrid(
+        torch.arange(height, dtype=image.dtype), torch.arange(width, dtype=image.dtype), indexing="ij"
+    )
+    # sample positions (samples, H, W, 2) in grid_sample's [-1, 1] (align_corners=True: pixel centres)
+    x = u - offsets.view(-1, 1, 1) * flow[0]
+    y = v - offsets.view(-1, 1, 1) * flow[1]
+    grid = torch.stack([2 * x / max(width - 1, 1) - 1, 2 * y / max(height - 1, 1) - 1], -1)
+    sampled = F.grid_sample(
+        image.expand(samples, *image.shape), grid, mode="bilinear", padding_mode="border", align_corners=True
+    )
+    return sampled.mean(0)
