@@ -424,6 +424,27 @@ def test_brightness_changes_scale_the_image():
     torch.testing.assert_close(bright[3]["image"], bright[2]["image_next"])  # a frame always looks the same
 
 
+def test_depth_range_and_projector_shadows_remove_depth():
+    kwargs = {"sequence_length": 3, "image_size": (60, 80), "seed": 6}
+    exact = SyntheticDataset("indoor", **kwargs)[0]
+    ranged = SyntheticDataset("indoor", depth_range=(0.5, 3.0), **kwargs)[0]
+    far = exact["depth"] > 3.0
+    assert far.any() and (ranged["depth"][far] == 0).all() and not ranged["valid"][far].any()
+    torch.testing.assert_close(ranged["depth"][~far], exact["depth"][~far])
+    # a wide baseline (0.5 m) for visible shadows; each shadowed pixel lies right of a nearer one that
+    # hides it from the projector: some pixel to its left, within the shadow's reach, is nearer
+    shadowed = SyntheticDataset("indoor", projector_baseline=0.5, **kwargs)[0]
+    lost = (exact["depth"] > 0) & (shadowed["depth"] == 0)
+    assert lost.any() and not shadowed["valid"][lost].any()
+    depth, fb = exact["depth"][0], float(exact["camera_matrix"][0, 0]) * 0.5
+    for row, col in lost[0].nonzero().tolist()[:200]:
+        left = depth[row, :col]
+        reach = col - torch.arange(col) < fb / left.clamp_min(1e-6) - fb / depth[row, col]
+        assert bool(((left < depth[row, col]) & (left > 0) & reach).any()), (row, col)
+    kept = shadowed["depth"] > 0
+    torch.testing.assert_close(shadowed["depth"][kept], exact["depth"][kept])
+
+
 def test_white_balance_changes_the_channels_relative_gains():
     plain = SyntheticDataset("indoor", sequence_length=5, image_size=SIZE, seed=4)
     tinted = SyntheticDataset("indoor", sequence_length=5, image_size=SIZE, seed=4, white_balance=0.1)
@@ -621,6 +642,9 @@ def test_write_kitti_refuses_to_overwrite(tmp_path):
         ({"brightness": -1}, "brightness"),
         ({"white_balance": -0.1}, "white_balance"),
         ({"motion_blur": 1.5}, "motion_blur"),
+        ({"depth_range": (3.0, 1.0)}, "depth_range"),
+        ({"depth_range": 4.0}, "depth_range"),
+        ({"projector_baseline": -0.1}, "projector_baseline"),
         ({"moving_objects": -1}, "moving_objects"),
         ({"camera_matrix": torch.eye(4)}, "camera_matrix"),
         ({"camera_matrix": torch.tensor([[1.0, 0, 0], [0, 1, 0], [1, 0, 1]])}, "camera_matrix"),

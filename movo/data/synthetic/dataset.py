@@ -33,6 +33,7 @@ from movo.data.synthetic.sensor import (
     DEPTH_NOISE,
     frame_generator,
     motion_blur,
+    projector_shadow,
     sensor_depth,
     sensor_image,
 )
@@ -80,6 +81,11 @@ class SyntheticDataset(Dataset):
       sensor's error grows with the square of the distance); ``depth_holes``: fraction of the image set to
       0 in 4x4 blocks. Both frames of a pair get the noise of their own frame index (a frame always reads
       the same), drawn from the seed.
+    - ``depth_range``: ``(near, far)`` metres; depth outside it is unknown (0), as a structured-light
+      sensor measures only within its range (a Kinect's: about 0.5-4.5 m); ``projector_baseline``:
+      metres from the camera to a projector on its right; pixels the projector does not light (a band
+      right of every foreground edge, :func:`~movo.data.synthetic.sensor.projector_shadow`) lose their
+      depth. Both act on the exact depth before the noise; those pixels are invalid.
     - ``brightness``: each frame's image is ``clamp(gain * image + bias)`` with ``log gain`` and ``bias``
       drawn per frame with standard deviations ``brightness`` and ``brightness / 4``; ``white_balance``:
       each channel's gain relative to the others, ``log g_c`` drawn per frame with that standard deviation
@@ -109,6 +115,9 @@ class SyntheticDataset(Dataset):
         flow_estimator: optional flow estimator run on the rendered images.
         depth_noise: coefficient of the distance-squared depth noise (1/m); 0 = exact depth.
         depth_holes: fraction of depth pixels removed, in [0, 1).
+        depth_range: ``(near, far)`` metres of measured depth; default: all.
+        projector_baseline: camera-projector baseline (m) of a structured-light sensor's shadows (a
+            Kinect's: 0.075); 0 = none.
         moving_objects: independently moving boxes per sequence (cars on the other lane outdoors,
             furniture sliding along a wall indoors).
         brightness: strength of per-frame brightness changes; 0 = none.
@@ -141,6 +150,8 @@ class SyntheticDataset(Dataset):
         flow_estimator: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
         depth_noise: float = 0.0,
         depth_holes: float = 0.0,
+        depth_range: tuple[float, float] | None = None,
+        projector_baseline: float = 0.0,
         moving_objects: int = 0,
         brightness: float = 0.0,
         white_balance: float = 0.0,
@@ -170,11 +181,23 @@ class SyntheticDataset(Dataset):
             ("depth_holes", depth_holes, 0.0, 1.0 - 1e-9),
             ("brightness", brightness, 0.0, math.inf),
             ("white_balance", white_balance, 0.0, math.inf),
+            ("projector_baseline", projector_baseline, 0.0, math.inf),
             ("motion_blur", motion_blur, 0.0, 1.0),
             ("occlusion_tolerance", occlusion_tolerance, 1e-9, 1.0),
         ):
             if not isinstance(value, int | float) or not low <= value <= high:
                 raise ValueError(f"{name} must be a number in [{low}, {high}], got {value!r}")
+        if depth_range is not None:
+            if (
+                not isinstance(depth_range, list | tuple)
+                or len(depth_range) != 2
+                or not all(isinstance(x, int | float) and math.isfinite(x) for x in depth_range)
+                or not 0 <= depth_range[0] < depth_range[1]
+            ):
+                raise ValueError(
+                    f"depth_range must be (near, far) metres with 0 <= near < far, got {depth_range!r}"
+                )
+            depth_range = (float(depth_range[0]), float(depth_range[1]))
         if flow_estimator is not None and not callable(flow_estimator):
             raise TypeError(
                 f"flow_estimator must be callable (image, image_next) -> flow, got {flow_estimator!r}"
@@ -193,6 +216,8 @@ class SyntheticDataset(Dataset):
         self.flow_estimator = flow_estimator
         self.depth_noise = float(depth_noise)
         self.depth_holes = float(depth_holes)
+        self.depth_range = depth_range
+        self.projector_baseline = float(projector_baseline)
         self.moving_objects = moving_objects
         self.brightness = float(brightness)
         self.white_balance = float(white_balance)
@@ -425,8 +450,15 @@ class SyntheticDataset(Dataset):
         return frame_generator(key, frame, purpose)
 
     def _sensor_depth(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
+        depth = rendered.depth
+        if self.depth_range is not None:
+            near, far = self.depth_range
+            depth = depth.masked_fill((depth < near) | (depth > far), 0.0)
+        if self.projector_baseline > 0:
+            focal = float(self._camera_matrix[0, 0])
+            depth = depth.masked_fill(projector_shadow(rendered.depth, focal, self.projector_baseline), 0.0)
         generator = self._generator(sequence, frame, DEPTH_NOISE)
-        return sensor_depth(rendered.depth, generator, self.depth_noise, self.depth_holes)
+        return sensor_depth(depth, generator, self.depth_noise, self.depth_holes)
 
     def _sensor_image(self, sequence: str, frame: int, rendered: RenderedFrame) -> torch.Tensor:
         image = rendered.image

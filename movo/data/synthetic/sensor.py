@@ -16,7 +16,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["DEPTH_NOISE", "BRIGHTNESS", "frame_generator", "motion_blur", "sensor_depth", "sensor_image"]
+__all__ = [
+    "DEPTH_NOISE",
+    "BRIGHTNESS",
+    "frame_generator",
+    "motion_blur",
+    "projector_shadow",
+    "sensor_depth",
+    "sensor_image",
+]
 
 DEPTH_NOISE = 1  # purpose of the generator of a frame's depth noise and holes
 BRIGHTNESS = 2  # purpose of the generator of a frame's brightness change
@@ -65,6 +73,38 @@ def sensor_depth(
         missing = F.interpolate(blocks.float(), scale_factor=4, mode="nearest")[0, :, :height, :width] > 0
         noisy = noisy.masked_fill(missing, 0.0)
     return noisy
+
+
+def projector_shadow(depth: torch.Tensor, focal: float, baseline: float) -> torch.Tensor:
+    """Pixels a structured-light sensor cannot measure: those its projector does not light.
+
+    A Kinect-like sensor projects its pattern from ``baseline`` metres to the right of the camera (along
+    +x): a point of pixel column ``u`` at depth ``z`` lies in the projector's image at ``u + focal *
+    baseline / z`` (rectified, same row). Scanning a row from the left, a pixel is lit where that column
+    is not behind one already reached by a pixel to its left, i.e. where it is at least the running
+    maximum; the others (a band on the right of every foreground edge) are in the shadow.
+
+    Args:
+        depth: (1, H, W) exact depth, 0 where nothing is hit (never lit, never casting a shadow).
+        focal: the camera's fx in pixels.
+        baseline: camera-projector distance (m); a Kinect's is 7.5 cm.
+
+    Returns:
+        (1, H, W) bool, True in the shadow.
+
+    Example:
+        >>> depth = torch.full((1, 1, 8), 4.0); depth[..., 2:4] = 1.0  # a near object at columns 2-3
+        >>> # a band of focal * baseline * (1/1 - 1/4) = 2.25 px right of it: the pixel centres 4 and 5
+        >>> projector_shadow(depth, focal=40.0, baseline=0.075)[0, 0].int().tolist()
+        [0, 0, 0, 0, 1, 1, 0, 0]
+    """
+    height, width = depth.shape[-2:]
+    u = torch.arange(width, dtype=torch.float64)
+    hit = depth > 0
+    lit_column = u + focal * baseline / depth.double().clamp_min(1e-9)
+    column = torch.where(hit, lit_column, torch.full_like(lit_column, -1e18))
+    reached = torch.cummax(column, dim=-1).values
+    return hit & (column < reached - 1e-9)
 
 
 def sensor_image(
