@@ -13,7 +13,7 @@ Sub-packages:
 from movo._lazy import lazy_exports
 
 __version__ = "0.1.0"
-_SUBPACKAGES = ("data", "experiments", "geometry", "lightning", "metrics", "nn", "vo")
+_SUBPACKAGES = ("data", "experiments", "geometry", "lightning", "metrics", "models", "nn", "vo")
 __all__ = ["__version__", "odometry", *_SUBPACKAGES]
 
 # ``movo.odometry`` and the subpackages (``movo.geometry``, as Kornia exposes ``kornia.geometry``) are

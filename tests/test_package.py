@@ -5,7 +5,7 @@ import pytest
 
 import movo
 
-SUBPACKAGES = ["data", "experiments", "geometry", "lightning", "metrics", "nn", "vo"]
+SUBPACKAGES = ["data", "experiments", "geometry", "lightning", "metrics", "models", "nn", "vo"]
 
 
 @pytest.mark.parametrize("name", SUBPACKAGES)

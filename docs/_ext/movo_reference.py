@@ -21,7 +21,15 @@ from types import ModuleType
 from typing import Any
 
 #: the packages that have a reference page, in the order of the navigation.
-PACKAGES = ("movo.geometry", "movo.nn", "movo.metrics", "movo.data", "movo.lightning", "movo.vo")
+PACKAGES = (
+    "movo.geometry",
+    "movo.nn",
+    "movo.metrics",
+    "movo.data",
+    "movo.lightning",
+    "movo.vo",
+    "movo.models",
+)
 
 
 def public_names(package: str) -> list[str]:

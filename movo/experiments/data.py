@@ -85,6 +85,8 @@ def _dataset_options(benchmark: Mapping[str, Any], split: str) -> dict[str, Any]
         "depth_holes": float(benchmark["depth_holes"]),
         "moving_objects": int(benchmark["moving_objects"]),
         "brightness": float(benchmark["brightness"]),
+        # only where set: the settings (and so the caches) of the tables without them stay as they were
+        **{key: float(benchmark[key]) for key in ("white_balance", "motion_blur") if benchmark.get(key)},
     }
 
 

@@ -53,6 +53,8 @@ _BENCHMARK_DEFAULTS: dict[str, Any] = {
     "depth_holes": 0.0,
     "moving_objects": 0,
     "brightness": 0.0,
+    "white_balance": 0.0,
+    "motion_blur": 0.0,
     "flow": {"estimator": "dis", "params": {}},
 }
 _PROTOCOL_DEFAULTS: dict[str, Any] = {
@@ -140,8 +142,12 @@ def check_table(table: Mapping[str, Any], path: Path) -> dict[str, Any]:
     protocol = _section(table, "protocol", _PROTOCOL_DEFAULTS, path)
     training = _section(table, "training", _TRAINING_DEFAULTS, path)
 
-    if benchmark["scene"] not in ("indoor", "outdoor"):
-        raise _fail(path, "benchmark.scene", f"must be 'indoor' or 'outdoor', got {benchmark['scene']!r}")
+    from movo.data.synthetic.sequences import SCENE_TYPES  # here: the module imports torch
+
+    if benchmark["scene"] not in SCENE_TYPES:
+        raise _fail(
+            path, "benchmark.scene", f"must be one of {sorted(SCENE_TYPES)}, got {benchmark['scene']!r}"
+        )
     size = benchmark["image_size"]
     if not isinstance(size, Sequence) or len(size) != 2 or any(not isinstance(s, int) or s < 8 for s in size):
         raise _fail(path, "benchmark.image_size", f"must be [H, W] with integers >= 8, got {size!r}")
@@ -155,6 +161,8 @@ def check_table(table: Mapping[str, Any], path: Path) -> dict[str, Any]:
     _number(path, "benchmark.depth_holes", benchmark["depth_holes"], 0.0, 0.99)
     _int(path, "benchmark.moving_objects", benchmark["moving_objects"], 0)
     _number(path, "benchmark.brightness", benchmark["brightness"], 0.0)
+    _number(path, "benchmark.white_balance", benchmark["white_balance"], 0.0)
+    _number(path, "benchmark.motion_blur", benchmark["motion_blur"], 0.0, 1.0)
     splits = benchmark["splits"]
     if not isinstance(splits, Mapping) or sorted(splits) != sorted(_SPLITS):
         raise _fail(path, "benchmark.splits", f"must have exactly the keys {list(_SPLITS)}, got {splits!r}")

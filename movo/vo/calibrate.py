@@ -21,10 +21,10 @@ from pathlib import Path
 from movo._digest import sha256_file
 from movo.data import build_flow_estimator
 from movo.data.factory import sequence_source
-from movo.vo.hybrid import calibrate_prior
+from movo.vo.hybrid import PriorCalibration, calibrate_prior
 from movo.vo.methods import NetworkMethod, load_checkpoint
 
-__all__ = ["main"]
+__all__ = ["calibrate_checkpoint", "main"]
 
 #: seed of the validation scenes: the tables' splits use 11000-13999 (indoor) and 31000-33999 (outdoor).
 VALIDATION_SEED = 90_000
@@ -52,32 +52,65 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the calibration; returns 0, or 2 on a user error."""
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    try:
-        network = NetworkMethod(load_checkpoint(args.checkpoint), args.checkpoint)
-    except (FileNotFoundError, ValueError) as error:
-        print(f"movo.vo.calibrate: error: {error}", file=sys.stderr)
-        return 2
+def calibrate_checkpoint(
+    checkpoint: str | Path,
+    image_size: Sequence[int],
+    scene: str = "indoor",
+    *,
+    flow: str = "dis",
+    sequences: int = 4,
+    sequence_length: int = 17,
+    seed: int = VALIDATION_SEED,
+    depth_noise: float = 0.0025,
+    depth_holes: float = 0.02,
+) -> PriorCalibration:
+    """The hybrid's prior for ``checkpoint`` at the solver's ``image_size``, chosen on synthetic validation
+    sequences of ``scene`` (see the module docstring); its ``source`` records how, and the checkpoint's
+    SHA-256 (:func:`~movo.vo.hybrid.check_prior_checkpoint`).
+
+    Raises:
+        FileNotFoundError, ValueError: ``checkpoint`` is missing or not a checkpoint.
+    """
+    checkpoint = Path(checkpoint)
+    network = NetworkMethod(load_checkpoint(checkpoint), checkpoint)
     options = {
-        "scene": args.scene,
-        "num_sequences": args.sequences,
-        "sequence_length": args.sequence_length,
-        "seed": args.seed,
-        "image_size": list(args.image_size),
-        "depth_noise": args.depth_noise,
-        "depth_holes": args.depth_holes,
+        "scene": scene,
+        "num_sequences": sequences,
+        "sequence_length": sequence_length,
+        "seed": seed,
+        "image_size": [int(s) for s in image_size],
+        "depth_noise": depth_noise,
+        "depth_holes": depth_holes,
     }
     dataset = sequence_source("synthetic", options, depth="files")
     source = {
         "dataset": "movo.data.SyntheticDataset",
         **options,
-        "flow": args.flow,
-        "checkpoint": str(args.checkpoint.resolve()),
-        "checkpoint_sha256": sha256_file(args.checkpoint),
+        "flow": flow,
+        "checkpoint": str(checkpoint.resolve()),
+        "checkpoint_sha256": sha256_file(checkpoint),
     }
-    calibration = calibrate_prior(network, dataset, build_flow_estimator(args.flow), source=source)
+    return calibrate_prior(network, dataset, build_flow_estimator(flow), source=source)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the calibration; returns 0, or 2 on a user error."""
+    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        calibration = calibrate_checkpoint(
+            args.checkpoint,
+            args.image_size,
+            args.scene,
+            flow=args.flow,
+            sequences=args.sequences,
+            sequence_length=args.sequence_length,
+            seed=args.seed,
+            depth_noise=args.depth_noise,
+            depth_holes=args.depth_holes,
+        )
+    except (FileNotFoundError, ValueError) as error:
+        print(f"movo.vo.calibrate: error: {error}", file=sys.stderr)
+        return 2
     calibration.save(args.out)
     print(f"sigma (t m, r rad): {[f'{s:.3g}' for s in calibration.sigma]}")
     for weight, score in calibration.scores.items():

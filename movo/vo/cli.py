@@ -103,8 +103,16 @@ def _parser() -> argparse.ArgumentParser:
         "the robust solver alone, a trained network, or the network's pose as start "
         "and prior of the solver",
     )
-    add("--checkpoint", type=Path, help="Lightning checkpoint of a VisualOdometryTask")
-    add("--prior", type=Path, help="hybrid: prior calibration JSON (python -m movo.vo.calibrate)")
+    add(
+        "--checkpoint",
+        help="a shipped model's name (movo.models.model_names()) or a Lightning checkpoint of a "
+        "VisualOdometryTask",
+    )
+    add(
+        "--prior",
+        type=Path,
+        help="hybrid: prior calibration JSON (python -m movo.vo.calibrate); a shipped model's by default",
+    )
     add("--flow", choices=_Names("movo.data", "FLOW_ESTIMATORS"), default="dis", help="(default dis)")
     add(
         "--depth",
@@ -164,8 +172,18 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _build_method(args: argparse.Namespace, stereo: bool = False) -> Any:
+    from movo.models import resolve_checkpoint, shipped_name, shipped_prior
     from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
 
+    uses_network = args.method in ("checkpoint", "hybrid")
+    if uses_network and args.checkpoint is not None and not isinstance(args.checkpoint, Path):  # once
+        name = shipped_name(args.checkpoint)
+        try:
+            args.checkpoint = resolve_checkpoint(args.checkpoint)
+        except FileNotFoundError as error:
+            raise OdometryError(f"--checkpoint: {error}") from None
+        if args.method == "hybrid" and args.prior is None and name is not None:
+            args.prior = shipped_prior(name)  # recorded in protocol.json as any --prior
     prior = None if args.prior is None else str(args.prior)
     options = {"stereo": stereo} if args.method == "direct" else {}
     try:
@@ -291,6 +309,57 @@ def _protocol(run: Run) -> dict[str, Any]:
     return json.loads(json.dumps(json_safe(protocol)))
 
 
+#: where ``movo odometry`` keeps the prior it calibrates for a hybrid without ``--prior`` (in ``--out``).
+CALIBRATED_PRIOR = "prior.json"
+
+
+def _needs_calibration(args: argparse.Namespace) -> bool:
+    from movo.models import shipped_name
+
+    return (
+        args.method == "hybrid"
+        and args.prior is None
+        and args.checkpoint is not None
+        and shipped_name(args.checkpoint) is None
+        and Path(args.checkpoint).is_file()
+    )
+
+
+def _calibrated_prior(args: argparse.Namespace, dataset: Any) -> Path:
+    """The prior of the hybrid for a user's checkpoint, calibrated on synthetic validation sequences
+    (:func:`movo.vo.calibrate.calibrate_checkpoint`) of the footage's kind (stereo depth: outdoor;
+    DISCOMAN: indoor; else hand-held) at the solver's size, once: kept in ``--out`` and reused while it
+    is the same checkpoint's at the same size."""
+    from movo.vo.calibrate import calibrate_checkpoint
+    from movo.vo.hybrid import PriorCalibration
+    from movo.vo.pipeline import uses_stereo_depth
+
+    sequence = dataset.sequences[0]
+    size = [int(s) for s in (args.image_size or dataset.output_size(sequence))]
+    path = args.out / CALIBRATED_PRIOR
+    if path.is_file():
+        kept = PriorCalibration.load(path)
+        if (
+            kept.source.get("checkpoint_sha256") == sha256_file(args.checkpoint)
+            and kept.source.get("image_size") == size
+        ):
+            return path
+    stereo = uses_stereo_depth(dataset, sequence)
+    scene = "outdoor" if stereo else "indoor" if args.dataset == "discoman" else "handheld"
+    print(
+        f"movo odometry: no --prior: calibrating the hybrid's prior for {args.checkpoint} on synthetic "
+        f"{scene} sequences at {size[0]}x{size[1]} (python -m movo.vo.calibrate), kept in {path}",
+        file=sys.stderr,
+    )
+    try:
+        calibration = calibrate_checkpoint(args.checkpoint, size, scene)
+    except (FileNotFoundError, ValueError) as error:
+        raise OdometryError(f"--checkpoint: {error}") from None
+    args.out.mkdir(parents=True, exist_ok=True)
+    calibration.save(path)
+    return path
+
+
 def build(args: argparse.Namespace) -> Run:
     """The method, the flow estimator and the dataset of the options, and the run's protocol."""
     from movo.vo.pipeline import uses_stereo_depth  # torch: see _build_method
@@ -298,6 +367,10 @@ def build(args: argparse.Namespace) -> Run:
     _check_options(args)
     if args.method is None:
         args.method = "direct"  # the recommended method (movo.vo.recommended_method)
+    if _needs_calibration(args):  # hybrid, a user's checkpoint, no --prior: calibrate one (cached)
+        depth = _depth_mode(args, True)
+        dataset = _build_dataset(args, args.image_size and tuple(args.image_size), depth)
+        args.prior = _calibrated_prior(args, dataset)
     method = _build_method(args)
     image_size = _image_size(args, method)
     depth = _depth_mode(args, method.needs_depth)

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
+from movo.models import resolve_checkpoint, shipped_name, shipped_prior
 from movo.sample import valid_pixels
 from movo.vo.direct import START_SETTINGS, STEREO_ITERATIONS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
@@ -183,9 +184,10 @@ def build_method(
 
     Args:
         method: ``"direct"``, ``"least_squares"``, ``"checkpoint"`` or ``"hybrid"``.
-        checkpoint: the trained network (``checkpoint`` and ``hybrid``).
+        checkpoint: the trained network (``checkpoint`` and ``hybrid``): a checkpoint file or the name
+            of a shipped model (:func:`movo.models.model_names`).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
-            ``(sigma, weight)``.
+            ``(sigma, weight)``; for a shipped model, its shipped prior by default.
         stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``, no revisits).
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
@@ -213,6 +215,8 @@ def build_method(
             f"method {method!r} needs a checkpoint of a trained VisualOdometryTask (--checkpoint CKPT on "
             "the command line)"
         )
+    name = shipped_name(checkpoint)
+    checkpoint = resolve_checkpoint(checkpoint)
     network = NetworkMethod(load_checkpoint(checkpoint), checkpoint)
     if method == network_name:
         if solver_kwargs:
@@ -220,6 +224,8 @@ def build_method(
                 f"method {network_name!r} runs no solver; got solver settings {sorted(solver_kwargs)}"
             )
         return network
+    if prior is None and name is not None:
+        prior = shipped_prior(name)
     if prior is None:
         raise ValueError(
             f"method {hybrid!r} needs a prior (--prior FILE on the command line): the calibration made on "
@@ -385,7 +391,7 @@ def odometry(
         method: ``"direct"``, ``"least_squares"``, ``"checkpoint"``, ``"hybrid"``, a callable
             ``method(batch) -> (B, 4, 4) T_rel``, or ``None`` for :func:`recommended_method`.
         sequence: the sequence (may be omitted when the dataset has one).
-        checkpoint: the trained network of ``checkpoint`` / ``hybrid``.
+        checkpoint: the trained network of ``checkpoint`` / ``hybrid``: a file or a shipped model's name.
         prior: the hybrid's prior (see :func:`build_method`).
         flow: a flow estimator name (``"dis"``, ``"tvl1"``, ``"ilk"``, ``"farneback"``), an estimator,
             or ``None`` for the dataset's own flow.

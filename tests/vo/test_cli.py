@@ -283,10 +283,26 @@ def test_tum_camera_given_for_a_folder_not_named_after_it(data_root, tmp_path, c
     assert "a KITTI camera is 0, 1" in capsys.readouterr().err
 
 
-def test_exception_hybrid_without_prior_and_checkpoint_size(tum_seq, tiny_checkpoint, tmp_path, capsys):
+def test_hybrid_without_prior_calibrates_one_and_keeps_it(tum_seq, tiny_checkpoint, tmp_path, capsys):
+    from movo.vo import PriorCalibration
+    from movo.vo.calibrate import calibrate_checkpoint
+
+    out = tmp_path / "o"
+    base = ["--dataset", "tum", "--root", tum_seq, "--checkpoint", tiny_checkpoint, "--out", out]
+    assert _run(*base, "--method", "hybrid", *TUM_SIZE) == 0
+    assert "calibrating the hybrid's prior" in capsys.readouterr().err
+    kept = PriorCalibration.load(out / "prior.json")
+    # what python -m movo.vo.calibrate gives for the footage's kind (hand-held) at the solver's size
+    direct = calibrate_checkpoint(tiny_checkpoint, (48, 64), "handheld")
+    assert (kept.sigma, kept.weight, kept.source) == (direct.sigma, direct.weight, direct.source)
+    protocol = json.loads((out / "protocol.json").read_text())
+    assert protocol["prior"] == str((out / "prior.json").resolve())
+    assert _run(*base, "--method", "hybrid", *TUM_SIZE) == 0  # done, resumed: the kept prior, not again
+    assert "calibrating" not in capsys.readouterr().err
+
+
+def test_exception_checkpoint_size(tum_seq, tiny_checkpoint, tmp_path, capsys):
     base = ["--dataset", "tum", "--root", tum_seq, "--checkpoint", tiny_checkpoint, "--out", tmp_path / "o"]
-    assert _run(*base, "--method", "hybrid") == 2
-    assert "--prior" in capsys.readouterr().err
     assert _run(*base, "--method", "checkpoint", *TUM_SIZE) == 2
     assert "its own input size 24 80" in capsys.readouterr().err
 
