@@ -13,6 +13,10 @@ from movo.experiments.spec import parse_override
 from tests.helpers import PAPER_MODELS
 
 TABLES = sorted((Path(__file__).resolve().parents[2] / "examples" / "experiments").glob("*.yaml"))
+#: tables of synthetic data made for real cameras, not paper protocols
+TRANSFER = sorted(
+    (Path(__file__).resolve().parents[2] / "examples" / "experiments" / "transfer").glob("*.yaml")
+)
 PAPER_CONFIGURATIONS = {*PAPER_MODELS, ("least_squares", None)}
 
 
@@ -49,7 +53,7 @@ def test_convention_table_protocol(path):
     assert len(table.training["seeds"]) >= 3
 
 
-@pytest.mark.parametrize("path", TABLES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", TABLES + TRANSFER, ids=lambda p: p.stem)
 @pytest.mark.parametrize("profile", [None, "smoke"])
 def test_every_configuration_builds(path, profile):
     table = load_table(path, profile=profile)
@@ -62,7 +66,7 @@ def test_every_configuration_builds(path, profile):
         assert task.is_trainable == run.configuration.trainable
 
 
-@pytest.mark.parametrize("path", TABLES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", TABLES + TRANSFER, ids=lambda p: p.stem)
 def test_every_configuration_runs_forward_at_smoke_size(path):
     table = load_table(path, profile="smoke")
     height, width = table.benchmark["image_size"]
@@ -83,6 +87,16 @@ def test_every_configuration_runs_forward_at_smoke_size(path):
         run = next(r for r in table.runs() if r.configuration is configuration)
         pose = build_task(run)(batch)
         assert pose.shape == (2, 6) and torch.isfinite(pose).all(), configuration.name
+
+
+def test_transfer_tables_are_the_cameras_kinds():
+    assert [p.stem for p in TRANSFER] == ["handheld"]
+    table = load_table(TRANSFER[0], profile="ship")
+    bench = table.benchmark
+    assert bench["scene"] == "handheld" and (bench["stride"], bench["step"]) == (1, 1)  # every frame
+    assert bench["image_size"][1] * 3 == bench["image_size"][0] * 4  # a Kinect's 4:3
+    assert bench["flow"]["estimator"] == "dis" and bench["motion_blur"] > 0 and bench["white_balance"] > 0
+    assert {c.name for c in table.configurations} == {"gated_flow", "gated_motion_maps", "least_squares"}
 
 
 @pytest.mark.parametrize("path", TABLES, ids=lambda p: p.stem)
@@ -151,6 +165,8 @@ configurations:
     ("change", "key"),
     [
         ("benchmark.scene=forest", "benchmark.scene"),
+        ("benchmark.motion_blur=2", "benchmark.motion_blur"),
+        ("benchmark.white_balance=-1", "benchmark.white_balance"),
         ("benchmark.image_size=[4, 4]", "benchmark.image_size"),
         ("benchmark.splits.val.seed=1", "benchmark.splits.val.seed"),
         ("benchmark.flow.estimator=magic", "benchmark.flow"),
@@ -180,3 +196,13 @@ def test_missing_file_and_unknown_profile(tmp_path):
         load_table(tmp_path / "nothere.yaml")
     with pytest.raises(ValueError, match="no profile 'huge'"):
         load_table(_write(tmp_path, BASE), profile="huge")
+
+
+def test_sensor_options_reach_the_scenes_only_where_set():
+    from movo.experiments.data import _dataset_options
+
+    plain = load_table(TABLES[0], profile="smoke").benchmark
+    assert not {"white_balance", "motion_blur"} & set(_dataset_options(plain, "train"))  # caches as before
+    handheld = load_table(TRANSFER[0], profile="smoke").benchmark
+    options = _dataset_options(handheld, "test")
+    assert (options["scene"], options["motion_blur"], options["white_balance"]) == ("handheld", 0.5, 0.02)
