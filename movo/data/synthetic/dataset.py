@@ -55,7 +55,7 @@ class SyntheticDataset(Dataset):
     Scenes: ``"indoor"`` (a stand-in for DISCOMAN) is a room 4.5-9 m wide with textured walls, floor and
     ceiling and furniture boxes; the camera is a home robot 0.8 m above the floor, planar motion with yaw
     turns, pitch/roll jitter, up to 1 m/s, 30 Hz. ``"handheld"`` is the same kind of room seen by a
-    hand-held RGB-D camera (:func:`~movo.data.synthetic.trajectories.handheld_trajectory`: all three
+    hand-held RGB-D camera (``movo.data.synthetic.trajectories.handheld_trajectory``: all three
     rotation axes, up to 100 deg/s and 1 m/s, at hand height) with Kinect-like intrinsics (fx = fy =
     525 / 640 W, the Kinect's nominal focal length of 525 px at 640x480; 240x320 by default), 30 Hz.
     ``"outdoor"`` (KITTI-like) is a road with building
@@ -84,15 +84,15 @@ class SyntheticDataset(Dataset):
     - ``depth_range``: ``(near, far)`` metres; depth outside it is unknown (0), as a structured-light
       sensor measures only within its range (a Kinect's: about 0.5-4.5 m); ``projector_baseline``:
       metres from the camera to a projector on its right; pixels the projector does not light (a band
-      right of every foreground edge, :func:`~movo.data.synthetic.sensor.projector_shadow`) lose their
+      right of every foreground edge, ``movo.data.synthetic.sensor.projector_shadow``) lose their
       depth. Both act on the exact depth before the noise; those pixels are invalid.
     - ``brightness``: each frame's image is ``clamp(gain * image + bias)`` with ``log gain`` and ``bias``
       drawn per frame with standard deviations ``brightness`` and ``brightness / 4``; ``white_balance``:
       each channel's gain relative to the others, ``log g_c`` drawn per frame with that standard deviation
-      about their mean (:func:`~movo.data.synthetic.sensor.sensor_image`).
+      about their mean (``movo.data.synthetic.sensor.sensor_image``).
     - ``motion_blur``: the exposure time over the frame interval; each image is blurred along the motion
       field of its own frame (the camera's motion from that frame to the next, the last frame's from the
-      one before; :func:`~movo.data.synthetic.sensor.motion_blur`), before the brightness change. The
+      one before; ``movo.data.synthetic.sensor.motion_blur``), before the brightness change. The
       labels (``flow``, ``valid``, ``depth``) stay those of the sharp frames.
     - ``flow_estimator``: any callable ``(image (3, H, W), image_next) -> flow (2, H, W)``; ``flow`` is
       then its estimate (non-finite estimates are made 0 and invalid), the exact flow is ``flow_exact``.
