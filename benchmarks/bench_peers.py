@@ -422,7 +422,12 @@ def resolve_movo_method(spec: str, checkpoint: Path | None = None, prior: Path |
     if ":" in spec:
         module, _, attribute = spec.partition(":")
         return getattr(importlib.import_module(module), attribute)()
-    return _vo().build_method(spec, checkpoint=checkpoint, prior=prior)
+    # --checkpoint for the methods with a network, --prior for the hybrid: one command can run all rows
+    return _vo().build_method(
+        spec,
+        checkpoint=checkpoint if spec in ("checkpoint", "hybrid") else None,
+        prior=prior if spec == "hybrid" else None,
+    )
 
 
 class _CountFailures:

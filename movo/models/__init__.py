@@ -4,7 +4,7 @@ A shipped model is a pair of files in this folder: ``NAME.ckpt``, a Lightning ch
 :class:`~movo.lightning.VisualOdometryTask` with its weights (float16) and hyperparameters only
 (:func:`pack_checkpoint`), and ``NAME.prior.json``, the prior of the hybrid method calibrated for it on
 synthetic validation data (``python -m movo.vo.calibrate``). Nothing is ever downloaded. Each model's
-card (training data, size, seeds, its numbers on real frames) is in docs/models.md.
+card (training data, size, seeds, its numbers on real frames) is in docs/transfer.md.
 
 ``movo odometry --method checkpoint|hybrid --checkpoint NAME`` and ``movo.odometry(..., checkpoint="NAME")``
 take a shipped name wherever they take a checkpoint path; ``hybrid`` with a shipped name and no prior uses
