@@ -27,7 +27,7 @@ def models_dir(tmp_path, monkeypatch, tiny_checkpoint):
     folder = tmp_path / "models"
     folder.mkdir()
     shutil.copy(tiny_checkpoint, folder / "tiny.ckpt")
-    PriorCalibration(sigma=[0.02] * 6, weight=1e-6, source={"image_size": [24, 80]}).save(
+    PriorCalibration(sigma=[0.02] * 6, weight=1e-6, source={"image_size": [48, 64]}).save(
         folder / "tiny.prior.json"
     )
     (folder / "lonely.ckpt").write_bytes(b"a checkpoint without its prior is not a shipped model")
@@ -68,7 +68,8 @@ def test_command_line_takes_a_name(models_dir, tum_seq, tmp_path, capsys):
     protocol = json.loads((out / "protocol.json").read_text())
     assert protocol["checkpoint"] == str(models_dir / "tiny.ckpt")
     assert protocol["prior"] == str(models_dir / "tiny.prior.json") and len(protocol["prior_sha256"]) == 64
-    assert main(["--dataset", "tum", "--root", str(tum_seq), "--checkpoint", "nope", "--out", str(out)]) == 2
+    nope = ["--dataset", "tum", "--root", str(tum_seq), "--method", "checkpoint", "--checkpoint", "nope"]
+    assert main([*nope, "--out", str(tmp_path / "nope")]) == 2
     assert (
         "--checkpoint: checkpoint not found: nope is neither a file nor a shipped model"
         in capsys.readouterr().err
