@@ -109,6 +109,12 @@ def _rigid(T: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def _check_alignment(settings: Mapping[str, Any]) -> None:
+    """Raise :func:`~movo.geometry.direct.align_rgbd`'s own error for bad settings (on a 2x2 pair)."""
+    zeros = torch.zeros(1, 1, 2, 2)
+    align_rgbd(zeros, zeros, zeros, torch.eye(3)[None], **settings)
+
+
 def _median_depth(depth: torch.Tensor) -> float:
     d = depth[torch.isfinite(depth) & (depth > 0)]
     return float(d.median()) if d.numel() else math.inf
@@ -190,22 +196,10 @@ class DirectMethod:
             pair_iterations = tuple(pair_iterations)
         self.pair_iterations = pair_iterations
         # validated now, with the alignment's own errors
-        align_rgbd(
-            torch.zeros(1, 1, 2, 2),
-            torch.zeros(1, 1, 2, 2),
-            torch.zeros(1, 1, 2, 2),
-            torch.eye(3)[None],
-            **{**alignment, "iterations": 0},
-        )
+        _check_alignment({**alignment, "iterations": 0})
         if pair_iterations is not None:
             try:
-                align_rgbd(
-                    torch.zeros(1, 1, 2, 2),
-                    torch.zeros(1, 1, 2, 2),
-                    torch.zeros(1, 1, 2, 2),
-                    torch.eye(3)[None],
-                    **{**alignment, "iterations": pair_iterations},
-                )
+                _check_alignment({**alignment, "iterations": pair_iterations})
             except (TypeError, ValueError) as error:
                 raise ValueError(f"pair_iterations: {error}") from None
         self.alignment = dict(alignment)
