@@ -103,16 +103,8 @@ def _parser() -> argparse.ArgumentParser:
         "the robust solver alone, a trained network, or the network's pose as start "
         "and prior of the solver",
     )
-    add(
-        "--checkpoint",
-        help="a shipped model's name (movo.models.model_names()) or a Lightning checkpoint of a "
-        "VisualOdometryTask",
-    )
-    add(
-        "--prior",
-        type=Path,
-        help="hybrid: prior calibration JSON (python -m movo.vo.calibrate); a shipped model's by default",
-    )
+    add("--checkpoint", help="a shipped model's name (movo.models) or a Lightning checkpoint file")
+    add("--prior", type=Path, help="hybrid: prior JSON (python -m movo.vo.calibrate; default: calibrated)")
     add("--flow", choices=_Names("movo.data", "FLOW_ESTIMATORS"), default="dis", help="(default dis)")
     add(
         "--depth",
