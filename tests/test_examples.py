@@ -14,7 +14,7 @@ import yaml
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CONFIGS = sorted((EXAMPLES / "configs").glob("*.yaml"))
 #: configs of real datasets: their data.root is a command-line argument.
-REAL = {"kitti.yaml", "tum.yaml", "adapt_kitti.yaml", "adapt_tum.yaml"}
+REAL = {"kitti.yaml", "tum.yaml", "adapt_kitti.yaml", "adapt_tum.yaml", "adapt_handheld.yaml"}
 
 
 def _load(path: Path):
@@ -137,6 +137,37 @@ def test_adapt_configs_on_real_frames_without_labels(name, folder, sequence, dat
     # the frame ranges of the config split the sequence
     frames = {split: [t for _, t, _ in cli.datamodule.dataset(split).pairs] for split in ("train", "test")}
     assert max(frames["train"]) < min(frames["test"])
+
+
+def test_adapt_handheld_starts_from_the_shipped_model_by_name(data_root, tmp_path):
+    pytest.importorskip("cv2")
+    import torch
+
+    from movo.lightning import VisualOdometryTask
+    from movo.lightning.cli import lightning_main
+    from movo.models import resolve_checkpoint
+
+    config = EXAMPLES / "configs" / "adapt_handheld.yaml"
+    args = yaml.safe_load(config.read_text())["model"]["init_args"]
+    task = VisualOdometryTask(
+        network=args["network"],
+        input=args["input"],
+        input_size=(96, 128),
+        init_checkpoint=args["init_checkpoint"],
+    )
+    shipped = torch.load(resolve_checkpoint(args["init_checkpoint"]), weights_only=True)["state_dict"]
+    for key, value in task.state_dict().items():
+        if key.startswith(("network.", "representation.")):
+            torch.testing.assert_close(value, shipped[key].float(), rtol=0, atol=0)
+    argv = [
+        "fit", "--config", str(config), f"--data.root={data_root / 'real' / 'tum_rgbd'}",
+        "--trainer.fast_dev_run=true", f"--trainer.default_root_dir={tmp_path}",
+        "--trainer.enable_progress_bar=false",
+    ]  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # TUM excerpts list frames whose files are not shipped
+        cli = lightning_main(argv)
+    assert cli.trainer.global_step == 1 and torch.isfinite(cli.trainer.callback_metrics["train/loss"])
 
 
 def test_adapt_config_without_the_checkpoint_file_names_it(tmp_path):

@@ -108,8 +108,9 @@ class VisualOdometryTask(LightningModule):
         photometric_kwargs: keyword arguments of :class:`movo.nn.PhotometricLoss` (``alpha``,
             ``auto_mask``, ``depth_weight``, ...), with ``loss="photometric"``.
         init_checkpoint: path of a checkpoint (a Lightning ``.ckpt`` of this task, or a file holding its
-            ``state_dict``) whose ``representation.*`` and ``network.*`` weights initialise the task; the
-            architectures must match.
+            ``state_dict``), or the name of a shipped model (:mod:`movo.models`), whose
+            ``representation.*`` and ``network.*`` weights initialise the task; the architectures must
+            match.
 
     Example:
         >>> task = VisualOdometryTask(network="gated", input="motion_maps", input_size=(32, 64))
@@ -197,15 +198,23 @@ class VisualOdometryTask(LightningModule):
         return representation, pose_network
 
     def load_weights(self, path: str) -> None:
-        """Copy the ``representation.*`` and ``network.*`` weights of the checkpoint ``path`` into the task.
+        """Copy the ``representation.*`` and ``network.*`` weights of the checkpoint ``path`` (a file, or
+        the name of a shipped model, :func:`movo.models.model_names`) into the task.
 
         Raises:
             FileNotFoundError: ``path`` is not a file.
             ValueError: the file holds no such weights, or they do not fit this task's architecture.
         """
+        from movo.models import MODELS_DIR, model_names
+
         file = Path(path).expanduser()
+        if not file.is_file() and str(path) in model_names():  # a shipped model by name
+            file = MODELS_DIR / f"{path}.ckpt"
         if not file.is_file():
-            raise FileNotFoundError(f"model.init_checkpoint: no checkpoint file {str(path)!r}")
+            shipped = ", ".join(model_names()) or "none"
+            raise FileNotFoundError(
+                f"model.init_checkpoint: no checkpoint file {str(path)!r} (nor a shipped model: {shipped})"
+            )
         checkpoint = torch.load(file, map_location="cpu", weights_only=True)
         state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, Mapping) else None
         if not isinstance(state, Mapping):
