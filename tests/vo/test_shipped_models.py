@@ -79,8 +79,8 @@ def test_command_line_takes_a_name(models_dir, tum_seq, tmp_path, capsys):
 @pytest.mark.parametrize("name", model_names())
 def test_each_shipped_model_tracks_synthetic_pairs(name):
     # the model's own kind of data (the scene its prior was calibrated on), seeds no table uses. Its card
-    # (docs/transfer.md): the rotation is what it measures well (0.25 deg per pair on its synthetic test
-    # split), the translation of small hand-held steps barely (14 mm per pair)
+    # (docs/transfer.md): the rotation is what it measures well (0.23 deg per pair on its synthetic test
+    # split), the translation of small hand-held steps barely (13 mm per pair)
     method = build_method("checkpoint", checkpoint=name)
     scene = json.loads(shipped_prior(name).read_text())["source"]["scene"]
     errors, motions = [], []
@@ -95,5 +95,5 @@ def test_each_shipped_model_tracks_synthetic_pairs(name):
     error, motion = torch.cat(errors), torch.cat(motions)
     rotation = error[:, 3:].norm(dim=1).mean() / motion[:, 3:].norm(dim=1).mean()
     translation = error[:, :3].norm(dim=1).mean() / motion[:, :3].norm(dim=1).mean()
-    # measured for handheld_gated_flow: 0.17 and 0.89 of standing still's error
+    # measured for handheld_gated_flow: 0.13 and 0.77 of standing still's error
     assert rotation < 0.35 and translation < 1.0
