@@ -205,16 +205,15 @@ class VisualOdometryTask(LightningModule):
             FileNotFoundError: ``path`` is not a file.
             ValueError: the file holds no such weights, or they do not fit this task's architecture.
         """
-        from movo.models import MODELS_DIR, model_names
+        from movo.models import model_names, resolve_checkpoint
 
-        file = Path(path).expanduser()
-        if not file.is_file() and str(path) in model_names():  # a shipped model by name
-            file = MODELS_DIR / f"{path}.ckpt"
-        if not file.is_file():
+        try:
+            file = resolve_checkpoint(Path(path).expanduser())
+        except FileNotFoundError:
             shipped = ", ".join(model_names()) or "none"
             raise FileNotFoundError(
                 f"model.init_checkpoint: no checkpoint file {str(path)!r} (nor a shipped model: {shipped})"
-            )
+            ) from None
         checkpoint = torch.load(file, map_location="cpu", weights_only=True)
         state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, Mapping) else None
         if not isinstance(state, Mapping):

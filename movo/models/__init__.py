@@ -27,6 +27,7 @@ __all__ = [
     "model_names",
     "pack_checkpoint",
     "resolve_checkpoint",
+    "resolve_model",
     "shipped_name",
     "shipped_prior",
 ]
@@ -81,6 +82,17 @@ def resolve_checkpoint(checkpoint: str | os.PathLike) -> Path:
         f"checkpoint not found: {checkpoint} is neither a file nor a shipped model (shipped: {shipped}); "
         "movo never downloads checkpoints"
     )
+
+
+def resolve_model(checkpoint: str | os.PathLike) -> tuple[Path, Path | None]:
+    """The checkpoint file of ``checkpoint`` (:func:`resolve_checkpoint`) and the hybrid's default prior
+    for it: a shipped model's own prior, ``None`` for any other file.
+
+    Raises:
+        FileNotFoundError: as :func:`resolve_checkpoint`.
+    """
+    name = shipped_name(checkpoint)
+    return resolve_checkpoint(checkpoint), None if name is None else shipped_prior(name)
 
 
 def pack_checkpoint(checkpoint: str | os.PathLike, out: str | os.PathLike, half: bool = True) -> Path:

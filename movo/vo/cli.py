@@ -164,18 +164,8 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _build_method(args: argparse.Namespace, stereo: bool = False) -> Any:
-    from movo.models import resolve_checkpoint, shipped_name, shipped_prior
     from movo.vo.pipeline import build_method  # imports torch: deferred to keep `--help` light
 
-    uses_network = args.method in ("checkpoint", "hybrid")
-    if uses_network and args.checkpoint is not None and not isinstance(args.checkpoint, Path):  # once
-        name = shipped_name(args.checkpoint)
-        try:
-            args.checkpoint = resolve_checkpoint(args.checkpoint)
-        except FileNotFoundError as error:
-            raise OdometryError(f"--checkpoint: {error}") from None
-        if args.method == "hybrid" and args.prior is None and name is not None:
-            args.prior = shipped_prior(name)  # recorded in protocol.json as any --prior
     prior = None if args.prior is None else str(args.prior)
     options = {"stereo": stereo} if args.method == "direct" else {}
     try:
@@ -305,16 +295,24 @@ def _protocol(run: Run) -> dict[str, Any]:
 CALIBRATED_PRIOR = "prior.json"
 
 
-def _needs_calibration(args: argparse.Namespace) -> bool:
-    from movo.models import shipped_name
+def _resolve_model(args: argparse.Namespace) -> None:
+    """``--checkpoint NAME|FILE`` of a method with a network -> its file; a shipped model's hybrid without
+    ``--prior`` takes the shipped prior (recorded in protocol.json as a ``--prior`` is)."""
+    from movo.models import resolve_model
 
-    return (
-        args.method == "hybrid"
-        and args.prior is None
-        and args.checkpoint is not None
-        and shipped_name(args.checkpoint) is None
-        and Path(args.checkpoint).is_file()
-    )
+    if args.method not in ("checkpoint", "hybrid") or args.checkpoint is None:
+        return  # build_method names what is missing, or a checkpoint a method does not use
+    try:
+        args.checkpoint, shipped_prior = resolve_model(args.checkpoint)
+    except FileNotFoundError as error:
+        raise OdometryError(f"--checkpoint: {error}") from None
+    if args.method == "hybrid" and args.prior is None:
+        args.prior = shipped_prior
+
+
+def _needs_calibration(args: argparse.Namespace) -> bool:
+    """A hybrid with a checkpoint file of the user's and no prior (after :func:`_resolve_model`)."""
+    return args.method == "hybrid" and args.prior is None and args.checkpoint is not None
 
 
 def _calibrated_prior(args: argparse.Namespace, dataset: Any) -> Path:
@@ -359,14 +357,17 @@ def build(args: argparse.Namespace) -> Run:
     _check_options(args)
     if args.method is None:
         args.method = "direct"  # the recommended method (movo.vo.recommended_method)
+    _resolve_model(args)
+    dataset = None
     if _needs_calibration(args):  # hybrid, a user's checkpoint, no --prior: calibrate one (cached)
-        depth = _depth_mode(args, True)
-        dataset = _build_dataset(args, args.image_size and tuple(args.image_size), depth)
+        # the hybrid reads depth and runs at --image-size (native without): the dataset it will read
+        dataset = _build_dataset(args, args.image_size and tuple(args.image_size), _depth_mode(args, True))
         args.prior = _calibrated_prior(args, dataset)
     method = _build_method(args)
     image_size = _image_size(args, method)
     depth = _depth_mode(args, method.needs_depth)
-    dataset = _build_dataset(args, image_size, depth)
+    if dataset is None:
+        dataset = _build_dataset(args, image_size, depth)
     if args.method == "direct" and all(uses_stereo_depth(dataset, s) for s in dataset.sequences):
         method = _build_method(args, stereo=True)  # driving: the stereo settings (docs/odometry.md)
     flow = data.build_flow_estimator(args.flow)

@@ -26,7 +26,7 @@ from tqdm import tqdm
 from movo.data import build_flow_estimator
 from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
-from movo.models import resolve_checkpoint, shipped_name, shipped_prior
+from movo.models import resolve_model
 from movo.sample import valid_pixels
 from movo.vo.direct import START_SETTINGS, STEREO_ITERATIONS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
@@ -215,8 +215,7 @@ def build_method(
             f"method {method!r} needs a checkpoint of a trained VisualOdometryTask (--checkpoint CKPT on "
             "the command line)"
         )
-    name = shipped_name(checkpoint)
-    checkpoint = resolve_checkpoint(checkpoint)
+    checkpoint, shipped_prior = resolve_model(checkpoint)
     network = NetworkMethod(load_checkpoint(checkpoint), checkpoint)
     if method == network_name:
         if solver_kwargs:
@@ -224,8 +223,8 @@ def build_method(
                 f"method {network_name!r} runs no solver; got solver settings {sorted(solver_kwargs)}"
             )
         return network
-    if prior is None and name is not None:
-        prior = shipped_prior(name)
+    if prior is None:
+        prior = shipped_prior
     if prior is None:
         raise ValueError(
             f"method {hybrid!r} needs a prior (--prior FILE on the command line): the calibration made on "
