@@ -275,16 +275,16 @@ class DirectMethod:
             float(T[:3, 3].norm()) / median / self.keyframe_baseline,
         )
 
-    def _revisited(self, pair: Mapping[str, Any], T_w_next: torch.Tensor) -> torch.Tensor:
-        """Frame t+1's pose measured against the nearest earlier keyframe that still overlaps it (a place
-        seen before: its pose carries less drift), or ``T_w_next`` where there is none or the alignment
-        fails."""
+    def _revisited(self, pair: Mapping[str, Any], T_w_next: torch.Tensor) -> torch.Tensor | None:
+        """Frame t+1's pose ``T_w_next`` fused with its measurement against the nearest earlier keyframe
+        that still overlaps it (a place seen before: its pose carries less drift); ``None`` where there is
+        none or that alignment fails."""
         if not self._past:
-            return T_w_next
+            return None
         distances = [self._distance(inverse_pose(T_w) @ T_w_next, median) for _, _, median, T_w in self._past]
         nearest = min(range(len(distances)), key=distances.__getitem__)
         if distances[nearest] > REVISIT_DISTANCE:
-            return T_w_next
+            return None
         image, depth, median, T_w = self._past[nearest]
         start = inverse_pose(T_w) @ T_w_next
         aligned = self._align(
@@ -299,7 +299,7 @@ class DirectMethod:
         if float(aligned.inlier_fraction[0]) < self.min_inlier_fraction or not self._plausible(
             aligned.T_rel, start, median
         ):
-            return T_w_next
+            return None
         self.events["revisits"] += 1
         return _rigid(_fuse(T_w_next, self._information, T_w @ aligned.T_rel, aligned.information))
 
@@ -372,20 +372,23 @@ class DirectMethod:
                     T_pair, _ = self._pair(pair, start, _median_depth(pair["depth"]))
                 T_kf_next = T_kf_t @ T_pair
         if not ok:
-            self._information = information_pair if information_pair is not None else None
+            self._information = information_pair
         # each pair's alignment starts from the previous pose in the keyframe: without re-orthonormalising,
         # its rounding error would grow with every pair of a long-lived keyframe (about 2.4 times per pair)
         T_kf_next = _rigid(T_kf_next)
         new_keyframe = not ok or self._distance(T_kf_next) > 1
-        if new_keyframe and self.revisit and depth_next is not None and self._information is not None:
-            T_w_next = self._revisited(pair, _rigid(self._T_w_kf @ T_kf_next))
-            T_kf_next = _rigid(inverse_pose(self._T_w_kf) @ T_w_next)
+        if new_keyframe:
+            T_w_next = _rigid(self._T_w_kf @ T_kf_next)  # the new keyframe's pose
+            if self.revisit and depth_next is not None and self._information is not None:
+                revisited = self._revisited(pair, T_w_next)
+                if revisited is not None:  # measured again against an earlier keyframe
+                    T_kf_next, T_w_next = _rigid(inverse_pose(self._T_w_kf) @ revisited), revisited
         T_rel = inverse_pose(T_kf_t) @ T_kf_next
         self._keyframe = (*self._keyframe[:4], T_kf_next)
         if new_keyframe:
             if self.revisit:
                 self._past.append((image_kf, depth_kf, median_kf, self._T_w_kf))
-            self._T_w_kf = _rigid(self._T_w_kf @ T_kf_next)
+            self._T_w_kf = T_w_next
             if depth_next is not None:
                 self._new_keyframe(pair["image_next"], depth_next, None if frame is None else frame + 1)
             else:
