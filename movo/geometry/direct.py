@@ -99,26 +99,25 @@ def _gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return du, dv
 
 
+def _levels(x: torch.Tensor, levels: int, halve) -> list[list[torch.Tensor]]:
+    """Per sample of a batch, ``x`` at each level (fine to coarse), each level ``halve`` of the one before."""
+    out = []
+    for b in range(x.shape[0]):
+        chain = [x[b : b + 1]]
+        for _ in range(levels - 1):
+            chain.append(halve(chain[-1]))
+        out.append(chain)
+    return out
+
+
 def _grey_levels(image: torch.Tensor, dtype: torch.dtype, levels: int) -> list[list[torch.Tensor]]:
     """Per sample of a batch, the grey image at each level (fine to coarse): 2x2 means."""
-    out = []
-    for b in range(image.shape[0]):
-        grey = [_grey(image[b : b + 1].to(dtype))]
-        for _ in range(levels - 1):
-            grey.append(F.avg_pool2d(grey[-1], 2, ceil_mode=True))
-        out.append(grey)
-    return out
+    return _levels(_grey(image.to(dtype)), levels, lambda grey: F.avg_pool2d(grey, 2, ceil_mode=True))
 
 
 def _depth_levels(depth: torch.Tensor, dtype: torch.dtype, levels: int) -> list[list[torch.Tensor]]:
     """Per sample of a batch, the depth at each level (fine to coarse): :func:`_halve_depth`."""
-    out = []
-    for b in range(depth.shape[0]):
-        d = [depth[b : b + 1].to(dtype)]
-        for _ in range(levels - 1):
-            d.append(_halve_depth(d[-1]))
-        out.append(d)
-    return out
+    return _levels(depth.to(dtype), levels, _halve_depth)
 
 
 def _stack_levels(
@@ -451,9 +450,7 @@ def align_rgbd(
             ),
         )
         greys, depths = greys_all[b], depths_all[b]
-        cameras = [camera_matrix[one].to(work)]
-        for _ in range(levels - 1):
-            cameras.append(_halve_camera(cameras[-1]))
+        cameras = _levels(camera_matrix[one].to(work), levels, _halve_camera)[0]
         pyramid = [(greys[level], depths[level], stacks[level], cameras[level]) for level in range(levels)]
         pyramid = pyramid[::-1]  # coarse to fine
         G = inverse_pose(initial_T_rel[one].to(work))
