@@ -50,7 +50,10 @@ class RGBDAlignment:
         information: (B, 6, 6) the Gauss-Newton matrix of the last step at the finest level, summed over
             the pixels, for the left se(3) increment of ``T_rel^-1`` (``(upsilon, omega)``, each term
             in units of its robust scale): the inverse of the estimate's covariance if the pixels' errors
-            were independent (they are not; use it to weigh two estimates against each other).
+            were independent (they are not; use it to weigh two estimates against each other). With
+            ``brightness=True``, the information of the pose with the brightness change unknown.
+        brightness: (B, 2) the estimated ``(gain, bias)`` with ``I_{t+1} = gain I_t + bias`` (``(1, 0)``
+            without ``brightness=True``).
     """
 
     T_rel: torch.Tensor
@@ -58,6 +61,7 @@ class RGBDAlignment:
     inlier_fraction: torch.Tensor
     pixels: torch.Tensor
     information: torch.Tensor
+    brightness: torch.Tensor
 
 
 def _grey(image: torch.Tensor) -> torch.Tensor:
@@ -241,9 +245,12 @@ def _align_level(
     max_pixels: int,
     min_depth: float,
     depth_power: float = 0.0,
-) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    affine: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None, dict[str, torch.Tensor]]:
     """Gauss-Newton steps at one level: frame t's ``grey`` and ``depth`` against frame t+1's
-    :func:`_target_stack` (``use_depth``: it holds the depth channels and the geometric term is used)."""
+    :func:`_target_stack` (``use_depth``: it holds the depth channels and the geometric term is used).
+    With ``affine`` (2,) = (gain - 1, bias) the photometric model is ``I_{t+1} = gain I_t + bias``, and
+    the two are estimated with the pose (returned updated; the information is the pose's marginal)."""
     height, width = grey.shape[-2:]
     work = grey.dtype  # per-pixel arithmetic; the pose and its 6x6 systems stay in G's float64
     index = _select(depth, valid, max_pixels)
@@ -254,7 +261,7 @@ def _align_level(
     points = torch.stack([(u.to(work) - cx) / fx * d, (v.to(work) - cy) / fy * d, d], dim=-1)  # N x 3
     reference = grey.reshape(-1)[index]  # N
     info: dict[str, torch.Tensor] = {}
-    eye = torch.eye(6, dtype=G.dtype, device=G.device)
+    eye = torch.eye(6 if affine is None else 8, dtype=G.dtype, device=G.device)
     zero, one = torch.zeros_like(d), torch.ones_like(d)
     variance_photo = variance_geo = None
     fx_, fy_, cx_, cy_ = (float(v) for v in (fx, fy, cx, cy))
@@ -273,8 +280,13 @@ def _align_level(
         if float(count) < 6:
             break
         values = _sample(stack, pixels)  # C x N
-        r_photo = values[0] - reference
         j_photo = _gradient_rows(values[1] * fx_, values[2] * fy_, x, y, iz)  # N x 6
+        if affine is None:
+            r_photo = values[0] - reference
+        else:
+            a = affine.to(work)
+            r_photo = values[0] - (1 + a[0]) * reference - a[1]
+            j_photo = torch.cat([j_photo, -reference[:, None], -one[:, None]], dim=1)  # N x 8
         w_photo, variance_photo = _student_t_weights(r_photo, mask, nu, variance_photo)
         J, r, w = j_photo, r_photo, w_photo
         if use_depth:
@@ -284,6 +296,8 @@ def _align_level(
             r_geo = values[3] - Z
             j_geo = _gradient_rows(values[4] * fx_, values[5] * fy_, x, y, iz)
             j_geo = j_geo - torch.stack([zero, zero, one, Y, -X, zero], dim=-1)  # minus d z / d xi
+            if affine is not None:
+                j_geo = torch.cat([j_geo, torch.zeros_like(j_geo[:, :2])], dim=1)
             if depth_power:
                 # depth sensors' noise grows with distance (Kinect: sigma ~ z^2): residuals in units of it
                 scale = Z.detach().clamp_min(min_depth) ** -depth_power
@@ -302,6 +316,11 @@ def _align_level(
         step, status = torch.linalg.solve_ex(system, -gradient[:, None])
         if int(status) != 0 or not bool(torch.isfinite(step).all()):
             break
+        if affine is not None:
+            affine = affine + step[6:, 0]
+            step = step[:6]
+            # the pose's information with the brightness unknown: the Schur complement of its block
+            hessian = hessian[:6, :6] - hessian[:6, 6:] @ torch.linalg.solve(system[6:, 6:], hessian[6:, :6])
         G = _se3_exp(step.T) @ G
         # statistics of the last step's residuals (one step before the returned pose: close enough for a
         # test of success, and free)
@@ -316,15 +335,19 @@ def _align_level(
         if float(step.detach().abs().max()) < tolerance:
             break
     if not info:
-        return G, {}
+        return G, affine, {}
     mask, count = info["mask"], info["count"]
     inliers = ((info["w_photo"] * info["variance"] > 0.5).to(work) * mask).sum()
-    return G, {
-        "photometric_rmse": ((info["r_photo"].detach() ** 2 * mask).sum() / count).sqrt().to(G.dtype),
-        "inlier_fraction": inliers.to(G.dtype) / max(len(index), 1),
-        "pixels": count.detach().to(G.dtype),
-        "information": info["hessian"],
-    }
+    return (
+        G,
+        affine,
+        {
+            "photometric_rmse": ((info["r_photo"].detach() ** 2 * mask).sum() / count).sqrt().to(G.dtype),
+            "inlier_fraction": inliers.to(G.dtype) / max(len(index), 1),
+            "pixels": count.detach().to(G.dtype),
+            "information": info["hessian"],
+        },
+    )
 
 
 def align_rgbd(
@@ -344,6 +367,7 @@ def align_rgbd(
     max_pixels: int = 8000,
     min_depth: float = 1e-3,
     depth_power: float = 2.0,
+    brightness: bool = False,
     frame_cache: dict | None = None,
 ) -> RGBDAlignment:
     r"""Relative pose of two RGB-D frames by direct, robust alignment on an image pyramid.
@@ -389,6 +413,9 @@ def align_rgbd(
         max_pixels: pixels per level at most.
         min_depth: smallest depth in front of camera t+1 for a point to count.
         depth_power: the depth residual is divided by depth to this power (2: a sensor's noise).
+        brightness: estimate a gain and a bias between the frames' intensities with the pose (the
+            photometric residual becomes :math:`I_{t+1}(\pi(G P_p)) - a I_t(p) - b`), for cameras with
+            auto exposure or changing light.
         frame_cache: a dict in which the pyramids of the inputs are kept between calls (a batch of one):
             calls with the same, unmodified ``image`` / ``depth`` or ``image_next`` / ``depth_next``
             tensor objects reuse them (e.g. a keyframe aligned with many frames).
@@ -431,7 +458,7 @@ def align_rgbd(
         initial_T_rel = torch.eye(4, dtype=work, device=image.device).expand(batch, 4, 4)
     elif initial_T_rel.shape != (batch, 4, 4):
         raise ValueError(f"initial_T_rel must have shape {(batch, 4, 4)}, got {tuple(initial_T_rel.shape)}")
-    poses, rmse, inliers, pixels, information = [], [], [], [], []
+    poses, rmse, inliers, pixels, information, affines = [], [], [], [], [], []
     # with a cache, the inputs themselves are the keys: only a batch of one keeps their identity
     cache = frame_cache if batch == 1 else None
     uses_depth = depth_next is not None and geometric_weight > 0
@@ -454,6 +481,7 @@ def align_rgbd(
         pyramid = [(greys[level], depths[level], stacks[level], cameras[level]) for level in range(levels)]
         pyramid = pyramid[::-1]  # coarse to fine
         G = inverse_pose(initial_T_rel[one].to(work))
+        affine = torch.zeros(2, dtype=work, device=image.device) if brightness else None
         info: dict[str, torch.Tensor] = {}
         for level, (grey, d, stack, K) in enumerate(pyramid):
             mask = None
@@ -462,7 +490,7 @@ def align_rgbd(
                 if level < len(pyramid) - 1:  # a coarse pixel is usable where every pixel of its block is
                     factor = 2 ** (len(pyramid) - 1 - level)
                     mask = -F.max_pool2d(-mask[None, None].float(), factor, ceil_mode=True)[0, 0] > 0.5
-            G, info = _align_level(
+            G, affine, info = _align_level(
                 grey,
                 d,
                 stack,
@@ -477,8 +505,11 @@ def align_rgbd(
                 max_pixels=max_pixels,
                 min_depth=min_depth,
                 depth_power=depth_power,
+                affine=affine,
             )
         poses.append(inverse_pose(G))
+        gain_bias = torch.tensor([1.0, 0.0], dtype=work, device=image.device)
+        affines.append(gain_bias if affine is None else gain_bias + affine)
         zero = torch.zeros((), dtype=work, device=image.device)
         rmse.append(info.get("photometric_rmse", zero.new_tensor(math.nan)))
         inliers.append(info.get("inlier_fraction", zero).to(work))
@@ -490,6 +521,7 @@ def align_rgbd(
         inlier_fraction=torch.stack(inliers),
         pixels=torch.stack(pixels),
         information=torch.stack(information),
+        brightness=torch.stack(affines),
     )
 
 

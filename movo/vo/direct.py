@@ -12,11 +12,13 @@ start): then the pair's own alignment is used. A pair whose start cannot be comp
 with flow and depth) starts at the previous pair's motion (constant velocity). A new keyframe is also
 aligned against the nearest earlier keyframe that still overlaps it (``REVISIT_DISTANCE``), and the two
 estimates of its pose are fused: the earlier keyframe's pose carries less of the drift (a window of
-keyframes in which the earlier poses stay fixed; no joint optimisation). These events are counted in
-:attr:`DirectMethod.events`.
+keyframes in which the earlier poses stay fixed; no joint optimisation). Every alignment estimates a
+gain and a bias between the two frames' intensities with the pose (``brightness``: auto exposure turns
+into apparent motion otherwise). These events are counted in :attr:`DirectMethod.events`.
 
 The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``,
-``REVISIT_DISTANCE``), the fusion, the schedules (``STEREO_ITERATIONS``, ``PAIR_ITERATIONS``,
+``REVISIT_DISTANCE``), the fusion, the brightness estimation (on for sensor depth, off for stereo
+depth), the schedules (``STEREO_ITERATIONS``, ``PAIR_ITERATIONS``,
 ``REVISIT_ITERATIONS``) and the alignment's defaults were chosen on synthetic validation sequences
 (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise;
 ``"handheld"`` at 240x320, the same seeds, 150 frames; outdoor at 96x320, 1.5 m per frame), never on
@@ -147,6 +149,8 @@ class DirectMethod:
             pose by the information of both (a window of keyframes whose earlier poses stay fixed).
         pair_iterations: with fusion, Gauss-Newton steps per level of the pair's own alignment where the
             keyframe's alignment follows it (``None``: the alignment's ``iterations``).
+        brightness: estimate a gain and bias between the intensities of the frames of every alignment
+            (:func:`movo.geometry.align_rgbd`'s ``brightness``: cameras with auto exposure).
         **alignment: settings of :func:`movo.geometry.align_rgbd` (``levels``, ``iterations``,
             ``geometric_weight``, ``max_pixels``, ...).
 
@@ -175,6 +179,7 @@ class DirectMethod:
         fuse: bool = True,
         revisit: bool = True,
         pair_iterations: Any = PAIR_ITERATIONS,
+        brightness: bool = True,
         **alignment: Any,
     ) -> None:
         for name, value in (("keyframe_angle", keyframe_angle), ("keyframe_baseline", keyframe_baseline)):
@@ -195,6 +200,7 @@ class DirectMethod:
         if isinstance(pair_iterations, (list, tuple)):
             pair_iterations = tuple(pair_iterations)
         self.pair_iterations = pair_iterations
+        alignment = {**alignment, "brightness": bool(brightness)}
         # validated now, with the alignment's own errors
         _check_alignment({**alignment, "iterations": 0})
         if pair_iterations is not None:

@@ -188,7 +188,8 @@ def build_method(
             of a shipped model (:func:`movo.models.model_names`).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
             ``(sigma, weight)``; for a shipped model, its shipped prior by default.
-        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``, no revisits).
+        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``, no revisits, no
+            brightness estimation).
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
     Raises:
@@ -207,7 +208,9 @@ def build_method(
         if method == direct:
             start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
             if stereo:
-                return DirectMethod(start, iterations=STEREO_ITERATIONS, revisit=False, pair_iterations=None)
+                return DirectMethod(
+                    start, iterations=STEREO_ITERATIONS, revisit=False, pair_iterations=None, brightness=False
+                )
             return DirectMethod(start)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:

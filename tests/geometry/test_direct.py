@@ -134,6 +134,42 @@ def test_blur_and_noise_do_better_than_the_flow_solve_on_blurred_flow():
     assert errors(refined, T_true)[0] < 0.5 * errors(start, T_true)[0]
 
 
+@pytest.mark.parametrize("geometric_weight", [0.0, 1.0])
+def test_a_brightness_change_is_estimated_with_the_pose(geometric_weight):
+    # frame t+1 brighter by a gain of 1.08 and a bias of 0.03 (auto exposure): the plain photometric term
+    # takes the change for motion; with brightness=True the pose and the change are both recovered
+    image, image_next, depth, depth_next, T_true = pair(MOTION)
+    brighter = 1.08 * image_next + 0.03
+    options = {"depth_next": depth_next, "geometric_weight": geometric_weight, "iterations": 10}
+    plain = align_rgbd(image, brighter, depth, K, **options)
+    compensated = align_rgbd(image, brighter, depth, K, brightness=True, **options)
+    assert torch.equal(plain.brightness, torch.tensor([[1.0, 0.0]], dtype=torch.float64))
+    assert torch.allclose(
+        compensated.brightness, torch.tensor([[1.08, 0.03]], dtype=torch.float64), atol=1e-3
+    )
+    t_plain, _ = errors(plain.T_rel, T_true)
+    t_error, r_error = errors(compensated.T_rel, T_true)
+    assert t_plain > 4e-3
+    assert t_error < 2e-4 and r_error < 1e-4
+    # unchanged brightness: the estimate stays at (1, 0) and the pose at the plain alignment's
+    same = align_rgbd(image, image_next, depth, K, brightness=True, **options)
+    assert torch.allclose(same.brightness, torch.tensor([[1.0, 0.0]], dtype=torch.float64), atol=1e-3)
+    assert errors(same.T_rel, T_true)[0] < 2e-4
+
+
+def test_the_information_with_brightness_is_the_poses_marginal():
+    # an unknown gain and bias can only take information away from the pose: H_pose - H_marginal >= 0
+    # (one step from the truth: both systems are built from the same residuals and weights)
+    image, image_next, depth, depth_next, T_true = pair(MOTION)
+    options = {"depth_next": depth_next, "iterations": (0, 0, 1), "initial_T_rel": T_true}
+    full = align_rgbd(image, image_next, depth, K, **options).information[0]
+    marginal = align_rgbd(image, image_next, depth, K, brightness=True, **options).information[0]
+    assert torch.allclose(marginal, marginal.T, rtol=1e-8, atol=1e-8)
+    assert float(torch.linalg.eigvalsh(marginal).min()) > 0
+    assert float(torch.linalg.eigvalsh(full - marginal).min()) > -1e-6 * float(torch.trace(full))
+    assert float(torch.trace(full - marginal)) > 0
+
+
 def test_keeps_the_start_without_usable_pixels():
     image, image_next, depth, depth_next, T_true = pair(MOTION)
     start = pose_from_vector(torch.tensor([[0.01, 0, 0, 0, 0, 0]], dtype=torch.float64))

@@ -23,7 +23,9 @@ def test_without_method_runs_direct_by_depth_source(kind, kitti_seq, tum_seq, tm
     # keyframes for both; stereo depth (KITTI) with more Gauss-Newton steps
     settings = protocol["method_settings"]
     assert settings["keyframes"] is True
-    assert settings["alignment"] == ({"iterations": [10, 6, 3]} if kind == "kitti" else {})
+    assert settings["alignment"] == (
+        {"iterations": [10, 6, 3], "brightness": False} if kind == "kitti" else {"brightness": True}
+    )
     assert protocol["batch_size"] is None  # the poses do not depend on the batch
     events = json.loads((out / "speed.json").read_text())[root.name]["events"]
     assert events["keyframes"] >= 1 and events["constant_velocity_starts"] == 0

@@ -25,13 +25,18 @@ class PlaneSequence:
     sequences = ["plane"]
     flow_estimator = None  # its pairs carry their own (useless) flow
 
-    def __init__(self, poses: torch.Tensor, noise: float = 0.02, seed: int = 0) -> None:
+    def __init__(
+        self, poses: torch.Tensor, noise: float = 0.02, seed: int = 0, brightness: float = 0.0
+    ) -> None:
         self.poses = poses
         generator = torch.Generator().manual_seed(seed)
         self.frames = []
         for T in poses:
             image, depth = render(T)
             image = image + noise * torch.randn(image.shape, generator=generator, dtype=image.dtype)
+            if brightness:  # auto exposure: a gain and a bias of its own per frame
+                gain, bias = brightness * torch.randn(2, generator=generator, dtype=image.dtype)
+                image = (1 + gain) * image + bias / 4
             self.frames.append((image[0].float(), depth[0].float()))
 
     def num_frames(self, sequence: str) -> int:
@@ -85,6 +90,18 @@ def test_keyframes_reduce_the_drift_of_a_noisy_sequence(fuse):
     assert errors[True] < 0.7 * errors[False]
 
 
+def test_brightness_estimation_removes_the_drift_of_exposure_changes():
+    poses = _poses(8, [0.004, 0.0, 0.002, 0.0, 0.002, 0.0])
+    dataset = PlaneSequence(poses, noise=0.005, brightness=0.05, seed=1)
+    errors = {}
+    for brightness in (True, False):
+        estimate = accumulate_poses(
+            torch.from_numpy(_run(DirectMethod(IdentityStart(), brightness=brightness), dataset))
+        )
+        errors[brightness] = float((estimate[:, :3, 3] - poses[:, :3, 3]).norm(dim=1).max())
+    assert errors[True] < 0.3 * errors[False]
+
+
 def _out_and_back(steps: int, motion: list[float], cycles: int) -> torch.Tensor:
     """A camera path that goes ``steps`` frames one way and the same way back to its start, ``cycles``
     times."""
@@ -100,12 +117,13 @@ def _out_and_back(steps: int, motion: list[float], cycles: int) -> torch.Tensor:
 def test_revisiting_an_earlier_keyframe_lowers_the_drift(motion):
     # back and forth twice in front of the plane (24 cm or 18 deg each way): a new keyframe every 7 frames
     # or so, and each one on the way back overlaps a keyframe of the way out, which carries less drift
+    # (no exposure changes here: the brightness estimation is off, as the gain it would estimate is noise)
     poses = _out_and_back(8, motion, cycles=2)
     errors = {True: 0.0, False: 0.0}
     for seed in range(4):
         dataset = PlaneSequence(poses, noise=0.05, seed=seed)
         for revisit in (True, False):
-            method = DirectMethod(IdentityStart(), revisit=revisit)
+            method = DirectMethod(IdentityStart(), revisit=revisit, brightness=False)
             estimate = accumulate_poses(torch.from_numpy(_run(method, dataset)))
             errors[revisit] += float((estimate[:, :3, 3] - poses[:, :3, 3]).norm(dim=1).mean())
             assert (method.events["revisits"] > 0) == revisit
@@ -223,6 +241,7 @@ def test_recommended_method_by_depth_source(mode, iterations):
     method = movo.vo.recommended_method(_Depth(mode), "a")
     assert isinstance(method, DirectMethod) and method.keyframes and method.fuse
     assert method.alignment.get("iterations") == iterations  # None: align_rgbd's default
+    assert method.alignment["brightness"] is (mode != "stereo")  # chosen on synthetic validation
     # a reader without depth modes (TUM: a depth sensor): the sensor settings
     assert (
         "iterations"
@@ -262,7 +281,7 @@ def test_an_alignment_far_from_its_start_is_not_taken(keyframes, monkeypatch):
 
     def diverge(*args, **kwargs):
         return movo.geometry.RGBDAlignment(
-            wild, torch.zeros(1), torch.ones(1), torch.ones(1), torch.eye(6)[None]
+            wild, torch.zeros(1), torch.ones(1), torch.ones(1), torch.eye(6)[None], torch.ones(1, 2)
         )
 
     monkeypatch.setattr(method, "_align", diverge)
