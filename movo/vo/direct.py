@@ -10,8 +10,9 @@ keyframe is taken when the motion since the keyframe exceeds a rotation or a bas
 scene depth, or when the keyframe alignment fails (too few inlier pixels, or a result far from its
 start): then the pair's own alignment is used. A pair whose start cannot be computed (too few pixels
 with flow and depth) starts at the previous pair's motion (constant velocity). A new keyframe is also
-aligned against the nearest earlier keyframe that still overlaps it (``REVISIT_DISTANCE``), and the two
-estimates of its pose are fused: the earlier keyframe's pose carries less of the drift (a window of
+aligned against the nearest earlier keyframes that still overlap it (``REVISIT_DISTANCE``, at most
+``REVISIT_COUNT``), and the estimates of its pose are fused: the earlier keyframes' poses carry less of
+the drift (a window of
 keyframes in which the earlier poses stay fixed; no joint optimisation). Every alignment estimates a
 gain and a bias between the two frames' intensities with the pose (``brightness``: auto exposure turns
 into apparent motion otherwise). These events are counted in :attr:`DirectMethod.events`.
@@ -35,7 +36,7 @@ import torch
 from kornia.geometry.liegroup import Se3
 
 from movo.geometry import inverse_pose
-from movo.geometry.direct import align_rgbd
+from movo.geometry.direct import _grey, align_rgbd
 from movo.geometry.pose_solver import _se3_exp
 from movo.vo.methods import LeastSquaresMethod
 
@@ -46,6 +47,7 @@ __all__ = [
     "MAX_CORRECTION",
     "MIN_INLIER_FRACTION",
     "PAIR_ITERATIONS",
+    "REVISIT_COUNT",
     "REVISIT_DISTANCE",
     "REVISIT_ITERATIONS",
     "START_SETTINGS",
@@ -66,11 +68,15 @@ START_SETTINGS = {"max_pixels": 3000, "tolerance": 1e-5}
 #: motions between frames); sensor and file depth use :func:`movo.geometry.align_rgbd`'s (5, 3, 2).
 STEREO_ITERATIONS = (10, 6, 3)
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
-#: recomputing at most this many pairs (and equal an uninterrupted run).
-KEYFRAME_INTERVAL = 100
-#: a new keyframe is also aligned against the nearest earlier keyframe (since the last forced one) that is
+#: recomputing at most this many pairs (and equal an uninterrupted run); the earlier keyframes that
+#: revisits look for are forgotten there (on the validation sequences a reset every 100 frames raised the
+#: ATE by 13 %; 300 bounds a resume's recomputation to about 20 s at 240x320 and the keyframes kept).
+KEYFRAME_INTERVAL = 300
+#: a new keyframe is also aligned against the nearest earlier keyframes (since the last forced one) that are
 #: at most this far from it, in units of the keyframe thresholds (``DirectMethod(revisit=True)``).
 REVISIT_DISTANCE = 3.0
+#: ... and against at most this many of them, the nearest first, each estimate fused in turn.
+REVISIT_COUNT = 3
 #: Gauss-Newton steps per level of a pair's own alignment where the keyframe's alignment follows and
 #: refines it (``DirectMethod(pair_iterations=)``): as accurate as the full schedule on the validation
 #: sequences, and what pays for the revisits.
@@ -129,7 +135,7 @@ class DirectMethod:
     ``depth``, ``depth_next``, ``camera_matrix`` and (for the start) ``flow``; it is stateful (the
     keyframe) and processes the pairs of a batch in order, one at a time, so its poses do not depend on
     the batch size. A pair whose ``frame`` does not follow the previous one starts a new keyframe (a new
-    sequence, or a gap). Keyframes are forced every ``KEYFRAME_INTERVAL`` (100) frames; a resumed run
+    sequence, or a gap). Keyframes are forced every ``KEYFRAME_INTERVAL`` (300) frames; a resumed run
     recomputes the pairs since the last forced keyframe (:meth:`resume_frame`) and so equals an
     uninterrupted run.
 
@@ -144,9 +150,10 @@ class DirectMethod:
         keyframe_interval: frames between two forced keyframes.
         fuse: with keyframes, also align each pair on its own and fuse the two estimates of frame t+1's
             pose in the keyframe by their information (``False``: the keyframe's alignment alone).
-        revisit: with keyframes, align each new keyframe also against the nearest earlier keyframe
-            within ``REVISIT_DISTANCE`` (since the last forced keyframe) and fuse that estimate of its
-            pose by the information of both (a window of keyframes whose earlier poses stay fixed).
+        revisit: with keyframes, align each new keyframe also against the nearest earlier keyframes
+            within ``REVISIT_DISTANCE`` (since the last forced keyframe; at most ``REVISIT_COUNT``) and
+            fuse those estimates of its pose by their information (a window of keyframes whose earlier
+            poses stay fixed).
         pair_iterations: with fusion, Gauss-Newton steps per level of the pair's own alignment where the
             keyframe's alignment follows it (``None``: the alignment's ``iterations``).
         brightness: estimate a gain and bias between the intensities of the frames of every alignment
@@ -282,32 +289,35 @@ class DirectMethod:
         )
 
     def _revisited(self, pair: Mapping[str, Any], T_w_next: torch.Tensor) -> torch.Tensor | None:
-        """Frame t+1's pose ``T_w_next`` fused with its measurement against the nearest earlier keyframe
-        that still overlaps it (a place seen before: its pose carries less drift); ``None`` where there is
-        none or that alignment fails."""
+        """Frame t+1's pose ``T_w_next`` fused with its measurements against the nearest earlier keyframes
+        that still overlap it (a place seen before: its pose carries less drift); ``None`` where there is
+        none or every such alignment fails."""
         if not self._past:
             return None
         distances = [self._distance(inverse_pose(T_w) @ T_w_next, median) for _, _, median, T_w in self._past]
-        nearest = min(range(len(distances)), key=distances.__getitem__)
-        if distances[nearest] > REVISIT_DISTANCE:
-            return None
-        image, depth, median, T_w = self._past[nearest]
-        start = inverse_pose(T_w) @ T_w_next
-        aligned = self._align(
-            image,
-            depth,
-            pair["image_next"],
-            pair["depth_next"],
-            pair["camera_matrix"],
-            start,
-            iterations=REVISIT_ITERATIONS,
-        )
-        if float(aligned.inlier_fraction[0]) < self.min_inlier_fraction or not self._plausible(
-            aligned.T_rel, start, median
-        ):
-            return None
-        self.events["revisits"] += 1
-        return _rigid(_fuse(T_w_next, self._information, T_w @ aligned.T_rel, aligned.information))
+        order = sorted(range(len(distances)), key=distances.__getitem__)
+        fused, information = None, self._information
+        for nearest in [i for i in order if distances[i] <= REVISIT_DISTANCE][:REVISIT_COUNT]:
+            image, depth, median, T_w = self._past[nearest]
+            current = T_w_next if fused is None else fused
+            start = inverse_pose(T_w) @ current
+            aligned = self._align(
+                image,
+                depth,
+                pair["image_next"],
+                pair["depth_next"],
+                pair["camera_matrix"],
+                start,
+                iterations=REVISIT_ITERATIONS,
+            )
+            if float(aligned.inlier_fraction[0]) < self.min_inlier_fraction or not self._plausible(
+                aligned.T_rel, start, median
+            ):
+                continue
+            self.events["revisits"] += 1
+            fused = _rigid(_fuse(current, information, T_w @ aligned.T_rel, aligned.information))
+            information = information + aligned.information
+        return fused
 
     def _pair(
         self, pair: Mapping[str, Any], start: torch.Tensor, median_depth: float, **override: Any
@@ -393,7 +403,8 @@ class DirectMethod:
         self._keyframe = (*self._keyframe[:4], T_kf_next)
         if new_keyframe:
             if self.revisit:
-                self._past.append((image_kf, depth_kf, median_kf, self._T_w_kf))
+                # its grey image only: what the alignment uses of it, a third of the memory of colour
+                self._past.append((_grey(image_kf), depth_kf, median_kf, self._T_w_kf))
             self._T_w_kf = T_w_next
             if depth_next is not None:
                 self._new_keyframe(pair["image_next"], depth_next, None if frame is None else frame + 1)

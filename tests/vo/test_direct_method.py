@@ -130,6 +130,26 @@ def test_revisiting_an_earlier_keyframe_lowers_the_drift(motion):
     assert errors[True] < 0.97 * errors[False]  # measured: 0.94-0.95 times
 
 
+def test_several_earlier_keyframes_are_revisited(monkeypatch):
+    # the same path: each keyframe of the second cycle overlaps several of the first; fusing up to
+    # REVISIT_COUNT (3) of them measures more and drifts no more than fusing the nearest alone
+    poses = _out_and_back(8, [0.0, 0.0, 0.0, 0.0, 0.04, 0.0], cycles=2)
+    results = {}
+    for count in (1, 3):
+        monkeypatch.setattr(movo.vo.direct, "REVISIT_COUNT", count)
+        error, revisits = 0.0, 0
+        for seed in range(4):
+            method = DirectMethod(IdentityStart(), brightness=False)
+            estimate = accumulate_poses(
+                torch.from_numpy(_run(method, PlaneSequence(poses, noise=0.05, seed=seed)))
+            )
+            error += float((estimate[:, :3, 3] - poses[:, :3, 3]).norm(dim=1).mean())
+            revisits += method.events["revisits"]
+        results[count] = (error, revisits)
+    assert results[3][1] > 1.5 * results[1][1]  # measured: 24 against 12
+    assert results[3][0] <= results[1][0]
+
+
 def test_a_long_lived_keyframe_stays_rigid():
     # 60 noisy pairs of a slow motion in one keyframe: each alignment starts from the previous pose in it,
     # and its rounding error must not build up into a pose that is no rotation (PairError)
