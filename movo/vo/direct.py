@@ -19,7 +19,7 @@ into apparent motion otherwise). These events are counted in :attr:`DirectMethod
 
 The thresholds (``KEYFRAME_ANGLE``, ``KEYFRAME_BASELINE``, ``MIN_INLIER_FRACTION``, ``MAX_CORRECTION``,
 ``REVISIT_DISTANCE``), the fusion, the brightness estimation (on for sensor depth, off for stereo
-depth), the schedules (``STEREO_ITERATIONS``, ``PAIR_ITERATIONS``,
+depth), the schedules (``STEREO_SETTINGS``, ``PAIR_ITERATIONS``,
 ``REVISIT_ITERATIONS``) and the alignment's defaults were chosen on synthetic validation sequences
 (``SyntheticDataset`` indoor at 240x320, seeds 90000-90002, 10 frames/s, Kinect-like depth noise;
 ``"handheld"`` at 240x320, the same seeds, 150 frames; outdoor at 96x320, 1.5 m per frame), never on
@@ -51,7 +51,7 @@ __all__ = [
     "REVISIT_DISTANCE",
     "REVISIT_ITERATIONS",
     "START_SETTINGS",
-    "STEREO_ITERATIONS",
+    "STEREO_SETTINGS",
     "DirectMethod",
 ]
 
@@ -64,9 +64,16 @@ MIN_INLIER_FRACTION = 0.5
 #: the settings of the start (:class:`LeastSquaresMethod`): the alignment refines it, so a coarser
 #: solve does (the same accuracy on the validation sequences at a third of the solve's cost).
 START_SETTINGS = {"max_pixels": 3000, "tolerance": 1e-5}
-#: Gauss-Newton steps per level (coarse to fine) of the alignment for stereo depth (driving: larger
-#: motions between frames); sensor and file depth use :func:`movo.geometry.align_rgbd`'s (5, 3, 2).
-STEREO_ITERATIONS = (10, 6, 3)
+#: the settings of :class:`DirectMethod` for stereo depth (driving: larger motions between frames): a
+#: 4-level pyramid with more Gauss-Newton steps per level (coarse to fine; sensor and file depth use
+#: :func:`movo.geometry.align_rgbd`'s 3 levels and (5, 3, 2)), no revisits, no brightness estimation.
+STEREO_SETTINGS: dict[str, Any] = {
+    "levels": 4,
+    "iterations": (10, 10, 6, 3),
+    "revisit": False,
+    "pair_iterations": None,
+    "brightness": False,
+}
 #: every this many frames a keyframe is forced, so that a resumed run can rebuild its state by
 #: recomputing at most this many pairs (and equal an uninterrupted run); the earlier keyframes that
 #: revisits look for are forgotten there (on the validation sequences a reset every 100 frames raised the

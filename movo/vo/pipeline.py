@@ -28,7 +28,7 @@ from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
 from movo.models import resolve_model
 from movo.sample import valid_pixels
-from movo.vo.direct import START_SETTINGS, STEREO_ITERATIONS, DirectMethod
+from movo.vo.direct import START_SETTINGS, STEREO_SETTINGS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration, check_prior_checkpoint
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
@@ -166,7 +166,8 @@ def uses_stereo_depth(dataset: Any, sequence: str) -> bool:
 def recommended_method(dataset: Any, sequence: str) -> Any:
     """The method :func:`odometry` and ``movo odometry`` use when none is named: ``direct``
     (:class:`~movo.vo.direct.DirectMethod`) with keyframes, and for stereo depth (driving: larger motions)
-    more Gauss-Newton steps per level (``STEREO_ITERATIONS``) and no revisits of earlier keyframes, the
+    a deeper pyramid with more Gauss-Newton steps per level and no revisits of earlier keyframes
+    (``STEREO_SETTINGS``), the
     settings each kind of synthetic
     validation sequence favoured (docs/odometry.md, "The methods")."""
     return build_method("direct", stereo=uses_stereo_depth(dataset, sequence))
@@ -188,8 +189,8 @@ def build_method(
             of a shipped model (:func:`movo.models.model_names`).
         prior: the hybrid's prior: a :class:`~movo.vo.hybrid.PriorCalibration`, the path of one, or
             ``(sigma, weight)``; for a shipped model, its shipped prior by default.
-        stereo: ``direct`` with the settings for stereo depth (``STEREO_ITERATIONS``, no revisits, no
-            brightness estimation).
+        stereo: ``direct`` with the settings for stereo depth (``STEREO_SETTINGS``: 4 levels, more steps,
+            no revisits, no brightness estimation).
         **solver_kwargs: :class:`~movo.vo.methods.LeastSquaresMethod` settings (the start of ``direct``).
 
     Raises:
@@ -208,9 +209,7 @@ def build_method(
         if method == direct:
             start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
             if stereo:
-                return DirectMethod(
-                    start, iterations=STEREO_ITERATIONS, revisit=False, pair_iterations=None, brightness=False
-                )
+                return DirectMethod(start, **STEREO_SETTINGS)
             return DirectMethod(start)
         return LeastSquaresMethod(**solver_kwargs)
     if checkpoint is None:

@@ -24,7 +24,9 @@ def test_without_method_runs_direct_by_depth_source(kind, kitti_seq, tum_seq, tm
     settings = protocol["method_settings"]
     assert settings["keyframes"] is True
     assert settings["alignment"] == (
-        {"iterations": [10, 6, 3], "brightness": False} if kind == "kitti" else {"brightness": True}
+        {"levels": 4, "iterations": [10, 10, 6, 3], "brightness": False}
+        if kind == "kitti"
+        else {"brightness": True}
     )
     assert protocol["batch_size"] is None  # the poses do not depend on the batch
     events = json.loads((out / "speed.json").read_text())[root.name]["events"]

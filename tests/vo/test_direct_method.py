@@ -256,7 +256,7 @@ class _Depth:
         return self.mode
 
 
-@pytest.mark.parametrize(("mode", "iterations"), [("stereo", (10, 6, 3)), ("files", None), (None, None)])
+@pytest.mark.parametrize(("mode", "iterations"), [("stereo", (10, 10, 6, 3)), ("files", None), (None, None)])
 def test_recommended_method_by_depth_source(mode, iterations):
     method = movo.vo.recommended_method(_Depth(mode), "a")
     assert isinstance(method, DirectMethod) and method.keyframes and method.fuse
@@ -267,6 +267,25 @@ def test_recommended_method_by_depth_source(mode, iterations):
         "iterations"
         not in movo.vo.recommended_method(SyntheticDataset("indoor", sequence_length=3), "00").alignment
     )
+
+
+def test_the_stereo_settings_converge_on_exact_driving_pairs():
+    # 1 m forward per frame from the identity: the 4-level pyramid of STEREO_SETTINGS reaches the truth
+    ds = SyntheticDataset("outdoor", sequence_length=4, image_size=(96, 320), seed=90003)
+    settings = {k: movo.vo.direct.STEREO_SETTINGS[k] for k in ("levels", "iterations")}
+    for index in range(3):
+        s = ds[index]
+        result = movo.geometry.align_rgbd(
+            s["image"][None],
+            s["image_next"][None],
+            s["depth"][None],
+            s["camera_matrix"][None],
+            depth_next=s["depth_next"][None],
+            **settings,
+        )
+        error = pose_to_vector(inverse_pose(s["T_rel"][None].double()) @ result.T_rel)[0]
+        assert float(s["T_rel"][:3, 3].norm()) > 1.0
+        assert float(error[:3].norm()) < 1e-3 and float(error[3:].norm()) < 1e-4
 
 
 def test_odometry_without_a_method_runs_the_recommended_one():
