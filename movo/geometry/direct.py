@@ -29,7 +29,7 @@ __all__ = ["RGBDAlignment", "align_rgbd", "rgbd_residuals"]
 _LUMA = (0.299, 0.587, 0.114)
 
 #: entries kept in a ``frame_cache`` (a keyframe's and a pair's pyramids and stacks).
-_CACHE_SIZE = 8
+_CACHE_SIZE = 12
 
 #: largest relative depth change per pixel of the geometric term's pixels (larger: a depth edge).
 _EDGE_SLOPE = 0.05
@@ -89,8 +89,11 @@ def _halve_depth(depth: torch.Tensor) -> torch.Tensor:
     d = torch.where(ok, depth, torch.zeros_like(depth))
     count = F.avg_pool2d(ok.to(d.dtype), 2, ceil_mode=True)
     mean = F.avg_pool2d(d, 2, ceil_mode=True) / count.clamp_min(1e-12)
-    high = F.max_pool2d(d, 2, ceil_mode=True)
-    low = -F.max_pool2d(torch.where(ok, -d, torch.full_like(d, -math.inf)), 2, ceil_mode=True)
+    # the largest and the smallest valid depth of each block, in one pooling of two channels
+    extremes = F.max_pool2d(
+        torch.cat([d, torch.where(ok, -d, torch.full_like(d, -math.inf))], dim=1), 2, ceil_mode=True
+    )
+    high, low = extremes[:, :1], -extremes[:, 1:]
     keep = (count > 0) & (high <= 1.05 * low)
     return torch.where(keep, mean, torch.zeros_like(mean))
 
@@ -125,11 +128,22 @@ def _depth_levels(depth: torch.Tensor, dtype: torch.dtype, levels: int) -> list[
 
 
 def _stack_levels(
-    image_next: torch.Tensor, depth_next: torch.Tensor | None, dtype: torch.dtype, levels: int
+    image_next: torch.Tensor,
+    depth_next: torch.Tensor | None,
+    dtype: torch.dtype,
+    levels: int,
+    cache: dict | None = None,
 ) -> list[torch.Tensor]:
-    """Frame t+1's :func:`_target_stack` at each level (fine to coarse), for one sample."""
-    greys = _grey_levels(image_next, dtype, levels)[0]
-    depths = None if depth_next is None else _depth_levels(depth_next, dtype, levels)[0]
+    """Frame t+1's :func:`_target_stack` at each level (fine to coarse), for one sample; with a
+    ``cache``, its grey and depth levels are kept there too, for when the frame is frame t."""
+    greys = _cached(cache, ("grey", levels), (image_next,), lambda: _grey_levels(image_next, dtype, levels))[
+        0
+    ]
+    depths = None
+    if depth_next is not None:
+        depths = _cached(
+            cache, ("depth", levels), (depth_next,), lambda: _depth_levels(depth_next, dtype, levels)
+        )[0]
     return [_target_stack(greys[level], None if depths is None else depths[level]) for level in range(levels)]
 
 
@@ -319,8 +333,6 @@ def _align_level(
         if affine is not None:
             affine = affine + step[6:, 0]
             step = step[:6]
-            # the pose's information with the brightness unknown: the Schur complement of its block
-            hessian = hessian[:6, :6] - hessian[:6, 6:] @ torch.linalg.solve(system[6:, 6:], hessian[6:, :6])
         G = _se3_exp(step.T) @ G
         # statistics of the last step's residuals (one step before the returned pose: close enough for a
         # test of success, and free)
@@ -331,12 +343,17 @@ def _align_level(
             "mask": mask,
             "count": count,
             "hessian": hessian.detach() * float(count),
+            "system": system.detach() * float(count),
         }
         if float(step.detach().abs().max()) < tolerance:
             break
     if not info:
         return G, affine, {}
-    mask, count = info["mask"], info["count"]
+    mask, count, hessian = info["mask"], info["count"], info["hessian"]
+    if affine is not None:  # the pose's information with the brightness unknown: its block's Schur complement
+        hessian = hessian[:6, :6] - hessian[:6, 6:] @ torch.linalg.solve(
+            info["system"][6:, 6:], hessian[6:, :6]
+        )
     inliers = ((info["w_photo"] * info["variance"] > 0.5).to(work) * mask).sum()
     return (
         G,
@@ -345,7 +362,7 @@ def _align_level(
             "photometric_rmse": ((info["r_photo"].detach() ** 2 * mask).sum() / count).sqrt().to(G.dtype),
             "inlier_fraction": inliers.to(G.dtype) / max(len(index), 1),
             "pixels": count.detach().to(G.dtype),
-            "information": info["hessian"],
+            "information": hessian,
         },
     )
 
@@ -473,7 +490,11 @@ def align_rgbd(
             ("stack", levels, uses_depth),
             (image_next, depth_next if uses_depth else None),
             lambda one=one: _stack_levels(
-                image_next[one], depth_next[one] if uses_depth else None, pixel_dtype, levels
+                image_next if cache is not None else image_next[one],
+                (depth_next if cache is not None else depth_next[one]) if uses_depth else None,
+                pixel_dtype,
+                levels,
+                cache,
             ),
         )
         greys, depths = greys_all[b], depths_all[b]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 from kornia.geometry.conversions import euler_from_quaternion, rotation_matrix_to_quaternion
-from kornia.geometry.linalg import compose_transformations, inverse_transformation
+from kornia.geometry.linalg import compose_transformations
 
 from movo.geometry._checks import check_same_device, check_shape, check_tensor
 
@@ -172,7 +172,13 @@ def inverse_pose(transform: torch.Tensor) -> torch.Tensor:
     check_tensor(transform, "transform")
     check_shape(transform, "transform", ["...", 4, 4])
     flat, batch = _flatten_poses(transform)
-    return inverse_transformation(flat).reshape(*batch, 4, 4)
+    # Kornia's formula in three operations (it runs several times per pair in the direct method)
+    rotation = flat[:, :3, :3].transpose(1, 2)
+    out = torch.zeros_like(flat)
+    out[:, :3, :3] = rotation
+    out[:, :3, 3:] = torch.matmul(-1 * rotation, flat[:, :3, 3:])
+    out[:, 3, 3] = 1.0
+    return out.reshape(*batch, 4, 4)
 
 
 def compose_poses(T_a_b: torch.Tensor, T_b_c: torch.Tensor) -> torch.Tensor:

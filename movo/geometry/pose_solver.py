@@ -167,6 +167,39 @@ def _se3_exp_one(xi: torch.Tensor) -> torch.Tensor:
     return torch.tensor([rows], dtype=xi.dtype)
 
 
+def _se3_log_one(T: torch.Tensor) -> torch.Tensor:
+    """(1, 4, 4) -> (6,) the twist (upsilon, omega) with ``_se3_exp(xi) = T``, the inverse of
+    :func:`_se3_exp_one` in Python floats, for rotations below 3 rad (Kornia's ``Se3.log`` beyond, where
+    the axis must be read from the symmetric part)."""
+    M = T[0].detach().tolist()
+    vee = (M[2][1] - M[1][2], M[0][2] - M[2][0], M[1][0] - M[0][1])  # 2 sin(theta) * axis
+    sine = 0.5 * math.sqrt(vee[0] * vee[0] + vee[1] * vee[1] + vee[2] * vee[2])
+    theta = math.atan2(sine, (M[0][0] + M[1][1] + M[2][2] - 1.0) / 2.0)  # precise at small angles
+    if theta > 3.0:
+        from kornia.geometry.liegroup import Se3
+
+        return Se3.from_matrix(T.detach()).log()[0]
+    theta2 = theta * theta
+    half = 0.5 + theta2 / 12.0 if theta2 < 1e-10 else theta / (2.0 * math.sin(theta))  # theta / (2 sin theta)
+    if theta < 0.1:  # (1 - theta / (2 tan(theta / 2))) / theta^2 cancels: its series to theta^6
+        d = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0 + theta2**3 / 1209600.0
+    else:
+        d = (1.0 - theta * math.sin(theta) / (2.0 * (1.0 - math.cos(theta)))) / theta2
+    w = tuple(half * v for v in vee)
+    # V^-1 = I - [w]_x / 2 + d [w]_x^2, with [w]_x^2 = w w^T - |w|^2 I
+    k = ((0.0, -w[2], w[1]), (w[2], 0.0, -w[0]), (-w[1], w[0], 0.0))
+    norm2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    t = (M[0][3], M[1][3], M[2][3])
+    u = []
+    for i in range(3):
+        row = [
+            (1.0 if i == j else 0.0) - 0.5 * k[i][j] + d * (w[i] * w[j] - (norm2 if i == j else 0.0))
+            for j in range(3)
+        ]
+        u.append(row[0] * t[0] + row[1] * t[1] + row[2] * t[2])
+    return torch.tensor([*u, *w], dtype=T.dtype)
+
+
 def _skew(v: torch.Tensor) -> torch.Tensor:
     """(B, 3) -> (B, 3, 3) cross-product matrices [v]_x."""
     x, y, z = v.unbind(-1)

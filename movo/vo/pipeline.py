@@ -28,7 +28,7 @@ from movo.geometry import accumulate_poses
 from movo.metrics.trajectory import Trajectory
 from movo.models import resolve_model
 from movo.sample import valid_pixels
-from movo.vo.direct import START_SETTINGS, STEREO_SETTINGS, DirectMethod
+from movo.vo.direct import START_SETTINGS, STEREO_SETTINGS, STEREO_START_SETTINGS, DirectMethod
 from movo.vo.frames import FrameSource, PairStream, collate_pairs
 from movo.vo.hybrid import HybridMethod, PriorCalibration, check_prior_checkpoint
 from movo.vo.methods import LeastSquaresMethod, NetworkMethod, load_checkpoint
@@ -207,7 +207,9 @@ def build_method(
         if checkpoint is not None:
             raise ValueError(f"method {method!r} uses no network: drop the checkpoint (or pick {hybrid!r})")
         if method == direct:
-            start = LeastSquaresMethod(**{**START_SETTINGS, **solver_kwargs})
+            start = LeastSquaresMethod(
+                **{**(STEREO_START_SETTINGS if stereo else START_SETTINGS), **solver_kwargs}
+            )
             if stereo:
                 return DirectMethod(start, **STEREO_SETTINGS)
             return DirectMethod(start)

@@ -242,7 +242,12 @@ def test_frame_cache_gives_the_same_result_and_is_reused():
     entries = {key: value[2] for key, value in cache.items()}
     second = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
     assert torch.equal(plain.T_rel, first.T_rel) and torch.equal(first.T_rel, second.T_rel)
-    assert len(entries) == 3 and all(cache[key][2] is value for key, value in entries.items())  # reused
+    # frame t's grey and depth levels, frame t+1's and its stack
+    assert len(entries) == 5 and all(cache[key][2] is value for key, value in entries.items())  # reused
+    # frame t+1 as frame t of the next pair: its levels are taken from the cache, with the same result
+    backwards = align_rgbd(image_next, image, depth_next, K, depth_next=depth, frame_cache=cache)
+    assert len(cache) == 6  # one new entry: frame t's stack
+    assert torch.equal(backwards.T_rel, align_rgbd(image_next, image, depth_next, K, depth_next=depth).T_rel)
     depth_next.mul_(1.01)  # an input changed in place is not taken from the cache
     changed = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
     assert not torch.equal(changed.T_rel, first.T_rel)

@@ -204,3 +204,24 @@ def test_se3_exp_of_one_twist_without_a_graph_equals_kornia():
             assert torch.allclose(one, _se3_exp_one(xi[b : b + 1]), rtol=0, atol=0)
             assert torch.allclose(one, batched[b : b + 1], rtol=0, atol=5e-15)
             assert torch.allclose(one, Se3.exp(xi[b : b + 1]).matrix(), rtol=0, atol=5e-15)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-6, 1e-3, 0.09, 0.11, 0.5, 2.0, 2.99, 3.05])
+def test_se3_log_of_one_pose_inverts_the_exponential_as_kornia(angle):
+    # the direct method's fusion takes the twist between two estimates: the float path against Kornia's
+    # Se3.log (and the exponential it inverts), on both sides of its small-angle series (0.1 rad) and of
+    # its hand-over to Kornia (3 rad)
+    from kornia.geometry.liegroup import Se3
+
+    from movo.geometry.pose_solver import _se3_exp, _se3_log_one
+
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        xi = torch.randn(1, 6, dtype=torch.float64, generator=generator)
+        rotation = xi[:, 3:]
+        xi[:, 3:] = rotation / rotation.norm() * angle
+        T = _se3_exp(xi)
+        log = _se3_log_one(T)
+        assert log.shape == (6,)
+        assert torch.allclose(log, Se3.from_matrix(T).log()[0], rtol=0, atol=5e-14)
+        assert torch.allclose(log, xi[0], rtol=0, atol=5e-12)
