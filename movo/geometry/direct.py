@@ -136,13 +136,13 @@ def _stack_levels(
 ) -> list[torch.Tensor]:
     """Frame t+1's :func:`_target_stack` at each level (fine to coarse), for one sample; with a
     ``cache``, its grey and depth levels are kept there too, for when the frame is frame t."""
-    greys = _cached(cache, ("grey", levels), (image_next,), lambda: _grey_levels(image_next, dtype, levels))[
-        0
-    ]
+    greys = _cached(
+        cache, ("grey", levels, dtype), (image_next,), lambda: _grey_levels(image_next, dtype, levels)
+    )[0]
     depths = None
     if depth_next is not None:
         depths = _cached(
-            cache, ("depth", levels), (depth_next,), lambda: _depth_levels(depth_next, dtype, levels)
+            cache, ("depth", levels, dtype), (depth_next,), lambda: _depth_levels(depth_next, dtype, levels)
         )[0]
     return [_target_stack(greys[level], None if depths is None else depths[level]) for level in range(levels)]
 
@@ -343,7 +343,7 @@ def _align_level(
             "mask": mask,
             "count": count,
             "hessian": hessian.detach() * float(count),
-            "system": system.detach() * float(count),
+            "system": system.detach(),
         }
         if float(step.detach().abs().max()) < tolerance:
             break
@@ -352,7 +352,7 @@ def _align_level(
     mask, count, hessian = info["mask"], info["count"], info["hessian"]
     if affine is not None:  # the pose's information with the brightness unknown: its block's Schur complement
         hessian = hessian[:6, :6] - hessian[:6, 6:] @ torch.linalg.solve(
-            info["system"][6:, 6:], hessian[6:, :6]
+            info["system"][6:, 6:] * float(count), hessian[6:, :6]
         )
     inliers = ((info["w_photo"] * info["variance"] > 0.5).to(work) * mask).sum()
     return (
@@ -479,15 +479,17 @@ def align_rgbd(
     # with a cache, the inputs themselves are the keys: only a batch of one keeps their identity
     cache = frame_cache if batch == 1 else None
     uses_depth = depth_next is not None and geometric_weight > 0
-    greys_all = _cached(cache, ("grey", levels), (image,), lambda: _grey_levels(image, pixel_dtype, levels))
+    greys_all = _cached(
+        cache, ("grey", levels, pixel_dtype), (image,), lambda: _grey_levels(image, pixel_dtype, levels)
+    )
     depths_all = _cached(
-        cache, ("depth", levels), (depth,), lambda: _depth_levels(depth, pixel_dtype, levels)
+        cache, ("depth", levels, pixel_dtype), (depth,), lambda: _depth_levels(depth, pixel_dtype, levels)
     )
     for b in range(batch):
         one = slice(b, b + 1)
         stacks = _cached(
             cache,
-            ("stack", levels, uses_depth),
+            ("stack", levels, uses_depth, pixel_dtype),
             (image_next, depth_next if uses_depth else None),
             lambda one=one: _stack_levels(
                 image_next if cache is not None else image_next[one],

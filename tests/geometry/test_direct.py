@@ -248,6 +248,13 @@ def test_frame_cache_gives_the_same_result_and_is_reused():
     backwards = align_rgbd(image_next, image, depth_next, K, depth_next=depth, frame_cache=cache)
     assert len(cache) == 6  # one new entry: frame t's stack
     assert torch.equal(backwards.T_rel, align_rgbd(image_next, image, depth_next, K, depth_next=depth).T_rel)
+    # levels are kept per working precision: frame t+1's, built in float64 for a float64 frame t, are not
+    # served to a float32 frame t
+    single = image_next.float(), depth_next.float()
+    align_rgbd(image, single[0], depth, K, depth_next=single[1], frame_cache=cache)
+    reused = align_rgbd(*single[:1], image.float(), single[1], K, depth_next=depth.float(), frame_cache=cache)
+    plain_single = align_rgbd(*single[:1], image.float(), single[1], K, depth_next=depth.float())
+    assert torch.equal(reused.T_rel, plain_single.T_rel)
     depth_next.mul_(1.01)  # an input changed in place is not taken from the cache
     changed = align_rgbd(image, image_next, depth, K, depth_next=depth_next, frame_cache=cache)
     assert not torch.equal(changed.T_rel, first.T_rel)
